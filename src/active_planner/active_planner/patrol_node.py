@@ -1,0 +1,85 @@
+"""patrol_node: drives the robot around the scenario's waypoint loop (the plain baseline)."""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import rclpy
+from crowd_msgs.msg import PlannerDiagnostics
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from personality_estimator.config import param
+from personality_estimator.ros_params import declare_config
+from personality_estimator.scenarios import make_scenario
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+
+from .errors import PlannerError
+from .patrol import PatrolConfig, WaypointLoop, go_to
+
+STATE_QOS = QoSProfile(depth=10)
+
+
+@dataclass(frozen=True)
+class PatrolNodeConfig:
+    scenario: str = param("room", "scenario whose waypoint loop is patrolled (room, ring, ring3x)")
+
+
+def yaw_from_quaternion(z: float, w: float) -> float:
+    """Yaw (rad) of a planar orientation quaternion."""
+    return 2.0 * math.atan2(z, w)
+
+
+class PatrolNode(Node):
+    def __init__(self) -> None:
+        super().__init__("patrol_node")
+        self.config = declare_config(self, PatrolConfig())
+        scenario = make_scenario(declare_config(self, PatrolNodeConfig()).scenario)
+        self.loop = WaypointLoop(scenario.waypoints, self.config.waypoint_tolerance_m)
+        self.cmd_pub = self.create_publisher(Twist, "cmd_vel", STATE_QOS)
+        self.diag_pub = self.create_publisher(PlannerDiagnostics, "planner/diagnostics", STATE_QOS)
+        self.create_subscription(Odometry, "robot/odom", self.on_odom, STATE_QOS)
+        self.get_logger().info(f"patrolling {len(scenario.waypoints)} waypoints of {scenario.name}")
+
+    def on_odom(self, msg: Odometry) -> None:
+        start = time.perf_counter()
+        pose = msg.pose.pose
+        position = np.array([pose.position.x, pose.position.y])
+        yaw = yaw_from_quaternion(pose.orientation.z, pose.orientation.w)
+        cmd = Twist()
+        if np.all(np.isfinite(position)) and math.isfinite(yaw):
+            linear, yaw_rate = go_to(position, yaw, self.loop.current(position), self.config)
+            cmd.linear.x, cmd.linear.y, cmd.angular.z = float(linear[0]), float(linear[1]), yaw_rate
+        else:
+            self.get_logger().warning("robot/odom with a non-finite pose; commanding a stop")
+        self.cmd_pub.publish(cmd)
+        self.diag_pub.publish(PlannerDiagnostics(header=msg.header, mode="patrol",
+                                                 compute_time_s=time.perf_counter() - start))
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node: PatrolNode | None = None
+    code = 0
+    try:
+        node = PatrolNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (PlannerError, ValueError) as err:
+        print(f"patrol_node: invalid configuration: {err}", file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    sys.exit(code)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,12 @@
+# What the planner did at one step.
+std_msgs/Header header
+string mode                    # "active", "inactive", "comfort" or "patrol"
+float64 cost_total             # cost of the chosen candidate (dimensionless)
+float64 cost_goal              # its C_goal share, weighted
+float64 cost_collision         # its C_coll share, weighted
+float64 cost_active            # its C_active share, weighted (negative = entropy is expected to drop)
+float64 w_active               # information weight used at this step
+uint32 num_candidates          # K candidate curves scored
+uint32 num_humans_considered   # humans rolled out
+float64 compute_time_s         # wall time of this planning step (s)
+bool over_budget               # true when compute_time_s exceeded the step budget

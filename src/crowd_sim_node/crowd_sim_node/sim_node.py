@@ -1,0 +1,165 @@
+"""sim_node: the crowd simulator as a ROS 2 node (lock-step or real time)."""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import rclpy
+from crowd_msgs.msg import CrowdGroundTruth, TrackedAgentArray
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from personality_estimator.config import param
+from personality_estimator.ros_params import declare_config
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import LaserScan
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
+
+from . import conversions
+from .errors import CrowdSimError
+from .motion import make_motion_model
+from .simulation import SimConfig, Simulation
+
+STATE_QOS = QoSProfile(depth=10)
+MARKER_QOS = QoSProfile(depth=1)
+CLOCK_MODES = ("lockstep", "realtime")
+
+
+@dataclass(frozen=True)
+class SimNodeConfig:
+    """How the node drives the simulation."""
+
+    clock_mode: str = param("lockstep", "lockstep: step when the robot's command arrives (or on timeout); realtime: fixed rate")
+    lockstep_timeout_s: float = param(1.0, "lockstep: step anyway with the last command after this wall time (s)")
+    realtime_factor: float = param(1.0, "realtime: simulated seconds per wall second")
+    max_steps: int = param(0, "exit after this many steps (0 = run until stopped)")
+    autostart: bool = param(True, "start stepping at once; false waits for the sim/start service")
+    wall_marker_period_steps: int = param(40, "republish the wall markers every this many steps")
+    model_path: str = param("", "behaviour-model weights for motion_model 'learned' (empty: the shipped model)")
+
+    def validate(self) -> None:
+        if self.clock_mode not in CLOCK_MODES:
+            raise CrowdSimError(f"clock_mode: {self.clock_mode!r} is not one of {', '.join(CLOCK_MODES)}")
+        if not self.lockstep_timeout_s > 0:
+            raise CrowdSimError(f"lockstep_timeout_s: must be > 0, got {self.lockstep_timeout_s}")
+        if not self.realtime_factor > 0:
+            raise CrowdSimError(f"realtime_factor: must be > 0, got {self.realtime_factor}")
+        if self.max_steps < 0 or self.wall_marker_period_steps < 1:
+            raise CrowdSimError("max_steps must be >= 0 and wall_marker_period_steps >= 1")
+
+
+class SimNode(Node):
+    def __init__(self) -> None:
+        super().__init__("sim_node")
+        self.settings = declare_config(self, SimNodeConfig())
+        config = declare_config(self, SimConfig())
+        self.sim = Simulation(config, make_motion_model(config, self.settings.model_path))
+        self.clock_pub = self.create_publisher(Clock, "/clock", STATE_QOS)
+        self.odom_pub = self.create_publisher(Odometry, "robot/odom", STATE_QOS)
+        self.scan_pub = self.create_publisher(LaserScan, "robot/scan", qos_profile_sensor_data)
+        self.tracks_pub = self.create_publisher(TrackedAgentArray, "tracked_agents", STATE_QOS)
+        self.truth_pub = self.create_publisher(CrowdGroundTruth, "crowd/ground_truth", STATE_QOS)
+        self.marker_pub = self.create_publisher(MarkerArray, "visualization/crowd", MARKER_QOS)
+        self.create_subscription(Twist, "cmd_vel", self.on_cmd_vel, STATE_QOS)
+        self.create_service(Trigger, "sim/start", self.on_start)
+        self.command: tuple[np.ndarray, float] = (np.zeros(2), 0.0)
+        self.running = False
+        self.waiting_since: float | None = None  # wall time the current step was published (lock-step)
+        self.done = False
+        if self.settings.clock_mode == "lockstep":
+            self.create_timer(0.05, self.check_timeout)
+        else:
+            self.create_timer(config.dt_s / self.settings.realtime_factor, self.on_realtime_tick)
+        self.get_logger().info(
+            f"scenario={config.scenario} humans={config.num_humans} crowd={config.crowd} motion={config.motion_model} "
+            f"seed={config.seed} clock={self.settings.clock_mode} max_steps={self.settings.max_steps}")
+        if self.settings.autostart:
+            self.start()
+
+    def on_start(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        response.success = not self.running
+        response.message = "started" if response.success else "already running"
+        if response.success:
+            self.start()
+        return response
+
+    def start(self) -> None:
+        self.running = True
+        self.publish_state()
+
+    def on_cmd_vel(self, msg: Twist) -> None:
+        linear, yaw_rate = conversions.twist_from_msg(msg)
+        if not (np.all(np.isfinite(linear)) and np.isfinite(yaw_rate)):
+            self.get_logger().warning(
+                f"cmd_vel rejected: non-finite linear={linear.tolist()} angular.z={yaw_rate}; the robot stops this step")
+            linear, yaw_rate = np.zeros(2), 0.0
+        self.command = (linear, yaw_rate)
+        if self.running and self.waiting_since is not None:
+            self.advance()
+
+    def check_timeout(self) -> None:
+        if self.running and self.waiting_since is not None:
+            waited = time.monotonic() - self.waiting_since
+            if waited > self.settings.lockstep_timeout_s:
+                self.get_logger().warning(
+                    f"no cmd_vel for step {self.sim.step_index} within {self.settings.lockstep_timeout_s:.2f} s; "
+                    "stepping with the last command")
+                self.advance()
+
+    def on_realtime_tick(self) -> None:
+        if self.running:
+            self.advance()
+
+    def advance(self) -> None:
+        """Finish the current step: exit after the last, else step the world and publish it."""
+        self.waiting_since = None
+        if self.settings.max_steps and self.sim.step_index >= self.settings.max_steps:
+            self.running = False
+            self.done = True
+            self.get_logger().info(f"finished {self.sim.step_index} steps ({self.sim.time_s:.2f} s simulated)")
+            return
+        self.sim.step(*self.command)
+        self.publish_state()
+
+    def publish_state(self) -> None:
+        sim = self.sim
+        stamp = conversions.stamp_from_seconds(sim.time_s)
+        self.clock_pub.publish(Clock(clock=stamp))
+        self.odom_pub.publish(conversions.odometry_to_msg(sim, stamp))
+        self.scan_pub.publish(conversions.scan_to_msg(sim, stamp))
+        self.tracks_pub.publish(conversions.tracked_agents_to_msg(sim, stamp))
+        self.truth_pub.publish(conversions.ground_truth_to_msg(sim, stamp))
+        walls = sim.step_index % self.settings.wall_marker_period_steps == 0
+        self.marker_pub.publish(conversions.markers_to_msg(sim, stamp, include_walls=walls))
+        if self.settings.clock_mode == "lockstep":
+            self.waiting_since = time.monotonic()
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node: SimNode | None = None
+    code = 0
+    try:
+        node = SimNode()
+        while rclpy.ok() and not node.done:
+            rclpy.spin_once(node, timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (CrowdSimError, ValueError) as err:
+        print(f"sim_node: invalid configuration: {err}", file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    sys.exit(code)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,302 @@
+"""The ROS-free crowd simulation: N humans with personalities and one holonomic robot.
+
+One step: every human's preferred velocity points at its goal at its preferred speed; the
+motion model (ORCA ground truth, or the learned model) turns the shared snapshot into new
+velocities; the robot takes its commanded velocity; everyone moves by v * dt (explicit
+Euler, as RVO2 does). Seeded and deterministic.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import Protocol
+
+import numpy as np
+from personality_estimator import personality
+from personality_estimator.config import param
+from personality_estimator.geometry import cast_rays
+from personality_estimator.scenarios import SCENARIOS, Scenario, make_scenario
+from personality_estimator.units import BODY_RADIUS_M, D_H_M, D_R_M, DT_S, NUM_RAYS, T_H
+
+from .errors import CrowdSimError
+from .orca import AgentArrays, Obstacles, orca_velocities
+
+MOTION_MODELS = ("orca", "learned")
+STANDING_SPEED_MPS = 0.05  # below this a person's facing direction is kept, not re-estimated
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Simulator settings (SI units). Field names double as the sim node's ROS parameters."""
+
+    scenario: str = param("room", "world: room, ring or ring3x")
+    num_humans: int = param(10, "number of simulated humans N (0..500)")
+    crowd: str = param("random", "'random' (prior) or a mix 'aggressive=0.33,normal=0.33,shy=0.34'")
+    seed: int = param(0, "seed of every random choice (crowd, spawn, goals, noise)")
+    dt_s: float = param(DT_S, "simulation step (s)")
+    motion_model: str = param("orca", "'orca' (ground truth) or 'learned'")
+    robot_radius_m: float = param(BODY_RADIUS_M, "robot body radius (m)")
+    robot_max_speed_mps: float = param(1.5, "robot speed limit; faster commands are scaled down (m/s)")
+    robot_max_yaw_rate_rps: float = param(2.0, "robot yaw-rate limit (rad/s)")
+    goal_tolerance_m: float = param(0.5, "a room goal counts as reached within this distance (m)")
+    time_horizon_obst_s: float = param(2.0, "ORCA obstacle time horizon, not a personality parameter (s)")
+    max_speed_ratio: float = param(1.25, "ORCA max speed = ratio * preferred speed")
+    pref_velocity_jitter_mps: float = param(1e-4, "RVO2's tiny random perturbation of preferred velocities that breaks symmetric deadlocks (m/s)")
+    heading_noise_rad: float = param(float(np.pi / 6), "sigma of the Gaussian heading noise of learned-model humans (rad)")
+    robot_range_m: float = param(D_R_M, "d_R: humans within this distance of the robot are tracked (m)")
+    human_range_m: float = param(D_H_M, "d_H: range of the humans' own rays (m)")
+    scan_rays: int = param(181, "robot LaserScan rays over its front 180 degrees")
+
+    def validate(self) -> None:
+        """Raise CrowdSimError naming the first bad parameter."""
+        if self.scenario not in SCENARIOS:
+            raise CrowdSimError(f"scenario: unknown scenario {self.scenario!r}; choose one of {', '.join(SCENARIOS)}")
+        if self.motion_model not in MOTION_MODELS:
+            raise CrowdSimError(f"motion_model: {self.motion_model!r} is not one of {', '.join(MOTION_MODELS)}")
+        if not 0 <= self.num_humans <= 500:
+            raise CrowdSimError(f"num_humans: must be in 0..500, got {self.num_humans}")
+        if self.scan_rays < 2:
+            raise CrowdSimError(f"scan_rays: must be >= 2, got {self.scan_rays}")
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, float) and not np.isfinite(value):
+                raise CrowdSimError(f"{f.name}: must be finite, got {value}")
+        positive = ("dt_s", "robot_radius_m", "robot_max_speed_mps", "robot_max_yaw_rate_rps", "goal_tolerance_m",
+                    "time_horizon_obst_s", "robot_range_m", "human_range_m")
+        for name in positive:
+            if getattr(self, name) <= 0:
+                raise CrowdSimError(f"{name}: must be > 0, got {getattr(self, name)}")
+        if self.max_speed_ratio < 1.0:
+            raise CrowdSimError(f"max_speed_ratio: must be >= 1 (max speed >= preferred speed), got {self.max_speed_ratio}")
+        if self.heading_noise_rad < 0 or self.pref_velocity_jitter_mps < 0:
+            raise CrowdSimError("heading_noise_rad and pref_velocity_jitter_mps must be >= 0")
+        parse_crowd(self.crowd, self.num_humans)
+
+
+@dataclass(frozen=True)
+class Human:
+    """Ground truth of one simulated person (never shown to the estimator)."""
+
+    track_id: int
+    category: str                       # a category name, or "random"
+    expression: personality.Expression  # requested/expressed PEN and clipped parameters
+
+
+def parse_crowd(crowd: str, num_humans: int) -> list[str]:
+    """Category of each of `num_humans` humans: all "random", or a named mix in proportion."""
+    if crowd == "random":
+        return ["random"] * num_humans
+    shares: dict[str, float] = {}
+    for item in crowd.split(","):
+        name, sep, share = item.partition("=")
+        name = name.strip()
+        if not sep or name not in personality.CATEGORY_NAMES:
+            raise CrowdSimError(f"crowd: cannot read {item!r}; use 'random' or e.g. 'aggressive=0.33,normal=0.33,shy=0.34'")
+        try:
+            shares[name] = float(share)
+        except ValueError as err:
+            raise CrowdSimError(f"crowd: share of {name!r} is not a number: {share!r}") from err
+    total = sum(shares.values())
+    if total <= 0 or any(v < 0 or not np.isfinite(v) for v in shares.values()):
+        raise CrowdSimError(f"crowd: shares must be >= 0 with a positive sum, got {crowd!r}")
+    # Largest-remainder rounding: 33/33/34 of 100 comes out exactly.
+    exact = {k: v / total * num_humans for k, v in shares.items()}
+    counts = {k: int(np.floor(v)) for k, v in exact.items()}
+    for k in sorted(exact, key=lambda k: (counts[k] - exact[k], list(exact).index(k)))[: num_humans - sum(counts.values())]:
+        counts[k] += 1
+    return [name for name in shares for _ in range(counts[name])]
+
+
+class MotionModel(Protocol):
+    """How the humans choose their next velocity; plugs into the simulator beside ORCA."""
+
+    name: str
+
+    def human_velocities(self, sim: "Simulation", pref_velocities: np.ndarray) -> np.ndarray:
+        """New velocities (N, 2) of the humans from the current snapshot of `sim`."""
+        ...
+
+
+class OrcaMotion:
+    """Ground truth: ORCA with each human's personality parameters; the robot is seen, not steered."""
+
+    name = "orca"
+
+    def human_velocities(self, sim: "Simulation", pref_velocities: np.ndarray) -> np.ndarray:
+        pref = np.concatenate([pref_velocities, sim.velocities[-1:]])
+        new = orca_velocities(sim.positions, sim.velocities, pref, sim.orca_agents, sim.obstacles, sim.config.dt_s)
+        return new[:-1]
+
+
+class Simulation:
+    """The world state and its step. Agent index N (the last row) is the robot."""
+
+    def __init__(self, config: SimConfig, motion_model: MotionModel | None = None) -> None:
+        config.validate()
+        self.config = config
+        self.scenario: Scenario = make_scenario(config.scenario)
+        self.walls = self.scenario.walls
+        self.obstacles = Obstacles.from_polygons(self.scenario.polygons)
+        self.motion_model: MotionModel = motion_model or OrcaMotion()
+        self.rng = np.random.default_rng(config.seed)
+        self.humans = self._make_humans()
+        self.orca_agents = self._make_agent_arrays()
+        n = config.num_humans
+        self.positions = np.zeros((n + 1, 2))
+        self.velocities = np.zeros((n + 1, 2))
+        self.positions[n] = self.scenario.waypoints[0]
+        self.positions[:n] = self._spawn_humans()
+        self.lane_radius_m = np.linalg.norm(self.positions[:n], axis=1)
+        self.goals = self._initial_goals()
+        self.facing_yaw = np.arctan2(*(self.goals - self.positions[:n]).T[::-1]) if n else np.zeros(0)
+        self.robot_yaw = 0.0
+        self.robot_yaw_rate = 0.0
+        self.step_index = 0
+        self.arrivals = np.zeros(n, dtype=np.int64)
+        self.history = np.repeat(self.positions[None], T_H + 1, axis=0)  # oldest first
+
+    # ---- construction -------------------------------------------------------------
+    def _make_humans(self) -> list[Human]:
+        categories = parse_crowd(self.config.crowd, self.config.num_humans)
+        prior = personality.sample_prior_parameters(len(categories), self.rng)
+        humans = []
+        for i, category in enumerate(categories):
+            params = prior[i] if category == "random" else personality.CATEGORY_PARAMETERS[category]
+            humans.append(Human(i, category, personality.express_parameters(params)))
+        return humans
+
+    def _make_agent_arrays(self) -> AgentArrays:
+        c = self.config
+        params = np.array([h.expression.parameters for h in self.humans]).reshape(-1, 5)
+        pref_speed = np.append(params[:, 4], c.robot_max_speed_mps)
+        return AgentArrays(
+            radius_m=np.append(params[:, 3], c.robot_radius_m),
+            max_speed_mps=np.append(params[:, 4] * c.max_speed_ratio, c.robot_max_speed_mps),
+            neighbor_dist_m=np.append(params[:, 0], 0.0),
+            max_neighbors=np.array([h.expression.max_neighbors for h in self.humans] + [0], dtype=np.int64),
+            time_horizon_s=np.append(params[:, 2], 1.0),
+            time_horizon_obst_s=np.full(len(pref_speed), c.time_horizon_obst_s),
+            active=np.append(np.ones(len(self.humans), dtype=bool), False),
+        )
+
+    def _spawn_humans(self) -> np.ndarray:
+        n = self.config.num_humans
+        radii = self.orca_agents.radius_m
+        placed: list[np.ndarray] = [self.positions[n]]
+        placed_radii = [radii[n] + 1.0]  # keep clear of the robot's start
+        for i in range(n):
+            for attempt in range(400):
+                # After many failures, settle for body-radius clearance; ORCA pushes apart from there.
+                need = radii[i] if attempt < 200 else BODY_RADIUS_M
+                candidate = self.scenario.sample_free(1, self.rng, margin_m=radii[i] + 0.1)[0]
+                gaps = np.linalg.norm(np.array(placed) - candidate, axis=1) - np.array(placed_radii)
+                if np.all(gaps >= need + 0.05):
+                    break
+            else:
+                raise CrowdSimError(f"num_humans: cannot place {n} humans in scenario {self.scenario.name!r}")
+            placed.append(candidate)
+            placed_radii.append(need if attempt >= 200 else radii[i])
+        return np.array(placed[1:]).reshape(n, 2)
+
+    def _initial_goals(self) -> np.ndarray:
+        n = self.config.num_humans
+        if self.scenario.kind == "ring":
+            return self.scenario.ring_goal(self.positions[:n], self.lane_radius_m)
+        return self._room_goals(n)
+
+    def _room_goals(self, count: int) -> np.ndarray:
+        return self.scenario.sample_free(count, self.rng, margin_m=1.0)
+
+    # ---- stepping -----------------------------------------------------------------
+    @property
+    def num_humans(self) -> int:
+        return self.config.num_humans
+
+    @property
+    def time_s(self) -> float:
+        return self.step_index * self.config.dt_s
+
+    @property
+    def robot_position(self) -> np.ndarray:
+        return self.positions[-1]
+
+    def preferred_velocities(self) -> np.ndarray:
+        """(N, 2): toward the goal at the preferred speed, slowing to arrive, plus RVO2's jitter."""
+        n = self.num_humans
+        to_goal = self.goals - self.positions[:n]
+        dist = np.linalg.norm(to_goal, axis=1, keepdims=True)
+        speed = self.orca_agents.max_speed_mps[:n, None] / self.config.max_speed_ratio
+        pref = to_goal * np.minimum(speed / np.maximum(dist, 1e-9), 1.0 / self.config.dt_s)
+        angle = self.rng.uniform(0, 2 * np.pi, n)
+        jitter = self.rng.uniform(0, self.config.pref_velocity_jitter_mps, n)
+        return pref + jitter[:, None] * np.stack([np.cos(angle), np.sin(angle)], axis=1)
+
+    def step(self, robot_linear_body: np.ndarray, robot_yaw_rate_rps: float) -> None:
+        """Advance one step with the robot's body-frame velocity command (m/s, rad/s).
+
+        Raises CrowdSimError (the world is untouched) on a non-finite command.
+        """
+        cmd = np.asarray(robot_linear_body, dtype=float).reshape(2)
+        if not (np.all(np.isfinite(cmd)) and np.isfinite(robot_yaw_rate_rps)):
+            raise CrowdSimError(f"cmd_vel: non-finite command linear={cmd.tolist()} angular={robot_yaw_rate_rps}")
+        c = self.config
+        n = self.num_humans
+        pref = self.preferred_velocities()
+        human_v = self.motion_model.human_velocities(self, pref) if n else np.zeros((0, 2))
+
+        cos, sin = np.cos(self.robot_yaw), np.sin(self.robot_yaw)
+        robot_v = np.array([cos * cmd[0] - sin * cmd[1], sin * cmd[0] + cos * cmd[1]])
+        speed = np.linalg.norm(robot_v)
+        if speed > c.robot_max_speed_mps:
+            robot_v *= c.robot_max_speed_mps / speed
+        self.robot_yaw_rate = float(np.clip(robot_yaw_rate_rps, -c.robot_max_yaw_rate_rps, c.robot_max_yaw_rate_rps))
+
+        self.velocities[:n] = human_v
+        self.velocities[n] = robot_v
+        self.positions += self.velocities * c.dt_s
+        self.robot_yaw = float(np.arctan2(np.sin(self.robot_yaw + self.robot_yaw_rate * c.dt_s),
+                                          np.cos(self.robot_yaw + self.robot_yaw_rate * c.dt_s)))
+        moving = np.linalg.norm(human_v, axis=1) > STANDING_SPEED_MPS
+        self.facing_yaw = np.where(moving, np.arctan2(human_v[:, 1], human_v[:, 0]), self.facing_yaw)
+        self._update_goals()
+        self.history = np.concatenate([self.history[1:], self.positions[None]])
+        self.step_index += 1
+
+    def _update_goals(self) -> None:
+        n = self.num_humans
+        if self.scenario.kind == "ring":
+            self.goals = self.scenario.ring_goal(self.positions[:n], self.lane_radius_m)
+            return
+        reached = np.linalg.norm(self.goals - self.positions[:n], axis=1) < self.config.goal_tolerance_m
+        if np.any(reached):
+            self.arrivals += reached
+            self.goals[reached] = self._room_goals(int(reached.sum()))
+
+    # ---- sensing ------------------------------------------------------------------
+    def visible_humans(self) -> np.ndarray:
+        """Indices of the humans within the robot's range d_R (the tracked agents)."""
+        d = np.linalg.norm(self.positions[:-1] - self.robot_position, axis=1)
+        return np.flatnonzero(d <= self.config.robot_range_m)
+
+    def agent_rays(self, indices: np.ndarray) -> np.ndarray:
+        """(B, NUM_RAYS) ranges of the humans `indices` over their front 180 degrees, up to d_H."""
+        indices = np.asarray(indices, dtype=np.int64)
+        radii = np.full(len(self.positions), BODY_RADIUS_M)
+        radii[-1] = self.config.robot_radius_m
+        return cast_rays(self.positions[indices], self.facing_yaw[indices], self.walls, self.positions, radii,
+                         self.config.human_range_m, NUM_RAYS, indices)
+
+    def robot_scan(self) -> np.ndarray:
+        """(scan_rays,) robot ranges over its front 180 degrees, up to d_R: walls and human bodies."""
+        radii = np.full(self.num_humans, BODY_RADIUS_M)
+        return cast_rays(self.robot_position[None], np.array([self.robot_yaw]), self.walls, self.positions[:-1], radii,
+                         self.config.robot_range_m, self.config.scan_rays)[0]
+
+    def min_human_distance(self) -> float:
+        """Smallest centre distance between two humans (inf with fewer than two)."""
+        p = self.positions[:-1]
+        if len(p) < 2:
+            return float("inf")
+        d = np.linalg.norm(p[:, None] - p[None], axis=-1)
+        d[np.diag_indices(len(p))] = np.inf
+        return float(d.min())

@@ -1,0 +1,126 @@
+"""Eysenck PEN personalities and the ORCA parameters that express them (Guy et al., SCA 2011).
+
+The PEN <-> ORCA table lives here and nowhere else. A parameter vector is normalised as
+x = (params - DEFAULT) / SCALE (order ND, MN, PH, R, S) and PEN = A_PEN @ x. Parameters for
+a requested PEN come from the pseudo-inverse, clipped to the study's box; the PEN that the
+clipped parameters express is kept beside the requested one.
+
+Prior (settled): the five parameters uniform in the study box, PEN = A_PEN @ x, so every
+prior sample is a valid agent whose expressed PEN equals its requested PEN. The M
+representative personalities are a k-means quantisation of that distribution.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.cluster.vq import kmeans2
+
+from .units import BODY_RADIUS_M
+
+PARAMETER_NAMES = ("neighbor_dist_m", "max_neighbors", "time_horizon_s", "radius_m", "preferred_speed_mps")
+DEFAULT_PARAMETERS = np.array([15.0, 10.0, 30.0, 0.8, 1.4])
+PARAMETER_SCALES = np.array([13.5, 49.5, 14.5, 0.85, 0.5])
+# Study ranges inferred from the scales (half of round ranges); the radius never goes below the body.
+PARAMETER_MIN = np.array([3.0, 1.0, 1.0, max(0.3, BODY_RADIUS_M), 1.2])
+PARAMETER_MAX = np.array([30.0, 100.0, 30.0, 2.0, 2.2])
+
+A_PEN = np.array([
+    # ND     MN     PH     R      S
+    [0.00, 0.08, 0.08, -0.32, 0.63],    # P
+    [-0.02, 0.13, 0.08, -0.22, 1.06],   # E
+    [0.03, -0.01, -0.03, 0.39, -0.37],  # N
+])
+A_PEN_PINV = np.linalg.pinv(A_PEN)
+
+CATEGORY_PARAMETERS = {
+    "aggressive": np.array([15.0, 20.0, 31.0, 0.6, 1.55]),
+    "normal": DEFAULT_PARAMETERS.copy(),
+    "shy": np.array([15.0, 7.0, 30.0, 1.1, 1.25]),
+}
+CATEGORY_NAMES = tuple(CATEGORY_PARAMETERS)
+
+
+class PersonalityError(ValueError):
+    """A personality or parameter set that cannot be mapped."""
+
+
+@dataclass(frozen=True)
+class Expression:
+    """What a requested personality becomes once it is walked with ORCA."""
+
+    pen_requested: np.ndarray   # (3,)
+    pen_expressed: np.ndarray   # (3,) A_PEN @ x(clipped parameters)
+    parameters: np.ndarray      # (5,) clipped, ND MN PH R S in SI units (MN continuous)
+    clipped: tuple[str, ...]    # names of the parameters that hit the study box
+
+    @property
+    def max_neighbors(self) -> int:
+        """ORCA needs an integer neighbour count; rounding moves PEN by at most 0.0013."""
+        return max(1, int(round(float(self.parameters[1]))))
+
+
+def parameters_to_pen(parameters: np.ndarray) -> np.ndarray:
+    """PEN (..., 3) of parameter vectors (..., 5) in SI units (ND m, MN, PH s, R m, S m/s)."""
+    x = (np.asarray(parameters, dtype=float) - DEFAULT_PARAMETERS) / PARAMETER_SCALES
+    return x @ A_PEN.T
+
+
+def pen_to_parameters(pen: np.ndarray) -> np.ndarray:
+    """Unclipped minimum-norm parameters (..., 5) whose PEN is exactly `pen` (..., 3)."""
+    pen = np.asarray(pen, dtype=float)
+    if pen.shape[-1] != 3 or not np.all(np.isfinite(pen)):
+        raise PersonalityError(f"a PEN must be finite with 3 components, got {pen!r}")
+    return DEFAULT_PARAMETERS + (pen @ A_PEN_PINV.T) * PARAMETER_SCALES
+
+
+def express(pen: np.ndarray) -> Expression:
+    """Parameters for one requested PEN, clipped to the study box, with the PEN they express."""
+    raw = pen_to_parameters(pen)
+    clipped = np.clip(raw, PARAMETER_MIN, PARAMETER_MAX)
+    names = tuple(n for n, a, b in zip(PARAMETER_NAMES, raw, clipped) if a != b)
+    return Expression(np.asarray(pen, dtype=float).copy(), parameters_to_pen(clipped), clipped, names)
+
+
+def express_parameters(parameters: np.ndarray) -> Expression:
+    """The Expression of a parameter set that already lies in the study box (prior samples, categories)."""
+    parameters = np.asarray(parameters, dtype=float)
+    if np.any(parameters < PARAMETER_MIN - 1e-12) or np.any(parameters > PARAMETER_MAX + 1e-12):
+        raise PersonalityError(f"parameters {parameters.tolist()} leave the study box")
+    pen = parameters_to_pen(parameters)
+    return Expression(pen, pen.copy(), parameters.copy(), ())
+
+
+def sample_prior_parameters(count: int, rng: np.random.Generator) -> np.ndarray:
+    """`count` parameter vectors (count, 5) uniform in the study box."""
+    return rng.uniform(PARAMETER_MIN, PARAMETER_MAX, size=(count, 5))
+
+
+def category_pen(name: str) -> np.ndarray:
+    """PEN of a named category ("aggressive", "normal", "shy")."""
+    if name not in CATEGORY_PARAMETERS:
+        raise PersonalityError(f"unknown category {name!r}; known: {', '.join(CATEGORY_NAMES)}")
+    return parameters_to_pen(CATEGORY_PARAMETERS[name])
+
+
+def category_grid() -> np.ndarray:
+    """(3, 3) PEN of the named categories, in CATEGORY_NAMES order."""
+    return np.stack([category_pen(n) for n in CATEGORY_NAMES])
+
+
+def classify(pen: np.ndarray) -> np.ndarray:
+    """Index into CATEGORY_NAMES of the category nearest to each PEN (..., 3)."""
+    d = np.linalg.norm(np.asarray(pen, dtype=float)[..., None, :] - category_grid(), axis=-1)
+    return np.argmin(d, axis=-1)
+
+
+def representative_grid(num_personalities: int, seed: int = 0, num_samples: int = 20000) -> np.ndarray:
+    """(M, 3) k-means quantisation of the prior's PEN distribution, sorted for stable indices."""
+    if num_personalities < 1:
+        raise PersonalityError(f"num_personalities must be >= 1, got {num_personalities}")
+    rng = np.random.default_rng(seed)
+    samples = parameters_to_pen(sample_prior_parameters(num_samples, rng))
+    centres, _ = kmeans2(samples, num_personalities, minit="++", seed=rng, iter=50)
+    order = np.lexsort(centres.T[::-1])
+    return centres[order]

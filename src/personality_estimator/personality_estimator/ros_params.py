@@ -1,0 +1,33 @@
+"""Declare a config dataclass as ROS parameters (with descriptions) and read it back."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import TypeVar
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+
+from .config import describe, replace_checked
+
+T = TypeVar("T")
+
+
+def declare_config(node: Node, default: T, read_only: bool = True) -> T:
+    """Declare one ROS parameter per field of `default` and return the config the node was given.
+
+    Raises ValueError naming the parameter when a value has the wrong type; the config's
+    own `validate()` (when it has one) runs on the result.
+    """
+    descriptions = describe(type(default))
+    values = {}
+    for f in dataclasses.fields(default):  # type: ignore[arg-type]
+        value = getattr(default, f.name)
+        declared = list(value) if isinstance(value, tuple) else value
+        descriptor = ParameterDescriptor(description=descriptions[f.name], read_only=read_only)
+        values[f.name] = node.declare_parameter(f.name, declared, descriptor).value
+    config = replace_checked(default, values)
+    validate = getattr(config, "validate", None)
+    if callable(validate):
+        validate()
+    return config
