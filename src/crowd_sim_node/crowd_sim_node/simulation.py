@@ -180,23 +180,28 @@ class Simulation:
         )
 
     def _spawn_humans(self) -> np.ndarray:
+        """Sequential placement: the candidate with the most personal-space clearance of 256.
+
+        In dense crowds the personal-space discs cannot all fit; the body discs always do,
+        and ORCA then spreads everyone out from there.
+        """
         n = self.config.num_humans
         radii = self.orca_agents.radius_m
-        placed: list[np.ndarray] = [self.positions[n]]
-        placed_radii = [radii[n] + 1.0]  # keep clear of the robot's start
+        placed = np.zeros((n + 1, 2))
+        placed[0] = self.positions[n]
+        placed_radii = np.zeros(n + 1)
+        placed_radii[0] = radii[n] + 1.0  # keep clear of the robot's start
         for i in range(n):
-            for attempt in range(400):
-                # After many failures, settle for body-radius clearance; ORCA pushes apart from there.
-                need = radii[i] if attempt < 200 else BODY_RADIUS_M
-                candidate = self.scenario.sample_free(1, self.rng, margin_m=radii[i] + 0.1)[0]
-                gaps = np.linalg.norm(np.array(placed) - candidate, axis=1) - np.array(placed_radii)
-                if np.all(gaps >= need + 0.05):
-                    break
-            else:
+            candidates = self.scenario.sample_free(256, self.rng, margin_m=radii[i] + 0.1)
+            gaps = np.linalg.norm(candidates[:, None] - placed[None, : i + 1], axis=-1) - placed_radii[: i + 1]
+            clearance = gaps.min(axis=1) - radii[i]
+            best = int(np.argmax(clearance))
+            body_gap = (np.linalg.norm(candidates[best] - placed[: i + 1], axis=1)).min() - 2 * BODY_RADIUS_M
+            if body_gap < 0.05:
                 raise CrowdSimError(f"num_humans: cannot place {n} humans in scenario {self.scenario.name!r}")
-            placed.append(candidate)
-            placed_radii.append(need if attempt >= 200 else radii[i])
-        return np.array(placed[1:]).reshape(n, 2)
+            placed[i + 1] = candidates[best]
+            placed_radii[i + 1] = radii[i]
+        return placed[1:]
 
     def _initial_goals(self) -> np.ndarray:
         n = self.config.num_humans

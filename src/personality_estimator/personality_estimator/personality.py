@@ -22,9 +22,10 @@ from .units import BODY_RADIUS_M
 PARAMETER_NAMES = ("neighbor_dist_m", "max_neighbors", "time_horizon_s", "radius_m", "preferred_speed_mps")
 DEFAULT_PARAMETERS = np.array([15.0, 10.0, 30.0, 0.8, 1.4])
 PARAMETER_SCALES = np.array([13.5, 49.5, 14.5, 0.85, 0.5])
-# Study ranges inferred from the scales (half of round ranges); the radius never goes below the body.
+# Study ranges inferred from the scales (half of round ranges); the radius never goes below the
+# body, and the horizon reaches 31 s because the named aggressive set uses 31 s.
 PARAMETER_MIN = np.array([3.0, 1.0, 1.0, max(0.3, BODY_RADIUS_M), 1.2])
-PARAMETER_MAX = np.array([30.0, 100.0, 30.0, 2.0, 2.2])
+PARAMETER_MAX = np.array([30.0, 100.0, 31.0, 2.0, 2.2])
 
 A_PEN = np.array([
     # ND     MN     PH     R      S

@@ -2,7 +2,9 @@
 
 A scenario is one description (solid convex polygons, counter-clockwise) from which both the
 ORCA obstacles and the ray-casting walls are built, plus how humans pick goals and the
-robot's waypoint loop. It is the map every node shares: the simulator walks in it, the
+robot's waypoint loop. Sizes (settled; the paper gives none): the personal-space radius of
+the personality mapping reaches 2 m, so the room is 36 m x 36 m and the ring 8-24 m, which
+keeps 100 humans below half the free area in ORCA radii. It is the map every node shares: the simulator walks in it, the
 estimator casts rays in it, the planners patrol its waypoints.
 """
 
@@ -63,7 +65,7 @@ def _box(x0: float, y0: float, x1: float, y1: float) -> np.ndarray:
     return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
 
 
-def make_room(side_m: float = 24.0) -> Scenario:
+def make_room(side_m: float = 36.0) -> Scenario:
     """A closed square room of side `side_m`, walls just outside it."""
     h, t = side_m / 2, WALL_THICKNESS_M
     polygons = (
@@ -77,7 +79,7 @@ def make_room(side_m: float = 24.0) -> Scenario:
     return Scenario("room", polygons, "room", h, 0.0, waypoints)
 
 
-def make_ring(inner_radius_m: float = 5.0, outer_radius_m: float = 12.0, name: str = "ring") -> Scenario:
+def make_ring(inner_radius_m: float = 8.0, outer_radius_m: float = 24.0, name: str = "ring") -> Scenario:
     """An annulus: a solid polygonal core and an outer wall of trapezoids (no gaps)."""
     angles = np.linspace(0.0, 2 * np.pi, RING_SEGMENTS, endpoint=False)
     unit = np.stack([np.cos(angles), np.sin(angles)], axis=1)
@@ -101,7 +103,7 @@ def make_scenario(name: str) -> Scenario:
     if name == "ring":
         return make_ring()
     if name == "ring3x":
-        return make_ring(15.0, 36.0, name="ring3x")
+        return make_ring(24.0, 72.0, name="ring3x")
     raise ScenarioError(f"scenario: unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)}")
 
 
