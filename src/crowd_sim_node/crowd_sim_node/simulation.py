@@ -283,13 +283,23 @@ class Simulation:
         d = np.linalg.norm(self.positions[:-1] - self.robot_position, axis=1)
         return np.flatnonzero(d <= self.config.robot_range_m)
 
-    def agent_rays(self, indices: np.ndarray) -> np.ndarray:
-        """(B, NUM_RAYS) ranges of the humans `indices` over their front 180 degrees, up to d_H."""
+    def agent_rays(self, indices: np.ndarray, facing_yaw: np.ndarray | None = None) -> np.ndarray:
+        """(B, NUM_RAYS) ranges of the agents `indices` over their front 180 degrees, up to d_H.
+
+        `facing_yaw` (B,) overrides the simulator's own facing (the model casts along its own).
+        """
         indices = np.asarray(indices, dtype=np.int64)
         radii = np.full(len(self.positions), BODY_RADIUS_M)
         radii[-1] = self.config.robot_radius_m
-        return cast_rays(self.positions[indices], self.facing_yaw[indices], self.walls, self.positions, radii,
+        yaw = self.facing_yaw[indices] if facing_yaw is None else facing_yaw
+        return cast_rays(self.positions[indices], yaw, self.walls, self.positions, radii,
                          self.config.human_range_m, NUM_RAYS, indices)
+
+    def goal_headings(self) -> np.ndarray:
+        """(A, 2) unit vectors toward each human's goal; the robot's row is its facing."""
+        to_goal = self.goals - self.positions[:-1]
+        unit = to_goal / np.maximum(np.linalg.norm(to_goal, axis=1, keepdims=True), 1e-9)
+        return np.concatenate([unit, [[np.cos(self.robot_yaw), np.sin(self.robot_yaw)]]])
 
     def robot_scan(self) -> np.ndarray:
         """(scan_rays,) robot ranges over its front 180 degrees, up to d_R: walls and human bodies."""

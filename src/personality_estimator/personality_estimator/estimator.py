@@ -1,0 +1,261 @@
+"""The personality estimator core (ROS-free): tracked people in, per-person beliefs out.
+
+At each update the estimator scores every tracked person's observed velocity against the
+predictions it made at the previous update for each of the M personalities, folds the
+scores into that person's belief, then predicts the next velocity of every person for all
+M personalities in one batched pass (the phi-free encoder runs once per person; only the
+small phi head and NN_f run M times). Inputs are only what a tracker and the robot's map
+give: positions, velocities, the robot's own state and the walls; headings are estimated
+from each track, and only people the robot sees enter anyone's neighbourhood.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from . import belief, personality
+from .belief import BeliefConfig
+from .config import param
+from .errors import ConfigError, EstimatorError
+from .features import build_features, estimate_heading, facing_yaw, to_world
+from .geometry import Walls, cast_rays
+from .likelihood import cosine_log_likelihood, gaussian_log_likelihood
+from .model import BehaviourModel, load_model
+from .tracks import TrackBeliefs, TrackConfig
+from .units import BODY_RADIUS_M, D_H_M, DT_S, NUM_RAYS, T_H
+
+SHIPPED_MODEL = Path(__file__).resolve().parent / "models" / "behaviour.pt"
+LIKELIHOODS = ("gaussian", "cosine")
+GRIDS = ("prior", "categories")
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Estimator settings; field names double as the estimator node's ROS parameters."""
+
+    grid: str = param("prior", "representative personalities: 'prior' (k-means of the prior, M of them) or 'categories' (aggressive, normal, shy)")
+    num_personalities: int = param(27, "M, the size of the 'prior' grid (27 = a 3x3x3-sized quantisation)")
+    grid_seed: int = param(0, "seed of the 'prior' grid's k-means")
+    likelihood: str = param("gaussian", "'gaussian' (scores heading and speed) or 'cosine' (the paper's, heading only)")
+    sigma_mps: float = param(0.0, "gaussian likelihood scale (m/s); 0 = the value calibrated in the model file")
+    alpha: float = param(0.0, "cosine likelihood sharpness; 0 = the value calibrated in the model file")
+    forgetting: float = param(0.0, "mix each belief toward uniform by this fraction before an update (0 = static personality)")
+    forget_after_s: float = param(0.0, "drop a track unseen for this long (s); 0 = keep every belief forever")
+    max_gap_s: float = param(1.5 * DT_S, "a track unseen longer than this restarts its history and is not scored (s)")
+    scenario: str = param("room", "the map (walls) the rays are cast in: room, ring, ring3x")
+    model_path: str = param("", "behaviour-model weights (.pt); empty = the model shipped with the package")
+
+    def validate(self) -> None:
+        if self.grid not in GRIDS:
+            raise ConfigError(f"grid: {self.grid!r} is not one of {', '.join(GRIDS)}")
+        if self.likelihood not in LIKELIHOODS:
+            raise ConfigError(f"likelihood: {self.likelihood!r} is not one of {', '.join(LIKELIHOODS)}")
+        if self.num_personalities < 1:
+            raise ConfigError(f"num_personalities: must be >= 1, got {self.num_personalities}")
+        for name in ("sigma_mps", "alpha", "forget_after_s"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise ConfigError(f"{name}: must be finite and >= 0, got {getattr(self, name)}")
+        if not self.max_gap_s > 0:
+            raise ConfigError(f"max_gap_s: must be > 0, got {self.max_gap_s}")
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the robot knows at one instant (map frame, SI units)."""
+
+    stamp_s: float
+    ids: np.ndarray              # (N,) int track ids, unique
+    positions: np.ndarray        # (N, 2) m
+    velocities: np.ndarray       # (N, 2) m/s (the tracker's twist)
+    robot_position: np.ndarray   # (2,) m
+    robot_velocity: np.ndarray   # (2,) m/s, map frame
+
+
+@dataclass(frozen=True)
+class BeliefReport:
+    """Beliefs of the people of one update, row for row with `ids`."""
+
+    stamp_s: float
+    ids: np.ndarray              # (N,)
+    probabilities: np.ndarray    # (N, M)
+    expected_pen: np.ndarray     # (N, 3)
+    entropy_nats: np.ndarray     # (N,)
+    num_updates: np.ndarray      # (N,)
+    scored: np.ndarray           # (N,) bool: this update moved the belief
+
+
+def make_grid(config: EstimatorConfig) -> tuple[np.ndarray, list[str]]:
+    """(M, 3) representative personalities and their labels ('' when unnamed)."""
+    if config.grid == "categories":
+        return personality.category_grid(), list(personality.CATEGORY_NAMES)
+    return personality.representative_grid(config.num_personalities, config.grid_seed), [""] * config.num_personalities
+
+
+def likelihood_scale(config: EstimatorConfig, metadata: dict[str, Any]) -> float:
+    """The configured sigma / alpha, or the model file's calibrated one when the config says 0."""
+    name = "sigma_mps" if config.likelihood == "gaussian" else "alpha"
+    value = getattr(config, name)
+    if value > 0:
+        return float(value)
+    calibrated = metadata.get("calibration", {}).get(name)
+    if not calibrated:
+        raise ConfigError(f"{name}: 0 asks for the model's calibrated value, but the model file has none; set it")
+    return float(calibrated)
+
+
+class PersonalityEstimator:
+    """Per-person beliefs over M personalities from a stream of Observations."""
+
+    def __init__(self, config: EstimatorConfig, model: BehaviourModel | None = None,
+                 metadata: dict[str, Any] | None = None, walls: Walls | None = None) -> None:
+        from .scenarios import make_scenario  # the map is only needed when no walls are given
+
+        config.validate()
+        if model is None:
+            model, metadata = load_model(config.model_path or SHIPPED_MODEL)
+        self.config = config
+        self.model = model.eval()
+        self.metadata = metadata or {}
+        self.scale = likelihood_scale(config, self.metadata)
+        grid, self.labels = make_grid(config)
+        self.grid = grid
+        self.grid_t = torch.as_tensor(grid, dtype=torch.float32)
+        self.walls = walls if walls is not None else make_scenario(config.scenario).walls
+        self.tracks = TrackBeliefs(len(grid), TrackConfig(config.forget_after_s, BeliefConfig(config.forgetting)))
+        self._history: dict[int, list[np.ndarray]] = {}   # id -> positions, oldest first (<= T_H+1)
+        self._last_seen: dict[int, float] = {}
+        self._robot_history: list[np.ndarray] = []
+        self._predicted: dict[int, np.ndarray] = {}       # id -> (M, 2) map-frame velocity for the next update
+        self._predicted_stamp = -math.inf
+        self._stamp = -math.inf
+
+    @property
+    def num_personalities(self) -> int:
+        return len(self.grid)
+
+    def update(self, obs: Observation) -> BeliefReport:
+        """Score, fold in and predict for one Observation.
+
+        Raises EstimatorError (nothing changes) for non-finite values, duplicate ids, bad
+        shapes or a stamp not after the previous one.
+        """
+        ids = self._check(obs)
+        scored_rows, log_likelihood = self._score(ids, obs)
+        self.tracks.observe(ids, log_likelihood, obs.stamp_s)
+        self._remember(ids, obs)
+        self._predict(ids, obs)
+        return self._report(ids, obs.stamp_s, scored_rows)
+
+    # ---- steps ---------------------------------------------------------------------
+    def _check(self, obs: Observation) -> np.ndarray:
+        ids = np.asarray(obs.ids)
+        n = len(ids)
+        if ids.ndim != 1 or (n and not np.issubdtype(ids.dtype, np.integer)):
+            raise EstimatorError(f"track ids must be a 1-D integer array, got {ids.dtype} {ids.shape}")
+        if len(np.unique(ids)) != n:
+            raise EstimatorError(f"duplicate track ids {sorted(set(ids[np.unique(ids, return_counts=True)[1] > 1].tolist()))} in one message")
+        for name, array, shape in (("positions", obs.positions, (n, 2)), ("velocities", obs.velocities, (n, 2)),
+                                   ("robot_position", obs.robot_position, (2,)), ("robot_velocity", obs.robot_velocity, (2,))):
+            array = np.asarray(array)
+            if array.shape != shape:
+                raise EstimatorError(f"{name} must have shape {shape}, got {array.shape}")
+            if not np.all(np.isfinite(array)):
+                raise EstimatorError(f"{name} holds NaN or inf")
+        if not math.isfinite(obs.stamp_s):
+            raise EstimatorError(f"stamp {obs.stamp_s} is not finite")
+        if obs.stamp_s <= self._stamp:
+            raise EstimatorError(f"stamp {obs.stamp_s:.3f} s is not after the previous update at {self._stamp:.3f} s")
+        return ids.astype(np.int64)
+
+    def _score(self, ids: np.ndarray, obs: Observation) -> tuple[np.ndarray, torch.Tensor]:
+        """Log-likelihood rows (N, M); NaN rows (no prediction to compare) leave a belief unchanged."""
+        log_likelihood = torch.full((len(ids), self.num_personalities), math.nan, dtype=torch.float64)
+        consecutive = obs.stamp_s - self._predicted_stamp <= self.config.max_gap_s
+        rows = np.array([consecutive and int(i) in self._predicted for i in ids], dtype=bool)
+        if rows.any():
+            predicted = torch.as_tensor(np.stack([self._predicted[int(i)] for i in ids[rows]]))
+            observed = torch.as_tensor(np.asarray(obs.velocities, dtype=float)[rows])
+            if self.config.likelihood == "gaussian":
+                scores = gaussian_log_likelihood(observed, predicted, self.scale)
+            else:
+                scores = cosine_log_likelihood(observed, predicted, self.scale)
+            log_likelihood[torch.as_tensor(rows)] = scores
+        return rows, log_likelihood
+
+    def _remember(self, ids: np.ndarray, obs: Observation) -> None:
+        for key, position in zip(ids.tolist(), np.asarray(obs.positions, dtype=float)):
+            history = self._history.get(key)
+            if history is None or obs.stamp_s - self._last_seen[key] > self.config.max_gap_s:
+                history = []  # a new track, or one back after a gap: its old path says nothing now
+            history.append(position)
+            self._history[key] = history[-(T_H + 1):]
+            self._last_seen[key] = obs.stamp_s
+        if self._robot_history and obs.stamp_s - self._stamp > self.config.max_gap_s:
+            self._robot_history = []
+        self._robot_history = (self._robot_history + [np.asarray(obs.robot_position, dtype=float)])[-(T_H + 1):]
+        self._stamp = obs.stamp_s
+        if self.config.forget_after_s > 0:
+            stale = [k for k, t in self._last_seen.items() if obs.stamp_s - t > self.config.forget_after_s]
+            for key in stale:
+                del self._history[key], self._last_seen[key]
+
+    def _predict(self, ids: np.ndarray, obs: Observation) -> None:
+        self._predicted = {}
+        self._predicted_stamp = obs.stamp_s
+        n = len(ids)
+        if n == 0:
+            return
+        tracks = [self._history[int(i)] for i in ids] + [self._robot_history]
+        hist = np.stack([_pad(t) for t in tracks], axis=1)                         # (T_H+1, N+1, 2)
+        velocities = np.concatenate([np.asarray(obs.velocities, dtype=float), [obs.robot_velocity]])
+        fallback = _unit_or(velocities, hist[-1] - hist[0])
+        headings = estimate_heading(hist, fallback=fallback)
+        subjects = np.arange(n)
+        yaw = facing_yaw(velocities[subjects], headings[subjects])
+        radii = np.full(n + 1, BODY_RADIUS_M)
+        rays = cast_rays(hist[-1, :n], yaw, self.walls, hist[-1], radii, D_H_M, NUM_RAYS, subjects)
+        features = build_features(hist, velocities, headings, subjects, rays)
+        with torch.inference_mode():
+            _, mu = self.model.predict_all(features, self.grid_t)                  # (N, M, 2) ego
+        world = to_world(mu.double().numpy(), features.facing_yaw.astype(float)[:, None])
+        self._predicted = {int(k): world[row] for row, k in enumerate(ids)}
+
+    def _report(self, ids: np.ndarray, stamp_s: float, scored: np.ndarray) -> BeliefReport:
+        log_b = self.tracks.log_beliefs(ids)
+        return BeliefReport(
+            stamp_s=stamp_s, ids=ids, probabilities=log_b.exp().numpy(),
+            expected_pen=belief.expected_personality(log_b, self.grid).numpy(),
+            entropy_nats=belief.entropy(log_b).numpy(),
+            num_updates=np.array([self.tracks.num_updates(int(i)) for i in ids], dtype=np.int64),
+            scored=scored)
+
+
+def _pad(track: list[np.ndarray]) -> np.ndarray:
+    """(T_H+1, 2) track, a short one padded with its first position (standing still before)."""
+    return np.stack([track[0]] * (T_H + 1 - len(track)) + track)
+
+
+def _unit_or(primary: np.ndarray, secondary: np.ndarray) -> np.ndarray:
+    """Unit vectors of `primary` rows, `secondary` where primary is ~0, +x where both are."""
+    out = np.where(np.linalg.norm(primary, axis=1, keepdims=True) > 1e-6, primary, secondary)
+    norm = np.linalg.norm(out, axis=1, keepdims=True)
+    return np.where(norm > 1e-9, out / np.maximum(norm, 1e-12), np.array([1.0, 0.0]))
+
+
+def category_shares(probabilities: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """(N, 3) belief mass per category (CATEGORY_NAMES order): each grid point counts for its nearest category."""
+    nearest = personality.classify(grid)                                  # (M,)
+    one_hot = np.eye(len(personality.CATEGORY_NAMES))[nearest]            # (M, 3)
+    return np.asarray(probabilities) @ one_hot
+
+
+def crowd_proportions(probabilities: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """(3,) expected share of each category among the N people (zeros for nobody)."""
+    shares = category_shares(probabilities, grid)
+    return shares.mean(axis=0) if len(shares) else np.zeros(len(personality.CATEGORY_NAMES))
