@@ -15,6 +15,12 @@ COLCON_LOG=$ROOT/log/crowd-colcon-build.txt
 say() { printf '[setup] %-7s %s\n' "$1" "$2"; }
 die() { printf '[setup] error: %s\n' "$1" >&2; exit 1; }
 elapsed() { printf '%ds' $((SECONDS - $1)); }
+# This machine's pip config lists local index folders that hold only some projects; pip warns
+# once for every project missing there. Drop that noise, keep every other message.
+pip_install() {
+    "$VENV/bin/python" -m pip install --quiet --progress-bar off "$@" \
+        2> >(grep -v 'is ignored: it is neither a file nor a directory' >&2)
+}
 
 # Two make targets started together must not install or build over each other.
 exec 9>"$ROOT/.setup.lock"
@@ -35,18 +41,16 @@ else
 fi
 
 # --- deps -------------------------------------------------------------------------------------
-# A known pip first: the one venv brings resolves this set slower and warns about every
-# missing local index directory. -c on the command line adds to the machine's own pip
-# constraints; PIP_CONSTRAINT would replace them.
+# A known pip first: the one venv brings (23.2) took 77 s here against 58 s, and prints more
+# index warnings. -c on the command line adds to the machine's own pip constraints;
+# PIP_CONSTRAINT would replace them.
 PIP_VERSION=26.3
 deps_hash=$( { echo "pip==$PIP_VERSION"; cat requirements.txt constraints/jazzy.txt; } \
     | sha256sum | cut -d' ' -f1)
 if [ "$(cat "$DEPS_STAMP" 2>/dev/null)" != "$deps_hash" ]; then
     t0=$SECONDS
-    "$VENV/bin/python" -m pip install --quiet --progress-bar off "pip==$PIP_VERSION" \
-        2> >(grep -v 'is ignored: it is neither a file nor a directory' >&2)
-    "$VENV/bin/python" -m pip install --quiet --progress-bar off \
-        -r requirements.txt -c constraints/jazzy.txt
+    pip_install "pip==$PIP_VERSION"
+    pip_install -r requirements.txt -c constraints/jazzy.txt
     echo "$deps_hash" > "$DEPS_STAMP"
     say deps "installed requirements.txt ($(elapsed "$t0"))"
 else
@@ -56,7 +60,7 @@ fi
 # --- fixup ------------------------------------------------------------------------------------
 # The message wheels' rosidl_generator_py CMake exports name the wheel builder's Python
 # (/opt/python/cp311-cp311); point them at this interpreter's headers and numpy. Checked on
-# every run (a grep, milliseconds) so that a later manual `pip install ros-...` is mended too.
+# every run (about 0.1 s) so that a later manual `pip install ros-...` is mended too.
 "$VENV/bin/python" - "$VENV" <<'PY'
 import glob
 import sys
