@@ -1,0 +1,73 @@
+"""Log-likelihoods log p(observed action | personality j) for the Bayesian filter (torch).
+
+Observed and predicted velocities must be in the same frame (ego or map: both scores are
+rotation invariant). Shapes: N observed people, M personalities. numpy inputs are accepted
+and converted; results are torch tensors.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from .errors import EstimatorError
+from .features import MIN_FACING_SPEED_MPS
+
+MIN_PREDICTED_SPEED_MPS = 1e-6   # below this a predicted direction is undefined: cos = 0
+
+
+def cosine_log_likelihood(
+    observed: torch.Tensor | np.ndarray,
+    predicted: torch.Tensor | np.ndarray,
+    alpha: float,
+    min_speed_mps: float = MIN_FACING_SPEED_MPS,
+) -> torch.Tensor:
+    """The paper's score, -alpha * (1 - cos(observed, predicted_j)), shape (N, M).
+
+    Args:
+        observed: (N, 2) observed velocities, m/s.
+        predicted: (N, M, 2) predicted velocities for each personality, m/s.
+        alpha: sharpness (> 0), per unit of cosine loss.
+        min_speed_mps: a person slower than this shows no direction, so the row is 0 for
+            every j (neutral: the belief does not move). A predicted velocity slower than
+            MIN_PREDICTED_SPEED_MPS has no direction either and scores cos = 0.
+    """
+    observed_t, predicted_t = _check(observed, predicted)
+    if not alpha > 0:
+        raise EstimatorError(f"alpha must be > 0, got {alpha!r}")
+    observed_speed = observed_t.norm(dim=-1)                                       # (N,)
+    predicted_speed = predicted_t.norm(dim=-1)                                     # (N, M)
+    dot = (predicted_t * observed_t.unsqueeze(1)).sum(dim=-1)
+    cosine = dot / (observed_speed.unsqueeze(1) * predicted_speed).clamp(min=1e-12)
+    cosine = torch.where(predicted_speed < MIN_PREDICTED_SPEED_MPS, torch.zeros_like(cosine), cosine)
+    log_likelihood = -alpha * (1.0 - cosine.clamp(-1.0, 1.0))
+    standing = (observed_speed < min_speed_mps).unsqueeze(1)
+    return torch.where(standing, torch.zeros_like(log_likelihood), log_likelihood)
+
+
+def gaussian_log_likelihood(
+    observed: torch.Tensor | np.ndarray,
+    predicted: torch.Tensor | np.ndarray,
+    sigma_mps: float,
+) -> torch.Tensor:
+    """Isotropic Gaussian score -|observed - predicted_j|^2 / (2 sigma^2), shape (N, M).
+
+    Unlike the cosine it also scores speed, and a standing person is informative.
+    """
+    observed_t, predicted_t = _check(observed, predicted)
+    if not sigma_mps > 0:
+        raise EstimatorError(f"sigma_mps must be > 0, got {sigma_mps!r}")
+    squared = (predicted_t - observed_t.unsqueeze(1)).square().sum(dim=-1)
+    return -squared / (2.0 * sigma_mps**2)
+
+
+def _check(
+    observed: torch.Tensor | np.ndarray, predicted: torch.Tensor | np.ndarray
+) -> tuple[torch.Tensor, torch.Tensor]:
+    predicted_t = torch.as_tensor(predicted)
+    observed_t = torch.as_tensor(observed, dtype=predicted_t.dtype, device=predicted_t.device)
+    if observed_t.dim() != 2 or observed_t.shape[1] != 2:
+        raise EstimatorError(f"observed must be (N, 2), got {tuple(observed_t.shape)}")
+    if predicted_t.dim() != 3 or predicted_t.shape[0] != observed_t.shape[0] or predicted_t.shape[2] != 2:
+        raise EstimatorError(f"predicted must be (N={observed_t.shape[0]}, M, 2), got {tuple(predicted_t.shape)}")
+    return observed_t, predicted_t

@@ -1,0 +1,432 @@
+"""Supervised training of the behaviour model on ORCA ground truth, and its data format.
+
+    python -m personality_estimator.train --data FILE.npz --out FILE.pt
+
+Loss: L2 between the final velocity mu and the ground-truth ORCA velocity, plus
+`intermediate_weight` times the L2 of the intermediate action mu_hat to the same target
+(both in the subject's ego frame, m/s). The validation split is by episode, so no
+validation sample shares a trajectory with a training sample; training stops when the
+validation loss has not improved for `patience_epochs` and keeps the best weights.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import platform
+import sys
+import time
+import zipfile
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from .errors import ConfigError, DatasetError, EstimatorError
+from .features import NEIGHBOUR_CHANNELS, STATE_SIZE, Features
+from .model import BehaviourModel, ModelConfig, count_parameters, save_model
+from .units import MAX_NEIGHBOURS, NUM_RAYS, T_H
+
+TRAINING_SET_VERSION = 1
+HEADING_FROM_GOAL = 0        # heading_source: intended heading points at the known goal
+HEADING_ESTIMATED = 1        # heading_source: estimated from the person's own track
+HEADING_SOURCE_NAMES = {HEADING_FROM_GOAL: "goal", HEADING_ESTIMATED: "estimated"}
+
+# name -> (dtype, shape after the sample axis S)
+TRAINING_SET_FIELDS: dict[str, tuple[type, tuple[int, ...]]] = {
+    "state": (np.float32, (STATE_SIZE,)),
+    "rays": (np.float32, (NUM_RAYS,)),
+    "neighbours": (np.float32, (MAX_NEIGHBOURS, T_H, NEIGHBOUR_CHANNELS)),
+    "neighbour_mask": (np.float32, (MAX_NEIGHBOURS,)),
+    "facing_yaw": (np.float32, ()),
+    "phi": (np.float32, (3,)),
+    "target_velocity_ego": (np.float32, (2,)),
+    "episode": (np.int64, ()),
+    "heading_source": (np.int8, ()),
+}
+
+
+@dataclass(frozen=True)
+class TrainingSet:
+    """S samples of model inputs (see `features.Features`), personality and ORCA target.
+
+    File: one `.npz` holding every field of TRAINING_SET_FIELDS, plus `format_version`
+    (int64 scalar, TRAINING_SET_VERSION) and `metadata_json` (str scalar: generator version,
+    seed, scenario mix, counts, ...).
+    """
+
+    state: np.ndarray
+    rays: np.ndarray
+    neighbours: np.ndarray
+    neighbour_mask: np.ndarray
+    facing_yaw: np.ndarray
+    phi: np.ndarray                  # (S, 3) PEN of the subject
+    target_velocity_ego: np.ndarray  # (S, 2) m/s, ORCA's velocity in the subject's ego frame
+    episode: np.ndarray              # (S,) episode id (the validation split unit)
+    heading_source: np.ndarray       # (S,) HEADING_FROM_GOAL or HEADING_ESTIMATED
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def __len__(self) -> int:
+        return int(self.state.shape[0])
+
+    @property
+    def features(self) -> Features:
+        return Features(self.state, self.rays, self.neighbours, self.neighbour_mask, self.facing_yaw)
+
+    @staticmethod
+    def from_features(
+        features: Features,
+        phi: np.ndarray,
+        target_velocity_ego: np.ndarray,
+        episode: np.ndarray,
+        heading_source: np.ndarray,
+        metadata: dict[str, Any] | None = None,
+    ) -> "TrainingSet":
+        """Build (and validate) a set from Features and the per-sample labels, casting dtypes."""
+        arrays = dataclasses.asdict(features) | {
+            "phi": phi, "target_velocity_ego": target_velocity_ego, "episode": episode, "heading_source": heading_source,
+        }
+        cast = {name: np.asarray(arrays[name]).astype(dtype, copy=False) for name, (dtype, _) in TRAINING_SET_FIELDS.items()}
+        return TrainingSet(**cast, metadata=dict(metadata or {}))
+
+    @staticmethod
+    def concatenate(parts: Sequence["TrainingSet"], metadata: dict[str, Any]) -> "TrainingSet":
+        """One set from several (episode ids must already be distinct across parts)."""
+        if not parts:
+            raise DatasetError("concatenate needs at least one TrainingSet")
+        arrays = {name: np.concatenate([getattr(p, name) for p in parts]) for name in TRAINING_SET_FIELDS}
+        return TrainingSet(**arrays, metadata=dict(metadata))
+
+    def validate(self) -> None:
+        """Raise DatasetError unless every field has its dtype, shape and a valid value."""
+        count = len(self.state) if getattr(self.state, "ndim", 0) else -1
+        for name, (dtype, shape) in TRAINING_SET_FIELDS.items():
+            array = getattr(self, name)
+            if not isinstance(array, np.ndarray) or array.dtype != dtype or array.shape != (count, *shape):
+                got = f"{array.dtype} {array.shape}" if isinstance(array, np.ndarray) else type(array).__name__
+                raise DatasetError(f"training set field {name!r} must be {np.dtype(dtype)} (S={count}, {shape}), got {got}")
+            if array.dtype.kind == "f" and not np.all(np.isfinite(array)):
+                raise DatasetError(f"training set field {name!r} holds non-finite values")
+        if not np.all(np.isin(self.heading_source, list(HEADING_SOURCE_NAMES))):
+            raise DatasetError(f"heading_source values must be in {sorted(HEADING_SOURCE_NAMES)}")
+        try:
+            json.dumps(self.metadata)
+        except (TypeError, ValueError) as err:
+            raise DatasetError(f"training set metadata is not JSON-serialisable: {err}") from err
+
+    def data_hash(self) -> str:
+        """SHA-256 over every array (field order, raw bytes): identifies the training data."""
+        digest = hashlib.sha256()
+        for name in TRAINING_SET_FIELDS:
+            digest.update(np.ascontiguousarray(getattr(self, name)).tobytes())
+        return digest.hexdigest()
+
+    def save(self, path: str | Path) -> None:
+        arrays = {name: getattr(self, name) for name in TRAINING_SET_FIELDS}
+        with open(path, "wb") as stream:      # an open file keeps numpy from appending ".npz"
+            np.savez_compressed(
+                stream, **arrays, format_version=np.int64(TRAINING_SET_VERSION),
+                metadata_json=np.str_(json.dumps(self.metadata, sort_keys=True)),
+            )
+
+    @staticmethod
+    def load(path: str | Path) -> "TrainingSet":
+        """Read and validate a file written by `save`.
+
+        Raises:
+            DatasetError: missing or corrupt file, another format version, a missing or
+                malformed field.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise DatasetError(f"training set not found: {path}")
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                contents = {name: data[name] for name in data.files}
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
+            raise DatasetError(f"training set {path} is corrupt or not an .npz file ({type(err).__name__})") from err
+        if "format_version" not in contents:
+            raise DatasetError(f"training set {path} has no format_version (not written by TrainingSet.save)")
+        version = int(contents["format_version"])
+        if version != TRAINING_SET_VERSION:
+            raise DatasetError(f"training set {path} has format version {version}, expected {TRAINING_SET_VERSION}")
+        missing = [name for name in (*TRAINING_SET_FIELDS, "metadata_json") if name not in contents]
+        if missing:
+            raise DatasetError(f"training set {path} lacks fields: {', '.join(missing)}")
+        try:
+            metadata = json.loads(str(contents["metadata_json"]))
+        except ValueError as err:
+            raise DatasetError(f"training set {path} has unreadable metadata_json") from err
+        return TrainingSet(**{name: contents[name] for name in TRAINING_SET_FIELDS}, metadata=metadata)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training settings."""
+
+    seed: int = 0
+    max_epochs: int = 200
+    batch_size: int = 512
+    learning_rate: float = 1e-3
+    weight_decay: float = 0.0
+    validation_fraction: float = 0.2      # share of episodes held out
+    patience_epochs: int = 10             # early stopping
+    min_improvement: float = 1e-3         # relative drop of the validation loss that counts
+    intermediate_weight: float = 0.5      # auxiliary L2 on mu_hat
+    num_threads: int = 2
+    progress: bool = True
+    model: ModelConfig = field(default_factory=ModelConfig)
+
+    def __post_init__(self) -> None:
+        for name in ("max_epochs", "batch_size", "patience_epochs", "num_threads"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)!r}")
+        if not self.learning_rate > 0:
+            raise ConfigError(f"TrainConfig.learning_rate must be > 0, got {self.learning_rate!r}")
+        if not 0.0 < self.validation_fraction < 1.0:
+            raise ConfigError(f"TrainConfig.validation_fraction must be in (0, 1), got {self.validation_fraction!r}")
+        for name in ("weight_decay", "min_improvement", "intermediate_weight"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"TrainConfig.{name} must be >= 0, got {getattr(self, name)!r}")
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """The trained model (best validation weights) and its record."""
+
+    model: BehaviourModel
+    train_losses: tuple[float, ...]          # per epoch, training objective
+    validation_losses: tuple[float, ...]     # per epoch, same objective on validation
+    best_epoch: int                          # 1-based
+    stopped_early: bool
+    baseline_validation_mse: float           # constant (mean training target) predictor
+    validation_by_heading: dict[str, dict[str, float]]  # source -> final/intermediate MSE, cosine, count
+    num_train: int
+    num_validation: int
+    duration_s: float
+
+    @property
+    def best_validation_loss(self) -> float:
+        return self.validation_losses[self.best_epoch - 1]
+
+
+def split_by_episode(episode: np.ndarray, validation_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(train indices, validation indices) with whole episodes on one side."""
+    episodes = np.unique(episode)
+    if len(episodes) < 2:
+        raise DatasetError(f"need at least 2 episodes for a validation split, got {len(episodes)}")
+    shuffled = np.random.default_rng(seed).permutation(episodes)
+    num_validation = int(np.clip(round(validation_fraction * len(episodes)), 1, len(episodes) - 1))
+    is_validation = np.isin(episode, shuffled[:num_validation])
+    return np.flatnonzero(~is_validation), np.flatnonzero(is_validation)
+
+
+def train(dataset: TrainingSet, config: TrainConfig = TrainConfig()) -> TrainResult:
+    """Train a fresh BehaviourModel on `dataset` (seeded, CPU)."""
+    start = time.perf_counter()
+    previous_threads = torch.get_num_threads()
+    torch.set_num_threads(config.num_threads)
+    try:
+        return _train(dataset, config, start)
+    finally:
+        torch.set_num_threads(previous_threads)
+
+
+def _train(dataset: TrainingSet, config: TrainConfig, start: float) -> TrainResult:
+    train_index, validation_index = split_by_episode(dataset.episode, config.validation_fraction, config.seed)
+    tensors = {name: torch.from_numpy(getattr(dataset, name)) for name in ("state", "rays", "neighbours",
+                                                                          "neighbour_mask", "phi", "target_velocity_ego")}
+    torch.manual_seed(config.seed)
+    model = BehaviourModel(config.model)
+    optimiser = torch.optim.Adam(model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
+    shuffle = torch.Generator().manual_seed(config.seed)
+
+    mean_target = tensors["target_velocity_ego"][train_index].mean(dim=0)
+    baseline = float((tensors["target_velocity_ego"][validation_index] - mean_target).square().sum(-1).mean())
+
+    train_losses: list[float] = []
+    validation_losses: list[float] = []
+    best_loss, best_epoch = float("inf"), 0
+    best_state = {k: v.clone() for k, v in model.state_dict().items()}
+    epochs = tqdm(range(1, config.max_epochs + 1), desc="train", unit="epoch", disable=not config.progress)
+    stopped_early = False
+    for epoch in epochs:
+        model.train()
+        order = torch.from_numpy(train_index)[torch.randperm(len(train_index), generator=shuffle)]
+        total, seen = 0.0, 0
+        for batch in order.split(config.batch_size):
+            final_mse, intermediate_mse = _batch_losses(model, tensors, batch)
+            loss = final_mse + config.intermediate_weight * intermediate_mse
+            optimiser.zero_grad(set_to_none=True)
+            loss.backward()
+            optimiser.step()
+            total += float(loss.detach()) * len(batch)
+            seen += len(batch)
+        train_losses.append(total / seen)
+        metrics = _evaluate(model, tensors, torch.from_numpy(validation_index))
+        validation_losses.append(metrics["final_mse"] + config.intermediate_weight * metrics["intermediate_mse"])
+        epochs.set_postfix(train=f"{train_losses[-1]:.4f}", val=f"{validation_losses[-1]:.4f}")
+        if not (math.isfinite(train_losses[-1]) and math.isfinite(validation_losses[-1])):
+            raise EstimatorError(f"training diverged at epoch {epoch}: non-finite loss (lower learning_rate)")
+        if validation_losses[-1] < best_loss * (1.0 - config.min_improvement):
+            best_loss, best_epoch = validation_losses[-1], epoch
+            best_state = {k: v.clone() for k, v in model.state_dict().items()}
+        elif epoch - best_epoch >= config.patience_epochs:
+            stopped_early = True
+            break
+    model.load_state_dict(best_state)
+    model.eval()
+
+    by_heading = {}
+    for code, name in HEADING_SOURCE_NAMES.items():
+        subset = validation_index[dataset.heading_source[validation_index] == code]
+        if len(subset):
+            by_heading[name] = _evaluate(model, tensors, torch.from_numpy(subset))
+    return TrainResult(
+        model=model,
+        train_losses=tuple(train_losses),
+        validation_losses=tuple(validation_losses),
+        best_epoch=best_epoch,
+        stopped_early=stopped_early,
+        baseline_validation_mse=baseline,
+        validation_by_heading=by_heading,
+        num_train=len(train_index),
+        num_validation=len(validation_index),
+        duration_s=time.perf_counter() - start,
+    )
+
+
+def _batch_losses(
+    model: BehaviourModel, tensors: dict[str, torch.Tensor], batch: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    mu_hat, mu = _predict(model, tensors, batch)
+    target = tensors["target_velocity_ego"][batch]
+    return (mu - target).square().sum(-1).mean(), (mu_hat - target).square().sum(-1).mean()
+
+
+def _predict(model: BehaviourModel, tensors: dict[str, torch.Tensor], batch: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    encoding = model.encode(tensors["state"][batch], tensors["rays"][batch],
+                            tensors["neighbours"][batch], tensors["neighbour_mask"][batch])
+    mu_hat = model.intermediate(encoding.latent, tensors["phi"][batch])
+    return mu_hat, model.final(encoding.ray_code, mu_hat)
+
+
+@torch.no_grad()
+def _evaluate(model: BehaviourModel, tensors: dict[str, torch.Tensor], index: torch.Tensor) -> dict[str, float]:
+    """Mean squared errors (m/s)^2 of mu and mu_hat, and the mean cosine of mu to the target."""
+    model.eval()
+    sums = {"final_mse": 0.0, "intermediate_mse": 0.0, "final_cosine": 0.0}
+    for batch in index.split(8192):
+        mu_hat, mu = _predict(model, tensors, batch)
+        target = tensors["target_velocity_ego"][batch]
+        sums["final_mse"] += float((mu - target).square().sum(-1).sum())
+        sums["intermediate_mse"] += float((mu_hat - target).square().sum(-1).sum())
+        sums["final_cosine"] += float(torch.nn.functional.cosine_similarity(mu, target, dim=-1, eps=1e-6).sum())
+    metrics = {name: value / max(len(index), 1) for name, value in sums.items()}
+    metrics["count"] = float(len(index))
+    return metrics
+
+
+def machine_description() -> dict[str, Any]:
+    """The machine a model was trained on (no host name)."""
+    return {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "cpu_count": os.cpu_count(),
+        "torch": torch.__version__,
+        "torch_threads": torch.get_num_threads(),
+    }
+
+
+def write_model_card(path: Path, data_path: Path, dataset: TrainingSet, result: TrainResult,
+                     config: TrainConfig, metadata: dict[str, Any]) -> None:
+    """A Markdown summary of one trained model, for humans."""
+    lines = [
+        f"# Behaviour model `{path.with_suffix('.pt').name}`", "",
+        f"- date (UTC): {metadata['date_utc']}",
+        f"- data: `{data_path}` ({len(dataset)} samples, {len(np.unique(dataset.episode))} episodes), "
+        f"sha256 `{metadata['data_hash']}`",
+        f"- split by episode: {result.num_train} training / {result.num_validation} validation samples",
+        f"- parameters: {metadata['parameters']}",
+        f"- epochs: {len(result.train_losses)} (best {result.best_epoch}, "
+        f"{'early stop' if result.stopped_early else 'max_epochs reached'})",
+        f"- training time: {result.duration_s:.1f} s on {metadata['machine']['processor']}, "
+        f"{metadata['machine']['cpu_count']} CPUs, {config.num_threads} torch threads, torch {metadata['machine']['torch']}",
+        "", "## Losses ((m/s)^2, ego frame)", "",
+        f"- best validation objective: {result.best_validation_loss:.5f} "
+        f"(final + {config.intermediate_weight} x intermediate)",
+        f"- constant-velocity baseline (final MSE): {result.baseline_validation_mse:.5f}",
+        f"- last training objective: {result.train_losses[-1]:.5f}",
+        "", "| heading source | samples | final MSE | intermediate MSE | mean cosine |", "|---|---|---|---|---|",
+    ]
+    for name, m in result.validation_by_heading.items():
+        lines.append(f"| {name} | {int(m['count'])} | {m['final_mse']:.5f} | {m['intermediate_mse']:.5f} "
+                     f"| {m['final_cosine']:.4f} |")
+    lines += ["", "## Configuration", "", "```json",
+              json.dumps({"train": metadata["train_config"], "dataset": dataset.metadata}, indent=2, sort_keys=True),
+              "```", ""]
+    path.write_text("\n".join(lines))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m personality_estimator.train", description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, required=True, help="training set (.npz, TrainingSet.save)")
+    parser.add_argument("--out", type=Path, required=True, help="weights file to write (.pt); the model card goes beside it (.md)")
+    defaults = TrainConfig()
+    parser.add_argument("--seed", type=int, default=defaults.seed)
+    parser.add_argument("--max-epochs", type=int, default=defaults.max_epochs)
+    parser.add_argument("--batch-size", type=int, default=defaults.batch_size)
+    parser.add_argument("--learning-rate", type=float, default=defaults.learning_rate)
+    parser.add_argument("--patience-epochs", type=int, default=defaults.patience_epochs)
+    parser.add_argument("--validation-fraction", type=float, default=defaults.validation_fraction)
+    parser.add_argument("--num-threads", type=int, default=defaults.num_threads)
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+    try:
+        config = TrainConfig(
+            seed=args.seed, max_epochs=args.max_epochs, batch_size=args.batch_size, learning_rate=args.learning_rate,
+            patience_epochs=args.patience_epochs, validation_fraction=args.validation_fraction,
+            num_threads=args.num_threads, progress=not args.no_progress,
+        )
+        dataset = TrainingSet.load(args.data)
+        result = train(dataset, config)
+        train_config = {k: v for k, v in dataclasses.asdict(config).items() if k != "model"}
+        metadata = {
+            "data_file": str(args.data),
+            "data_hash": dataset.data_hash(),
+            "dataset_metadata": dataset.metadata,
+            "date_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "train_config": train_config,
+            "parameters": count_parameters(result.model),
+            "train_losses": list(result.train_losses),
+            "validation_losses": list(result.validation_losses),
+            "best_epoch": result.best_epoch,
+            "baseline_validation_mse": result.baseline_validation_mse,
+            "validation_by_heading": result.validation_by_heading,
+            "duration_s": result.duration_s,
+            "machine": machine_description() | {"torch_threads": config.num_threads},
+        }
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        save_model(args.out, result.model, config.model, metadata)
+        write_model_card(args.out.with_suffix(".md"), args.data, dataset, result, config, metadata)
+    except (EstimatorError, OSError) as err:
+        print(f"train: {err}", file=sys.stderr)
+        return 2
+    print(f"train: wrote {args.out} (best validation loss {result.best_validation_loss:.5f}, "
+          f"baseline {result.baseline_validation_mse:.5f})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
