@@ -119,15 +119,41 @@ def test_metadata_is_current_while_writing(tmp_path: Path) -> None:
     assert bag.message_counts(tmp_path / 'run')['cmd_vel'] == 4
 
 
+def _markers(stamps_ns: list[int]) -> bytes:
+    g = TYPES
+    markers = [g['visualization_msgs/msg/Marker'](
+        header=g['std_msgs/msg/Header'](stamp=_time(ns), frame_id='map'), ns='crowd', id=i,
+        type=3, action=0,
+        pose=g['geometry_msgs/msg/Pose'](
+            position=g['geometry_msgs/msg/Point'](x=0.0, y=0.0, z=0.0),
+            orientation=g['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0, w=1.0)),
+        scale=_vec(0.6, 0.6), color=g['std_msgs/msg/ColorRGBA'](r=1.0, g=0.0, b=0.0, a=1.0),
+        lifetime=g['builtin_interfaces/msg/Duration'](sec=0, nanosec=0), frame_locked=False,
+        points=[], colors=[], texture_resource='', texture=g['sensor_msgs/msg/CompressedImage'](
+            header=g['std_msgs/msg/Header'](stamp=_time(0), frame_id=''), format='',
+            data=np.zeros(0, np.uint8)),
+        uv_coordinates=[], text='', mesh_resource='',
+        mesh_file=g['visualization_msgs/msg/MeshFile'](filename='', data=np.zeros(0, np.uint8)),
+        mesh_use_embedded_materials=False) for i, ns in enumerate(stamps_ns)]
+    msg = g['visualization_msgs/msg/MarkerArray'](markers=markers)
+    return bytes(TYPESTORE.serialize_cdr(msg, 'visualization_msgs/msg/MarkerArray'))
+
+
 def test_log_time_source_prefers_stamps() -> None:
+    topics = [*TOPICS, TopicSpec('markers', 'visualization_msgs/msg/MarkerArray')]
     fallback = iter([111, 222])
-    source = bag.LogTimeSource(TYPESTORE, TOPICS, lambda: next(fallback))
+    source = bag.LogTimeSource(TYPESTORE, topics, lambda: next(fallback))
     assert source.log_time_ns('cmd_vel', _twist(0.0)) == 111  # no stamp seen yet
+    assert source.log_time_ns('markers', _markers([])) == 222  # empty: no stamp either
     assert source.log_time_ns('/clock', _clock(5 * DT_NS)) == 5 * DT_NS
     assert source.log_time_ns('cmd_vel', _twist(0.0)) == 5 * DT_NS
     assert source.log_time_ns('tracked_agents', _tracked(7 * DT_NS, 1)) == 7 * DT_NS
     assert source.log_time_ns('tracked_agents', _tracked(6 * DT_NS, 1)) == 6 * DT_NS
     assert source.log_time_ns('cmd_vel', _twist(0.0)) == 7 * DT_NS  # latest, never backwards
+    assert source.log_time_ns('markers', _markers([3 * DT_NS, 9 * DT_NS])) == 3 * DT_NS
+    assert source.log_time_ns('markers', _markers([])) == 7 * DT_NS
+    assert bag.stamp_kind(TYPESTORE, 'geometry_msgs/msg/Twist') is bag.StampKind.NONE
+    assert bag.stamp_kind(TYPESTORE, 'nav_msgs/msg/Odometry') is bag.StampKind.LEADING
 
 
 def test_topic_specs_and_qos() -> None:

@@ -11,9 +11,10 @@ loses at most about its last second. Such a file has no summary section; ``recov
 rebuilds a complete, indexed bag with true counts from what reached the disk.
 
 Log times (see ``LogTimeSource``): a message whose type starts with a stamp (a
-``std_msgs/Header`` or ``rosgraph_msgs/Clock``) is logged at that stamp, which is simulation
-time in a lock-step run; other messages (``cmd_vel``, marker arrays) at the latest stamp seen
-on any recorded topic, or at the fallback clock (receive time) before the first stamp.
+``std_msgs/Header`` or ``rosgraph_msgs/Clock``), or with a sequence of such messages (a
+``MarkerArray``: its first element's stamp), is logged at that stamp, which is simulation
+time in a lock-step run; other messages (``cmd_vel``) at the latest stamp seen on any
+recorded topic, or at the fallback clock (the recorder's clock) before the first stamp.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability
-from rosbags.interfaces import QosTime
+from rosbags.interfaces import Nodetype, QosTime
 from rosbags.rosbag2 import ReaderError, StoragePlugin, Writer, WriterError
 from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
 from rosbags.rosbag2.storage_mcap import McapWriter
@@ -65,6 +66,14 @@ class TopicQos(Enum):
     RELIABLE = 'reliable'
     SENSOR = 'sensor'  # best effort, as sensor data is published
     LATCHED = 'latched'  # reliable, transient local
+
+
+class StampKind(Enum):
+    """Where a message type carries its stamp."""
+
+    NONE = 'none'
+    LEADING = 'leading'  # the payload starts with a Time (Header.stamp, Clock.clock)
+    FIRST_ELEMENT = 'first_element'  # a leading sequence whose elements start with one
 
 
 class TopicSpec(NamedTuple):
@@ -139,20 +148,41 @@ def make_typestore() -> Typestore:
     return typestore
 
 
-def has_leading_stamp(typestore: Typestore, msgtype: str) -> bool:
-    """Return whether a message of ``msgtype`` starts with a time stamp (Header or Time)."""
+def _first_field(typestore: Typestore, msgtype: str) -> tuple[Nodetype, object] | None:
     _, fields = typestore.fielddefs[msgtype]
-    if not fields:
-        return False
-    _, (_, first_type) = fields[0]
-    return first_type in STAMP_LEADING_TYPES
+    return fields[0][1] if fields else None
 
 
-def leading_stamp_ns(data: bytes | memoryview) -> int:
-    """Return the stamp (ns) at the start of a CDR payload (after the 4-byte encapsulation)."""
+def _starts_with_stamp(typestore: Typestore, msgtype: str) -> bool:
+    first = _first_field(typestore, msgtype)
+    return first is not None and first[0] == Nodetype.NAME and first[1] in STAMP_LEADING_TYPES
+
+
+def stamp_kind(typestore: Typestore, msgtype: str) -> StampKind:
+    """Where a message of ``msgtype`` carries the stamp it is logged at."""
+    if _starts_with_stamp(typestore, msgtype):
+        return StampKind.LEADING
+    first = _first_field(typestore, msgtype)
+    if first is not None and first[0] == Nodetype.SEQUENCE:
+        (element_node, element_type), _ = first[1]
+        if element_node == Nodetype.NAME and _starts_with_stamp(typestore, element_type):
+            return StampKind.FIRST_ELEMENT
+    return StampKind.NONE
+
+
+def message_stamp_ns(data: bytes | memoryview, kind: StampKind) -> int | None:
+    """Return the stamp (ns) a CDR payload carries, or None (no stamp, empty sequence)."""
+    if kind is StampKind.NONE:
+        return None
     endian = '<' if data[1] == 1 else '>'
-    sec, nanosec = struct.unpack_from(f'{endian}iI', data, _CDR_HEADER_SIZE)
-    return sec * 1_000_000_000 + nanosec
+    offset = _CDR_HEADER_SIZE
+    if kind is StampKind.FIRST_ELEMENT:
+        (length,) = struct.unpack_from(f'{endian}I', data, offset)
+        if length == 0:
+            return None
+        offset += 4  # the first element's stamp follows the sequence length
+    sec, nanosec = struct.unpack_from(f'{endian}iI', data, offset)
+    return sec * 1_000_000_000 + nanosec if sec >= 0 else None
 
 
 class LogTimeSource:
@@ -161,17 +191,16 @@ class LogTimeSource:
     def __init__(
         self, typestore: Typestore, topics: Sequence[TopicSpec], fallback_ns: Callable[[], int]
     ) -> None:
-        self._stamped = {t.name for t in topics if has_leading_stamp(typestore, t.msgtype)}
+        self._kinds = {t.name: stamp_kind(typestore, t.msgtype) for t in topics}
         self._fallback_ns = fallback_ns
         self._latest_ns: int | None = None
 
     def log_time_ns(self, topic: str, data: bytes | memoryview) -> int:
         """Return the log time of ``data`` received on ``topic``."""
-        if topic in self._stamped:
-            stamp = leading_stamp_ns(data)
-            if stamp >= 0:
-                self._latest_ns = stamp if self._latest_ns is None else max(self._latest_ns, stamp)
-                return stamp
+        stamp = message_stamp_ns(data, self._kinds[topic])
+        if stamp is not None:
+            self._latest_ns = stamp if self._latest_ns is None else max(self._latest_ns, stamp)
+            return stamp
         return self._fallback_ns() if self._latest_ns is None else self._latest_ns
 
 
