@@ -12,6 +12,7 @@ from crowd_msgs.msg import CrowdGroundTruth, TrackedAgentArray
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from personality_estimator.config import param
+from personality_estimator.errors import EstimatorError
 from personality_estimator.ros_params import declare_config
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -151,8 +152,8 @@ def main(args: list[str] | None = None) -> None:
             rclpy.spin_once(node, timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (CrowdSimError, ValueError) as err:
-        print(f"sim_node: invalid configuration: {err}", file=sys.stderr)
+    except (CrowdSimError, EstimatorError, ValueError) as err:
+        print(f"sim_node: cannot start: {err}", file=sys.stderr)
         code = 2
     finally:
         if node is not None:

@@ -73,8 +73,8 @@ class Observation:
     ids: np.ndarray              # (N,) int track ids, unique
     positions: np.ndarray        # (N, 2) m
     velocities: np.ndarray       # (N, 2) m/s (the tracker's twist)
-    robot_position: np.ndarray   # (2,) m
-    robot_velocity: np.ndarray   # (2,) m/s, map frame
+    robot_position: np.ndarray | None = None   # (2,) m; None when the robot's own state is unknown
+    robot_velocity: np.ndarray | None = None   # (2,) m/s, map frame
 
 
 @dataclass(frozen=True)
@@ -158,11 +158,16 @@ class PersonalityEstimator:
         n = len(ids)
         if ids.ndim != 1 or (n and not np.issubdtype(ids.dtype, np.integer)):
             raise EstimatorError(f"track ids must be a 1-D integer array, got {ids.dtype} {ids.shape}")
-        if len(np.unique(ids)) != n:
-            raise EstimatorError(f"duplicate track ids {sorted(set(ids[np.unique(ids, return_counts=True)[1] > 1].tolist()))} in one message")
-        for name, array, shape in (("positions", obs.positions, (n, 2)), ("velocities", obs.velocities, (n, 2)),
-                                   ("robot_position", obs.robot_position, (2,)), ("robot_velocity", obs.robot_velocity, (2,))):
-            array = np.asarray(array)
+        unique, counts = np.unique(ids, return_counts=True)
+        if len(unique) != n:
+            raise EstimatorError(f"duplicate track ids {unique[counts > 1].tolist()} in one message")
+        checks = [("positions", obs.positions, (n, 2)), ("velocities", obs.velocities, (n, 2))]
+        if (obs.robot_position is None) != (obs.robot_velocity is None):
+            raise EstimatorError("robot_position and robot_velocity must be given together")
+        if obs.robot_position is not None:
+            checks += [("robot_position", obs.robot_position, (2,)), ("robot_velocity", obs.robot_velocity, (2,))]
+        for name, array, shape in checks:
+            array = np.asarray(array, dtype=float)
             if array.shape != shape:
                 raise EstimatorError(f"{name} must have shape {shape}, got {array.shape}")
             if not np.all(np.isfinite(array)):
@@ -196,9 +201,10 @@ class PersonalityEstimator:
             history.append(position)
             self._history[key] = history[-(T_H + 1):]
             self._last_seen[key] = obs.stamp_s
-        if self._robot_history and obs.stamp_s - self._stamp > self.config.max_gap_s:
+        if obs.robot_position is None or obs.stamp_s - self._stamp > self.config.max_gap_s:
             self._robot_history = []
-        self._robot_history = (self._robot_history + [np.asarray(obs.robot_position, dtype=float)])[-(T_H + 1):]
+        if obs.robot_position is not None:
+            self._robot_history = (self._robot_history + [np.asarray(obs.robot_position, dtype=float)])[-(T_H + 1):]
         self._stamp = obs.stamp_s
         if self.config.forget_after_s > 0:
             stale = [k for k, t in self._last_seen.items() if obs.stamp_s - t > self.config.forget_after_s]
@@ -211,14 +217,18 @@ class PersonalityEstimator:
         n = len(ids)
         if n == 0:
             return
-        tracks = [self._history[int(i)] for i in ids] + [self._robot_history]
-        hist = np.stack([_pad(t) for t in tracks], axis=1)                         # (T_H+1, N+1, 2)
-        velocities = np.concatenate([np.asarray(obs.velocities, dtype=float), [obs.robot_velocity]])
+        # The robot is an agent like any other for the people around it.
+        with_robot = obs.robot_position is not None
+        tracks = [self._history[int(i)] for i in ids] + ([self._robot_history] if with_robot else [])
+        hist = np.stack([_pad(t) for t in tracks], axis=1)                         # (T_H+1, A, 2)
+        velocities = np.asarray(obs.velocities, dtype=float)
+        if with_robot:
+            velocities = np.concatenate([velocities, [np.asarray(obs.robot_velocity, dtype=float)]])
         fallback = _unit_or(velocities, hist[-1] - hist[0])
         headings = estimate_heading(hist, fallback=fallback)
         subjects = np.arange(n)
         yaw = facing_yaw(velocities[subjects], headings[subjects])
-        radii = np.full(n + 1, BODY_RADIUS_M)
+        radii = np.full(len(tracks), BODY_RADIUS_M)
         rays = cast_rays(hist[-1, :n], yaw, self.walls, hist[-1], radii, D_H_M, NUM_RAYS, subjects)
         features = build_features(hist, velocities, headings, subjects, rays)
         with torch.inference_mode():

@@ -1,0 +1,129 @@
+"""The estimator core: bad input never corrupts a belief, tracks come and go, beliefs converge."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from crowd_sim_node.motion import make_motion_model
+from crowd_sim_node.simulation import SimConfig, Simulation
+from personality_estimator import personality
+from personality_estimator.errors import EstimatorError, ModelLoadError
+from personality_estimator.estimator import (EstimatorConfig, Observation, PersonalityEstimator, category_shares,
+                                             crowd_proportions)
+from personality_estimator.model import BehaviourModel, ModelConfig
+
+
+@pytest.fixture()
+def tiny_estimator():
+    torch.manual_seed(0)
+    model = BehaviourModel(ModelConfig(state_hidden=8, ray_channels=2, ray_code_size=8, neighbour_hidden=8,
+                                       latent_size=8, head_hidden=8, filter_hidden=8))
+    return PersonalityEstimator(EstimatorConfig(num_personalities=5, sigma_mps=0.3), model=model, metadata={})
+
+
+def observe(sim: Simulation, ids=None) -> Observation:
+    ids = np.arange(sim.num_humans) if ids is None else np.asarray(ids)
+    return Observation(sim.time_s, ids, sim.positions[ids].copy(), sim.velocities[ids].copy(),
+                       sim.robot_position.copy(), sim.velocities[-1].copy())
+
+
+def walk(sim: Simulation, estimator: PersonalityEstimator, steps: int, ids=None):
+    report = None
+    for _ in range(steps):
+        sim.step(np.zeros(2), 0.0)
+        report = estimator.update(observe(sim, ids))
+    return report
+
+
+def test_beliefs_are_normalised_and_entropy_starts_at_log_m(tiny_estimator):
+    sim = Simulation(SimConfig(num_humans=6, seed=1))
+    first = tiny_estimator.update(observe(sim))
+    np.testing.assert_allclose(first.entropy_nats, math.log(5))
+    assert not first.scored.any()  # nothing predicted yet: nothing scored
+    report = walk(sim, tiny_estimator, 10)
+    np.testing.assert_allclose(report.probabilities.sum(axis=1), 1.0, atol=1e-9)
+    assert np.all(report.entropy_nats < math.log(5)) and np.all(report.num_updates == 10)  # 11 updates, the first unscored
+    np.testing.assert_allclose(report.expected_pen, report.probabilities @ tiny_estimator.grid, atol=1e-9)
+
+
+@pytest.mark.parametrize("corrupt,match", [
+    (lambda o: Observation(o.stamp_s, o.ids, o.positions * np.nan, o.velocities, o.robot_position, o.robot_velocity), "NaN"),
+    (lambda o: Observation(o.stamp_s, o.ids, o.positions, o.velocities * np.inf, o.robot_position, o.robot_velocity), "NaN or inf"),
+    (lambda o: Observation(o.stamp_s, np.array([0, 0, 1]), o.positions[:3], o.velocities[:3], o.robot_position, o.robot_velocity), "duplicate"),
+    (lambda o: Observation(o.stamp_s - 1.0, o.ids, o.positions, o.velocities, o.robot_position, o.robot_velocity), "not after"),
+    (lambda o: Observation(o.stamp_s, o.ids, o.positions[:, :1], o.velocities, o.robot_position, o.robot_velocity), "shape"),
+])
+def test_bad_input_is_rejected_and_corrupts_no_belief(tiny_estimator, corrupt, match):
+    sim = Simulation(SimConfig(num_humans=4, seed=2))
+    walk(sim, tiny_estimator, 5)
+    before = tiny_estimator.tracks.snapshot()
+    sim.step(np.zeros(2), 0.0)
+    with pytest.raises(EstimatorError, match=match):
+        tiny_estimator.update(corrupt(observe(sim)))
+    after = tiny_estimator.tracks.snapshot()
+    np.testing.assert_array_equal(before.log_beliefs, after.log_beliefs)
+    # and the next good message is scored as usual
+    assert tiny_estimator.update(observe(sim)).scored.all()
+
+
+def test_empty_message_is_an_empty_report(tiny_estimator):
+    sim = Simulation(SimConfig(num_humans=3, seed=2))
+    walk(sim, tiny_estimator, 3)
+    empty = tiny_estimator.update(Observation(sim.time_s + 0.25, np.zeros(0, dtype=np.int64), np.zeros((0, 2)),
+                                              np.zeros((0, 2))))
+    assert len(empty.ids) == 0 and empty.probabilities.shape == (0, 5)
+    assert len(tiny_estimator.tracks) == 3  # kept
+
+
+def test_a_track_that_vanishes_keeps_its_belief_and_restarts_its_history(tiny_estimator):
+    sim = Simulation(SimConfig(num_humans=3, seed=4))
+    walk(sim, tiny_estimator, 6)
+    kept = tiny_estimator.tracks.log_beliefs([2]).clone()
+    walk(sim, tiny_estimator, 4, ids=[0, 1])  # id 2 out of sight
+    np.testing.assert_array_equal(tiny_estimator.tracks.log_beliefs([2]), kept)
+    back = walk(sim, tiny_estimator, 1)
+    assert back.scored.tolist() == [True, True, False]  # no prediction across the gap
+    assert back.num_updates.tolist() == [10, 10, 5]  # the very first update scores nothing
+    assert walk(sim, tiny_estimator, 1).scored.all()
+
+
+def test_forgetting_drops_tracks_unseen_too_long():
+    torch.manual_seed(0)
+    est = PersonalityEstimator(EstimatorConfig(num_personalities=3, sigma_mps=0.3, forget_after_s=1.0),
+                               model=BehaviourModel(), metadata={})
+    sim = Simulation(SimConfig(num_humans=2, seed=4))
+    walk(sim, est, 3)
+    walk(sim, est, 6, ids=[0])
+    assert 1 not in est.tracks and 0 in est.tracks
+
+
+def test_crowd_shares_sum_to_one_per_person_and_over_the_crowd():
+    grid = personality.representative_grid(9)
+    probabilities = np.random.default_rng(0).dirichlet(np.ones(9), size=5)
+    np.testing.assert_allclose(category_shares(probabilities, grid).sum(axis=1), 1.0)
+    np.testing.assert_allclose(crowd_proportions(probabilities, grid).sum(), 1.0)
+    np.testing.assert_allclose(crowd_proportions(np.eye(3), personality.category_grid()), [1 / 3] * 3)
+    assert crowd_proportions(np.zeros((0, 9)), grid).tolist() == [0.0, 0.0, 0.0]
+
+
+def test_missing_or_corrupt_weights_give_a_clear_error(tmp_path):
+    with pytest.raises(ModelLoadError, match="not found"):
+        PersonalityEstimator(EstimatorConfig(model_path=str(tmp_path / "nothing.pt")))
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(b"\x00garbage" * 10)
+    with pytest.raises(ModelLoadError, match="corrupt"):
+        PersonalityEstimator(EstimatorConfig(model_path=str(corrupt)))
+
+
+def test_beliefs_converge_to_the_true_category_of_learned_model_humans():
+    """The shipped model drives the humans (no noise) and the estimator recognises their category."""
+    config = SimConfig(scenario="room", num_humans=12, crowd="aggressive=1,normal=1,shy=1", motion_model="learned",
+                       heading_noise_rad=0.0, seed=5)
+    sim = Simulation(config, make_motion_model(config))
+    est = PersonalityEstimator(EstimatorConfig(grid="categories"))
+    report = walk(sim, est, 120)
+    truth = np.array([personality.CATEGORY_NAMES.index(h.category) for h in sim.humans])
+    accuracy = np.mean(report.probabilities.argmax(axis=1) == truth)
+    assert accuracy >= 0.9, f"category accuracy {accuracy:.2f}"
+    assert report.entropy_nats.mean() < 0.3
