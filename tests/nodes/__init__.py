@@ -1,0 +1,1 @@
+"""Tiny stand-in nodes that the orchestration tests start as processes."""

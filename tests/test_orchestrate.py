@@ -1,0 +1,266 @@
+"""The run orchestration: config checks, domain ids, process supervision (pure), and whole
+runs of stand-in nodes (``ros``)."""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from crowd_sim_node import bag
+from crowd_sim_node import orchestrate as orch
+from crowd_sim_node.orchestrate import NodeDied, OrchestrationError
+
+REPO = Path(__file__).resolve().parents[1]
+TESTS = Path(__file__).resolve().parent
+DEFAULT = orch.load_config(REPO / 'config' / 'default.yaml')
+
+
+def _config(**run: object) -> dict:
+    raw = orch.apply_overrides(DEFAULT, {})
+    raw['run'].update(run)
+    return raw
+
+
+# ---- config -------------------------------------------------------------------------------
+
+def test_default_config_is_valid() -> None:
+    config = orch.parse_config(DEFAULT)
+    assert [n.name for n in config.nodes] == ['recorder', 'sim_node', 'patrol_node']
+    assert config.sim == 'sim_node' and config.recorder == 'recorder'
+    assert bag.TopicSpec('/clock', 'rosgraph_msgs/msg/Clock') in config.record
+
+
+@pytest.mark.parametrize(('change', 'bad_key'), [
+    ({'steps': 'many'}, 'run.steps'),
+    ({'steps': 0}, 'run.steps'),
+    ({'seed': -1}, 'run.seed'),
+    ({'humans': 2.5}, 'run.humans'),
+    ({'stepz': 3}, 'run.stepz'),
+    ({'timeout_s': True}, 'run.timeout_s'),
+    ({'sim': 'nobody'}, 'run.sim'),
+    ({'recorder': 'nobody'}, 'run.recorder'),
+    ({'nodes': []}, 'run.nodes'),
+    ({'nodes': [{'name': 'a', 'module': 'm'}, {'name': 'b'}]}, r'run.nodes\[1\]'),
+    ({'nodes': [{'name': 'a', 'module': 'm'}, {'name': 'a', 'module': 'n'}]}, 'unique'),
+    ({'record': ['cmd_vel']}, r'run.record\[0\]'),
+    ({'record': ['/clock:rosgraph_msgs/msg/Clock', 'odom:nav_msgs']}, r'run.record\[1\]'),
+])
+def test_config_errors_name_the_bad_key(change: dict, bad_key: str) -> None:
+    with pytest.raises(OrchestrationError, match=bad_key):
+        orch.parse_config(_config(**change))
+
+
+def test_node_section_errors_name_the_section() -> None:
+    raw = _config()
+    raw['estimator_node'] = {'ros__parameters': {'x': 1}}
+    with pytest.raises(OrchestrationError, match='estimator_node: .*not in run.nodes'):
+        orch.parse_config(raw)
+    raw = _config()
+    raw['sim_node'] = {'parameters': {}}
+    with pytest.raises(OrchestrationError, match='sim_node: expected only a ros__parameters'):
+        orch.parse_config(raw)
+    raw = _config()
+    raw['sim_node']['ros__parameters']['nested'] = {'a': 1}
+    with pytest.raises(OrchestrationError, match='sim_node.nested'):
+        orch.parse_config(raw)
+    with pytest.raises(OrchestrationError, match='run: missing'):
+        orch.parse_config({'sim_node': {}})
+
+
+def test_overrides_and_node_parameters(tmp_path: Path) -> None:
+    raw = orch.apply_overrides(DEFAULT, {'steps': 7, 'seed': 3, 'scenario': 'ring',
+                                         'humans': None},
+                               ['sim_node.lockstep_timeout_s=2.5', 'patrol_node.gain=[1, 2]',
+                                'run.stop_grace_s=1', 'recorder.flag=true'])
+    assert DEFAULT['run']['steps'] == 300  # the loaded config is not changed
+    config = orch.parse_config(raw)
+    assert (config.steps, config.seed, config.scenario, config.humans) == (7, 3, 'ring', 10)
+    assert config.stop_grace_s == 1.0
+    params = orch.node_parameters(config, tmp_path / 'bag')
+    sim = params['sim_node']
+    assert sim['max_steps'] == 7 and sim['autostart'] is False and sim['seed'] == 3
+    assert sim['scenario'] == 'ring' and sim['num_humans'] == 10
+    assert sim['lockstep_timeout_s'] == 2.5 and sim['clock_mode'] == 'lockstep'
+    patrol = params['patrol_node']
+    assert patrol['scenario'] == 'ring' and patrol['gain'] == [1, 2]
+    assert 'seed' not in patrol and 'num_humans' not in patrol  # not listed there
+    recorder = params['recorder']
+    assert recorder['bag_path'] == str(tmp_path / 'bag') and recorder['flag'] is True
+    assert recorder['topics'][0] == '/clock:rosgraph_msgs/msg/Clock'
+    text = orch.params_file_text(params)
+    assert yaml.safe_load(text)['sim_node']['ros__parameters'] == sim
+    for bad in ('sim_node.x', 'nodot=1', '.x=1', 'sim_node.=1'):
+        with pytest.raises(OrchestrationError, match='--set'):
+            orch.apply_overrides(DEFAULT, {}, [bad])
+
+
+def test_run_name_template() -> None:
+    import datetime
+
+    config = orch.parse_config(_config(seed=4, humans=30))
+    now = datetime.datetime(2026, 1, 2, 3, 4, 5)
+    assert orch.run_name(config, now) == 'room-n30-seed4-20260102-030405'
+    for bad in ('{nope}', '../up', ''):
+        with pytest.raises(OrchestrationError, match='run.name'):
+            orch.run_name(orch.parse_config(_config(name=bad)), now)
+
+
+# ---- domain ids ---------------------------------------------------------------------------
+
+def test_domain_ids_are_never_shared_in_one_process(tmp_path: Path) -> None:
+    ids = range(40, 43)
+    leases = [orch.allocate_domain_id(ids, tmp_path) for _ in ids]
+    assert sorted(lease.domain_id for lease in leases) == list(ids)
+    with pytest.raises(OrchestrationError, match='no free ROS domain id in 40..42'):
+        orch.allocate_domain_id(ids, tmp_path)
+    freed = leases[1].domain_id
+    leases[1].release()
+    with orch.allocate_domain_id(ids, tmp_path) as again:
+        assert again.domain_id == freed
+    for lease in leases:
+        lease.release()
+
+
+def _hold_domain(lock_dir: str, barrier: multiprocessing.synchronize.Barrier,
+                 results: multiprocessing.Queue) -> None:
+    try:
+        lease = orch.allocate_domain_id(range(60, 64), Path(lock_dir))
+    except OrchestrationError:
+        results.put(None)
+        barrier.wait()
+        return
+    results.put(lease.domain_id)
+    barrier.wait()  # every process holds its lease at once
+    lease.release()
+
+
+def test_domain_ids_are_never_shared_between_processes(tmp_path: Path) -> None:
+    ctx = multiprocessing.get_context('fork')
+    barrier, results = ctx.Barrier(6), ctx.Queue()
+    procs = [ctx.Process(target=_hold_domain, args=(str(tmp_path), barrier, results))
+             for _ in range(6)]
+    for proc in procs:
+        proc.start()
+    got = [results.get(timeout=30) for _ in procs]
+    for proc in procs:
+        proc.join(timeout=30)
+    held = [g for g in got if g is not None]
+    assert sorted(held) == [60, 61, 62, 63]  # four ids, four holders, two turned away
+    assert got.count(None) == 2
+
+
+def _pythonpath_env() -> dict[str, str]:
+    return dict(os.environ, PYTHONPATH=os.pathsep.join([str(TESTS), *sys.path]))
+
+
+def test_a_node_keeps_the_domain_after_the_orchestrator_lets_go(tmp_path: Path) -> None:
+    ids = range(70, 71)
+    lease = orch.allocate_domain_id(ids, tmp_path / 'locks')
+    node = orch.start_node('holder', [sys.executable, '-m', 'nodes.stubborn'],
+                           tmp_path / 'holder.log', _pythonpath_env(),
+                           keep_fds=[lease.fileno()])
+    lease.release()
+    with pytest.raises(OrchestrationError, match='no free ROS domain id'):
+        orch.allocate_domain_id(ids, tmp_path / 'locks')
+    assert orch.stop_node(node, 2.0) == 'SIGINT'
+    orch.allocate_domain_id(ids, tmp_path / 'locks').release()
+
+
+# ---- processes ----------------------------------------------------------------------------
+
+def _start_stubborn(tmp_path: Path, ignore: str) -> orch.NodeProcess:
+    log = tmp_path / f'stubborn-{ignore or "none"}.log'
+    node = orch.start_node('stubborn', [sys.executable, '-m', 'nodes.stubborn', ignore], log,
+                           _pythonpath_env())
+    orch.wait_until(lambda: 'ready' in log.read_text(), [node], 20.0, 'the dummy to start')
+    return node
+
+
+@pytest.mark.parametrize(('ignore', 'needed'), [
+    ('', 'SIGINT'), ('INT', 'SIGTERM'), ('INT,TERM', 'SIGKILL')])
+def test_stop_escalates_sigint_sigterm_sigkill(tmp_path: Path, ignore: str, needed: str) -> None:
+    node = _start_stubborn(tmp_path, ignore)
+    start = time.monotonic()
+    assert orch.stop_node(node, 0.3) == needed
+    assert node.process.returncode is not None
+    assert time.monotonic() - start < 5.0
+    assert orch.stop_node(node, 0.3) == 'exited'
+
+
+def test_early_death_names_the_node_and_its_log_tail(tmp_path: Path) -> None:
+    crasher = orch.start_node('crasher', [sys.executable, '-m', 'nodes.crasher'],
+                              tmp_path / 'crasher.log', _pythonpath_env())
+    alive = _start_stubborn(tmp_path, '')
+    try:
+        with pytest.raises(NodeDied) as died:
+            orch.wait_until(lambda: False, [alive, crasher], 20.0, 'nothing')
+    finally:
+        orch.stop_node(alive, 1.0)
+    assert died.value.name == 'crasher' and died.value.returncode == 3
+    text = str(died.value)
+    assert 'node crasher exited early with code 3' in text
+    assert 'crasher line 30' in text and 'crasher line 11' in text
+    assert 'crasher line 10\n' not in text  # only the last 20 lines
+
+
+def test_wait_until_times_out_with_a_fresh_reason() -> None:
+    reasons = iter(['first', 'second'])
+    with pytest.raises(OrchestrationError, match='after 0 s waiting for first'):
+        orch.wait_until(lambda: False, [], 0.1, lambda: next(reasons))
+
+
+# ---- whole runs of stand-in nodes ---------------------------------------------------------
+
+def _talker_config(steps: int, extra_nodes: list[dict] | None = None) -> orch.RunConfig:
+    raw = _config(
+        name='talk-{seed}', steps=steps, sim='talker', graph_timeout_s=30.0,
+        timeout_s=60.0, stop_grace_s=3.0,
+        nodes=[{'name': 'recorder', 'module': 'crowd_sim_node.recorder_node'},
+               {'name': 'talker', 'module': 'nodes.talker'}, *(extra_nodes or [])],
+        record=['/clock:rosgraph_msgs/msg/Clock', 'chatter:std_msgs/msg/String'])
+    for section in ('sim_node', 'patrol_node'):
+        del raw[section]
+    return orch.parse_config(raw)
+
+
+@pytest.mark.ros
+def test_a_run_records_every_step_and_files_the_run(tmp_path: Path,
+                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv('PYTHONPATH', _pythonpath_env()['PYTHONPATH'])
+    lines: list[str] = []
+    code = orch.run(_talker_config(20), tmp_path, {'note': 'test'}, lines.append)
+    output = '\n'.join(lines)
+    assert code == 0, output
+    run_dir = tmp_path / 'talk-0'
+    assert bag.message_counts(run_dir / 'bag') == {'/clock': 21, 'chatter': 21}
+    info = yaml.safe_load((run_dir / 'run.yaml').read_text())
+    assert info['seed'] == 0 and info['note'] == 'test' and info['exit_code'] == 0
+    assert info['stops'] == {'talker': 'exited', 'recorder': 'SIGINT'}
+    params = yaml.safe_load((run_dir / 'params.yaml').read_text())
+    assert params['talker']['ros__parameters']['max_steps'] == 20
+    assert params['talker']['ros__parameters']['autostart'] is False
+    assert 'recording 2 topics' in (run_dir / 'logs' / 'recorder.log').read_text()
+    assert 'steps: 20   simulated: 5.00 s' in output
+    assert 'stopped recorder: SIGINT' in output
+    with pytest.raises(OrchestrationError, match='exists'):
+        orch.run(_talker_config(20), tmp_path, {}, lines.append)
+
+
+@pytest.mark.ros
+def test_a_run_reports_a_node_that_dies(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv('PYTHONPATH', _pythonpath_env()['PYTHONPATH'])
+    lines: list[str] = []
+    config = _talker_config(20, [{'name': 'crasher', 'module': 'nodes.crasher'}])
+    code = orch.run(config, tmp_path, {}, lines.append)
+    output = '\n'.join(lines)
+    assert code == orch.EXIT_FAILED
+    assert 'node crasher exited early with code 3' in output
+    assert 'crasher line 30' in output
+    assert 'stopped recorder: SIGINT' in output
+    assert yaml.safe_load((tmp_path / 'talk-0' / 'run.yaml').read_text())['exit_code'] == 1
