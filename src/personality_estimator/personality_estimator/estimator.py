@@ -23,7 +23,7 @@ from . import belief, personality
 from .belief import BeliefConfig
 from .config import param
 from .errors import ConfigError, EstimatorError
-from .features import build_features, estimate_heading, facing_yaw, to_world
+from .features import Features, build_features, estimate_heading, facing_yaw, to_world
 from .geometry import Walls, cast_rays
 from .likelihood import cosine_log_likelihood, gaussian_log_likelihood
 from .model import BehaviourModel, load_model
@@ -128,9 +128,7 @@ class PersonalityEstimator:
         self.grid_t = torch.as_tensor(grid, dtype=torch.float32)
         self.walls = walls if walls is not None else make_scenario(config.scenario).walls
         self.tracks = TrackBeliefs(len(grid), TrackConfig(config.forget_after_s, BeliefConfig(config.forgetting)))
-        self._history: dict[int, list[np.ndarray]] = {}   # id -> positions, oldest first (<= T_H+1)
-        self._last_seen: dict[int, float] = {}
-        self._robot_history: list[np.ndarray] = []
+        self.histories = TrackHistories(config.max_gap_s, config.forget_after_s)
         self._predicted: dict[int, np.ndarray] = {}       # id -> (M, 2) map-frame velocity for the next update
         self._predicted_stamp = -math.inf
         self._stamp = -math.inf
@@ -194,43 +192,16 @@ class PersonalityEstimator:
         return rows, log_likelihood
 
     def _remember(self, ids: np.ndarray, obs: Observation) -> None:
-        for key, position in zip(ids.tolist(), np.asarray(obs.positions, dtype=float)):
-            history = self._history.get(key)
-            if history is None or obs.stamp_s - self._last_seen[key] > self.config.max_gap_s:
-                history = []  # a new track, or one back after a gap: its old path says nothing now
-            history.append(position)
-            self._history[key] = history[-(T_H + 1):]
-            self._last_seen[key] = obs.stamp_s
-        if obs.robot_position is None or obs.stamp_s - self._stamp > self.config.max_gap_s:
-            self._robot_history = []
-        if obs.robot_position is not None:
-            self._robot_history = (self._robot_history + [np.asarray(obs.robot_position, dtype=float)])[-(T_H + 1):]
+        self.histories.update(obs.stamp_s, ids, np.asarray(obs.positions, dtype=float), obs.robot_position)
         self._stamp = obs.stamp_s
-        if self.config.forget_after_s > 0:
-            stale = [k for k, t in self._last_seen.items() if obs.stamp_s - t > self.config.forget_after_s]
-            for key in stale:
-                del self._history[key], self._last_seen[key]
 
     def _predict(self, ids: np.ndarray, obs: Observation) -> None:
         self._predicted = {}
         self._predicted_stamp = obs.stamp_s
-        n = len(ids)
-        if n == 0:
+        if len(ids) == 0:
             return
-        # The robot is an agent like any other for the people around it.
-        with_robot = obs.robot_position is not None
-        tracks = [self._history[int(i)] for i in ids] + ([self._robot_history] if with_robot else [])
-        hist = np.stack([_pad(t) for t in tracks], axis=1)                         # (T_H+1, A, 2)
-        velocities = np.asarray(obs.velocities, dtype=float)
-        if with_robot:
-            velocities = np.concatenate([velocities, [np.asarray(obs.robot_velocity, dtype=float)]])
-        fallback = _unit_or(velocities, hist[-1] - hist[0])
-        headings = estimate_heading(hist, fallback=fallback)
-        subjects = np.arange(n)
-        yaw = facing_yaw(velocities[subjects], headings[subjects])
-        radii = np.full(len(tracks), BODY_RADIUS_M)
-        rays = cast_rays(hist[-1, :n], yaw, self.walls, hist[-1], radii, D_H_M, NUM_RAYS, subjects)
-        features = build_features(hist, velocities, headings, subjects, rays)
+        hist, velocities = self.histories.arrays(ids, np.asarray(obs.velocities, dtype=float), obs.robot_velocity)
+        features = observed_features(hist, velocities, len(ids), self.walls)
         with torch.inference_mode():
             _, mu = self.model.predict_all(features, self.grid_t)                  # (N, M, 2) ego
         world = to_world(mu.double().numpy(), features.facing_yaw.astype(float)[:, None])
@@ -246,9 +217,66 @@ class PersonalityEstimator:
             scored=scored)
 
 
-def _pad(track: list[np.ndarray]) -> np.ndarray:
-    """(T_H+1, 2) track, a short one padded with its first position (standing still before)."""
-    return np.stack([track[0]] * (T_H + 1 - len(track)) + track)
+class TrackHistories:
+    """The last T_H+1 positions of every track and of the robot, as the model needs them.
+
+    A track unseen for longer than `max_gap_s` restarts (its old path says nothing now);
+    one unseen for longer than `forget_after_s` (when > 0) is dropped.
+    """
+
+    def __init__(self, max_gap_s: float, forget_after_s: float = 0.0) -> None:
+        self.max_gap_s = max_gap_s
+        self.forget_after_s = forget_after_s
+        self._tracks: dict[int, list[np.ndarray]] = {}
+        self._last_seen: dict[int, float] = {}
+        self._robot: list[np.ndarray] = []
+        self._stamp = -math.inf
+
+    def update(self, stamp_s: float, ids: np.ndarray, positions: np.ndarray, robot_position: np.ndarray | None) -> None:
+        """Append one instant: positions (N, 2) of `ids` (N,) and the robot's (2,) or None."""
+        for key, position in zip(np.asarray(ids).tolist(), positions):
+            track = self._tracks.get(key)
+            if track is None or stamp_s - self._last_seen[key] > self.max_gap_s:
+                track = []
+            track.append(np.asarray(position, dtype=float))
+            self._tracks[key] = track[-(T_H + 1):]
+            self._last_seen[key] = stamp_s
+        if robot_position is None or stamp_s - self._stamp > self.max_gap_s:
+            self._robot = []
+        if robot_position is not None:
+            self._robot = (self._robot + [np.asarray(robot_position, dtype=float)])[-(T_H + 1):]
+        self._stamp = stamp_s
+        if self.forget_after_s > 0:
+            for key in [k for k, t in self._last_seen.items() if stamp_s - t > self.forget_after_s]:
+                del self._tracks[key], self._last_seen[key]
+
+    def arrays(self, ids: np.ndarray, velocities: np.ndarray,
+               robot_velocity: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """(T_H+1, A, 2) positions and (A, 2) velocities of `ids` then the robot (when known).
+
+        Short tracks are padded with their first position (standing still before).
+        """
+        tracks = [self._tracks[int(i)] for i in ids]
+        if robot_velocity is not None and self._robot:
+            tracks.append(self._robot)
+            velocities = np.concatenate([velocities, [np.asarray(robot_velocity, dtype=float)]])
+        hist = np.stack([np.stack([t[0]] * (T_H + 1 - len(t)) + t) for t in tracks], axis=1)
+        return hist, velocities
+
+
+def observed_features(hist: np.ndarray, velocities: np.ndarray, num_subjects: int, walls: Walls) -> Features:
+    """Model inputs of the first `num_subjects` agents of (T_H+1, A, 2) tracks, as a robot sees them.
+
+    Headings are estimated from each track (nobody's goal is known), rays are cast in the
+    robot's map against the walls and the bodies of every agent in the arrays.
+    """
+    fallback = _unit_or(velocities, hist[-1] - hist[0])
+    headings = estimate_heading(hist, fallback=fallback)
+    subjects = np.arange(num_subjects)
+    yaw = facing_yaw(velocities[subjects], headings[subjects])
+    radii = np.full(hist.shape[1], BODY_RADIUS_M)
+    rays = cast_rays(hist[-1, :num_subjects], yaw, walls, hist[-1], radii, D_H_M, NUM_RAYS, subjects)
+    return build_features(hist, velocities, headings, subjects, rays)
 
 
 def _unit_or(primary: np.ndarray, secondary: np.ndarray) -> np.ndarray:
