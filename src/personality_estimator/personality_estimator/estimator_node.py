@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import sys
-from collections import OrderedDict
+import time
 from dataclasses import dataclass
 
 import rclpy
@@ -18,13 +18,14 @@ from . import conversions
 from .config import param
 from .errors import EstimatorError
 from .estimator import EstimatorConfig, PersonalityEstimator, crowd_proportions
+from .pairing import OdometryPairing
 from .ros_params import declare_config
 
 # Deep input queues: a late update must not drop a step, or replay could not reproduce it.
 INPUT_QOS = QoSProfile(depth=1000)
 OUTPUT_QOS = QoSProfile(depth=10)
 LATCHED_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-ODOMETRY_KEPT = 200
+PAIRING_WAIT_S = 0.5  # release a tracks message whose odometry never came after this wall time
 
 
 @dataclass(frozen=True)
@@ -44,7 +45,8 @@ class EstimatorNode(Node):
             self.get_logger().info("crowd-level mode infers over the three categories (grid 'categories')")
             config = EstimatorConfig(**{**config.__dict__, "grid": "categories"})
         self.estimator = PersonalityEstimator(config)
-        self.odometry: OrderedDict[float, Odometry] = OrderedDict()
+        self.pairing: OdometryPairing[TrackedAgentArray, Odometry] = OdometryPairing()
+        self.last_tracks_wall = time.monotonic()
         self.beliefs_pub = None if self.settings.crowd_level else self.create_publisher(
             PersonalityBeliefArray, "personality/beliefs", OUTPUT_QOS)
         self.proportions_pub = self.create_publisher(CrowdCategoryProportions, "personality/crowd_proportions", OUTPUT_QOS)
@@ -55,21 +57,30 @@ class EstimatorNode(Node):
                                                  self.get_clock().now().to_msg()))
         self.create_subscription(Odometry, "robot/odom", self.on_odometry, INPUT_QOS)
         self.create_subscription(TrackedAgentArray, "tracked_agents", self.on_tracks, INPUT_QOS)
+        self.create_timer(PAIRING_WAIT_S / 2, self.on_pairing_timer)
         self.get_logger().info(f"estimating over {description}; crowd_level={self.settings.crowd_level}")
 
     def on_odometry(self, msg: Odometry) -> None:
-        self.odometry[conversions.stamp_to_seconds(msg.header.stamp)] = msg
-        while len(self.odometry) > ODOMETRY_KEPT:
-            self.odometry.popitem(last=False)
+        for tracks, odometry in self.pairing.add_odometry(conversions.stamp_to_seconds(msg.header.stamp), msg):
+            self.process(tracks, odometry)
 
     def on_tracks(self, msg: TrackedAgentArray) -> None:
         if msg.header.frame_id != self.settings.frame_id:
             self.get_logger().warning(
                 f"tracked_agents in frame {msg.header.frame_id!r}, expected {self.settings.frame_id!r}; skipped")
             return
+        self.last_tracks_wall = time.monotonic()
+        for tracks, odometry in self.pairing.add_tracks(conversions.stamp_to_seconds(msg.header.stamp), msg):
+            self.process(tracks, odometry)
+
+    def on_pairing_timer(self) -> None:
+        if self.pairing.num_pending and time.monotonic() - self.last_tracks_wall > PAIRING_WAIT_S:
+            for tracks, odometry in self.pairing.drain():
+                self.process(tracks, odometry)
+
+    def process(self, msg: TrackedAgentArray, odometry: Odometry | None) -> None:
+        """One estimator update with the robot's state of the same instant."""
         stamp = conversions.stamp_to_seconds(msg.header.stamp)
-        # The robot's state of the same instant; the latest one when the exact stamp never came.
-        odometry = self.odometry.get(stamp) or (next(reversed(self.odometry.values())) if self.odometry else None)
         try:
             report = self.estimator.update(conversions.observation_from_msgs(msg, odometry))
         except EstimatorError as err:
