@@ -113,6 +113,21 @@ else
     # A clean environment for colcon: the venv as the only underlay, not a previous install/.
     # shellcheck source=tools/env.sh
     source tools/env.sh --no-workspace
+    # colcon builds a package whose package.xml does not parse as a plain Python package,
+    # without a word; parse each one first so that the error names the file and the fault.
+    mapfile -d '' manifests < <(find src -name package.xml -not -path '*/build/*' -print0)
+    python - "${manifests[@]}" <<'PY'
+import sys
+
+from catkin_pkg.package import InvalidPackage, parse_package
+
+for path in sys.argv[1:]:
+    try:
+        parse_package(path)
+    except InvalidPackage as err:
+        sys.exit("[setup] error: " + " ".join(str(err).split()))
+PY
+    rm -f "$BUILD_STAMP"  # a build that fails part-way must not leave the old stamp valid
     if ! colcon build --symlink-install --base-paths src --metas colcon.meta \
             > "$COLCON_LOG" 2>&1; then
         tail -n 40 "$COLCON_LOG" >&2
