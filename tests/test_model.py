@@ -8,7 +8,8 @@ import torch
 
 from personality_estimator.errors import ConfigError, ModelLoadError
 from personality_estimator.features import NEIGHBOUR_CHANNELS, STATE_SIZE, Features
-from personality_estimator.model import BehaviourModel, ModelConfig, count_parameters, load_model, save_model
+from personality_estimator.model import (BehaviourModel, ModelConfig, WindowConv1d, count_parameters, load_model,
+                                        save_model)
 from personality_estimator.units import MAX_NEIGHBOURS, NUM_RAYS, T_H
 
 torch.set_num_threads(1)
@@ -135,3 +136,22 @@ def test_missing_corrupt_and_mismatched_files(model: BehaviourModel, tmp_path: P
 def test_bad_config_fails_at_construction() -> None:
     with pytest.raises(ConfigError, match="latent_size"):
         ModelConfig(latent_size=0)
+
+
+def test_window_conv_equals_torch_conv1d() -> None:
+    torch.manual_seed(1)
+    window = WindowConv1d(3, 4, kernel_size=5, stride=2)
+    reference = torch.nn.Conv1d(3, 4, kernel_size=5, stride=2, padding=2)
+    reference.load_state_dict(window.state_dict())                  # same parameter names and shapes
+    x = torch.randn(6, 3, NUM_RAYS)
+    torch.testing.assert_close(window(x.transpose(1, 2)), reference(x).transpose(1, 2), rtol=1e-5, atol=1e-6)
+
+
+def test_ray_encoder_matches_a_conv1d_network(model: BehaviourModel) -> None:
+    """The ray encoder is exactly Conv1d-ReLU-Conv1d-ReLU-Flatten-Linear-ReLU with the same weights."""
+    rays = torch.rand(5, NUM_RAYS)
+    conv_a, conv_b = model.ray_conv[0], model.ray_conv[2]
+    x = torch.relu(torch.nn.functional.conv1d(rays.unsqueeze(1), conv_a.weight, conv_a.bias, stride=2, padding=2))
+    x = torch.relu(torch.nn.functional.conv1d(x, conv_b.weight, conv_b.bias, stride=2, padding=1))
+    with torch.no_grad():
+        torch.testing.assert_close(model.encode_rays(rays), model.ray_encoder(x.flatten(1)), rtol=1e-5, atol=1e-6)

@@ -124,13 +124,17 @@ def test_training_set_round_trip_and_errors(tmp_path: Path) -> None:
 def test_cli_writes_weights_and_model_card(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     data_path = tmp_path / "data.npz"
     synthetic_set(300, 6).save(data_path)
+    heldout_path = tmp_path / "heldout.npz"
+    synthetic_set(100, 2, seed=7).save(heldout_path)
     out = tmp_path / "models" / "behaviour.pt"
-    assert main(["--data", str(data_path), "--out", str(out), "--max-epochs", "2", "--num-threads", "1", "--no-progress"]) == 0
+    assert main(["--data", str(data_path), "--heldout", str(heldout_path), "--out", str(out), "--max-epochs", "2",
+                 "--num-threads", "1", "--no-progress"]) == 0
     model, metadata = load_model(out)
     assert metadata["data_hash"] == TrainingSet.load(data_path).data_hash()
     assert len(metadata["train_losses"]) == 2 and metadata["dataset_metadata"]["generator"] == "synthetic"
     card = out.with_suffix(".md").read_text()
-    assert "training time" in card and "| goal |" in card and "| estimated |" in card
+    assert "training time" in card and card.count("| goal |") == 2 and card.count("| estimated |") == 2
+    assert set(metadata["heldout_by_heading"]) == {"goal", "estimated"}
     json.dumps(metadata)
     assert main(["--data", str(tmp_path / "absent.npz"), "--out", str(out), "--no-progress"]) == 2
     assert "training set not found" in capsys.readouterr().err

@@ -64,19 +64,23 @@ class ModelConfig:
 class WindowConv1d(nn.Module):
     """1-D convolution, zero 'same' padding, on channels-last input (B, L, C_in) -> (B, L_out, C_out).
 
-    Mathematically nn.Conv1d; written as strided windows times one matrix because torch's
-    CPU Conv1d costs milliseconds at these tiny sizes, about 100x more than this.
+    The same maths and the same parameters (`weight` (C_out, C_in, k), `bias`) as nn.Conv1d,
+    so weight files are interchangeable; written as strided windows times one matrix because
+    torch's CPU Conv1d costs milliseconds at these tiny sizes, about 100x more than this.
     """
 
     def __init__(self, in_channels: int, out_channels: int, kernel_size: int, stride: int) -> None:
         super().__init__()
+        reference = nn.Conv1d(in_channels, out_channels, kernel_size)   # its initialisation
+        self.weight = nn.Parameter(reference.weight.detach().clone())
+        self.bias = nn.Parameter(reference.bias.detach().clone())
         self.kernel_size, self.stride = kernel_size, stride
-        self.weight = nn.Linear(in_channels * kernel_size, out_channels)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         pad = self.kernel_size // 2
         windows = nn.functional.pad(x, (0, 0, pad, pad)).unfold(1, self.kernel_size, self.stride)  # (B, L_out, C, k)
-        return self.weight(windows.reshape(*windows.shape[:2], -1))
+        flat_weight = self.weight.reshape(self.weight.shape[0], -1)                              # (C_out, C * k)
+        return nn.functional.linear(windows.reshape(*windows.shape[:2], -1), flat_weight, self.bias)
 
 
 class Encoding(NamedTuple):
@@ -100,7 +104,6 @@ class BehaviourModel(nn.Module):
         self.ray_conv = nn.Sequential(
             WindowConv1d(1, c.ray_channels, kernel_size=5, stride=2), nn.ReLU(),
             WindowConv1d(c.ray_channels, c.ray_channels, kernel_size=3, stride=2), nn.ReLU(),
-            nn.Flatten(),
         )
         conv_length = math.ceil(math.ceil(c.num_rays / 2) / 2)
         self.ray_encoder = nn.Sequential(nn.Linear(c.ray_channels * conv_length, c.ray_code_size), nn.ReLU())
@@ -130,8 +133,9 @@ class BehaviourModel(nn.Module):
     def encode_rays(self, rays: torch.Tensor) -> torch.Tensor:
         """Ray code (..., ray_code_size) from rays (..., num_rays) in range / d_H."""
         lead = rays.shape[:-1]
-        flat = rays.reshape(-1, rays.shape[-1], 1)                     # channels last
-        return self.ray_encoder(self.ray_conv(flat)).reshape(*lead, -1)
+        channels_last = self.ray_conv(rays.reshape(-1, rays.shape[-1], 1))          # (B, L_out, C)
+        flat = channels_last.transpose(1, 2).flatten(1)                             # nn.Conv1d's (C, L) order
+        return self.ray_encoder(flat).reshape(*lead, -1)
 
     def encode(
         self,

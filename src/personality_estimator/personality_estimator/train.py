@@ -171,6 +171,9 @@ class TrainingSet:
         return TrainingSet(**{name: contents[name] for name in TRAINING_SET_FIELDS}, metadata=metadata)
 
 
+_TENSOR_FIELDS = ("state", "rays", "neighbours", "neighbour_mask", "phi", "target_velocity_ego")
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """Training settings."""
@@ -184,12 +187,13 @@ class TrainConfig:
     patience_epochs: int = 10             # early stopping
     min_improvement: float = 1e-3         # relative drop of the validation loss that counts
     intermediate_weight: float = 0.5      # auxiliary L2 on mu_hat
-    num_threads: int = 2
+    num_threads: int = 1                  # tiny batches: a second thread costs more than it gives
+    lr_decay_patience_epochs: int = 3     # halve the learning rate after this many flat epochs
     progress: bool = True
     model: ModelConfig = field(default_factory=ModelConfig)
 
     def __post_init__(self) -> None:
-        for name in ("max_epochs", "batch_size", "patience_epochs", "num_threads"):
+        for name in ("max_epochs", "batch_size", "patience_epochs", "num_threads", "lr_decay_patience_epochs"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)!r}")
         if not self.learning_rate > 0:
@@ -245,11 +249,13 @@ def train(dataset: TrainingSet, config: TrainConfig = TrainConfig()) -> TrainRes
 
 def _train(dataset: TrainingSet, config: TrainConfig, start: float) -> TrainResult:
     train_index, validation_index = split_by_episode(dataset.episode, config.validation_fraction, config.seed)
-    tensors = {name: torch.from_numpy(getattr(dataset, name)) for name in ("state", "rays", "neighbours",
-                                                                          "neighbour_mask", "phi", "target_velocity_ego")}
+    tensors = {name: torch.from_numpy(getattr(dataset, name)) for name in _TENSOR_FIELDS}
     torch.manual_seed(config.seed)
     model = BehaviourModel(config.model)
     optimiser = torch.optim.Adam(model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
+    scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
+        optimiser, factor=0.5, patience=config.lr_decay_patience_epochs, threshold=config.min_improvement
+    )
     shuffle = torch.Generator().manual_seed(config.seed)
 
     mean_target = tensors["target_velocity_ego"][train_index].mean(dim=0)
@@ -276,6 +282,7 @@ def _train(dataset: TrainingSet, config: TrainConfig, start: float) -> TrainResu
         train_losses.append(total / seen)
         metrics = _evaluate(model, tensors, torch.from_numpy(validation_index))
         validation_losses.append(metrics["final_mse"] + config.intermediate_weight * metrics["intermediate_mse"])
+        scheduler.step(validation_losses[-1])
         epochs.set_postfix(train=f"{train_losses[-1]:.4f}", val=f"{validation_losses[-1]:.4f}")
         if not (math.isfinite(train_losses[-1]) and math.isfinite(validation_losses[-1])):
             raise EstimatorError(f"training diverged at epoch {epoch}: non-finite loss (lower learning_rate)")
@@ -288,11 +295,7 @@ def _train(dataset: TrainingSet, config: TrainConfig, start: float) -> TrainResu
     model.load_state_dict(best_state)
     model.eval()
 
-    by_heading = {}
-    for code, name in HEADING_SOURCE_NAMES.items():
-        subset = validation_index[dataset.heading_source[validation_index] == code]
-        if len(subset):
-            by_heading[name] = _evaluate(model, tensors, torch.from_numpy(subset))
+    by_heading = evaluate(model, dataset, validation_index)
     return TrainResult(
         model=model,
         train_losses=tuple(train_losses),
@@ -320,6 +323,18 @@ def _predict(model: BehaviourModel, tensors: dict[str, torch.Tensor], batch: tor
                             tensors["neighbours"][batch], tensors["neighbour_mask"][batch])
     mu_hat = model.intermediate(encoding.latent, tensors["phi"][batch])
     return mu_hat, model.final(encoding.ray_code, mu_hat)
+
+
+def evaluate(model: BehaviourModel, dataset: TrainingSet, index: np.ndarray | None = None) -> dict[str, dict[str, float]]:
+    """Metrics of `_evaluate` per heading source ("goal", "estimated") over `index` (default: all)."""
+    index = np.arange(len(dataset)) if index is None else np.asarray(index)
+    tensors = {name: torch.from_numpy(getattr(dataset, name)) for name in _TENSOR_FIELDS}
+    by_heading = {}
+    for code, name in HEADING_SOURCE_NAMES.items():
+        subset = index[dataset.heading_source[index] == code]
+        if len(subset):
+            by_heading[name] = _evaluate(model, tensors, torch.from_numpy(subset))
+    return by_heading
 
 
 @torch.no_grad()
@@ -366,17 +381,24 @@ def write_model_card(path: Path, data_path: Path, dataset: TrainingSet, result: 
         "", "## Losses ((m/s)^2, ego frame)", "",
         f"- best validation objective: {result.best_validation_loss:.5f} "
         f"(final + {config.intermediate_weight} x intermediate)",
-        f"- constant-velocity baseline (final MSE): {result.baseline_validation_mse:.5f}",
+        f"- constant predictor (mean training velocity), final MSE: {result.baseline_validation_mse:.5f}",
         f"- last training objective: {result.train_losses[-1]:.5f}",
-        "", "| heading source | samples | final MSE | intermediate MSE | mean cosine |", "|---|---|---|---|---|",
+        "", "Validation split:", "", *_metrics_table(result.validation_by_heading),
     ]
-    for name, m in result.validation_by_heading.items():
-        lines.append(f"| {name} | {int(m['count'])} | {m['final_mse']:.5f} | {m['intermediate_mse']:.5f} "
-                     f"| {m['final_cosine']:.4f} |")
+    if "heldout_by_heading" in metadata:
+        lines += ["", f"Held-out set `{metadata['heldout_file']}`:", "", *_metrics_table(metadata["heldout_by_heading"])]
     lines += ["", "## Configuration", "", "```json",
               json.dumps({"train": metadata["train_config"], "dataset": dataset.metadata}, indent=2, sort_keys=True),
               "```", ""]
     path.write_text("\n".join(lines))
+
+
+def _metrics_table(by_heading: dict[str, dict[str, float]]) -> list[str]:
+    lines = ["| heading source | samples | final MSE | intermediate MSE | mean cosine |", "|---|---|---|---|---|"]
+    for name, m in by_heading.items():
+        lines.append(f"| {name} | {int(m['count'])} | {m['final_mse']:.5f} | {m['intermediate_mse']:.5f} "
+                     f"| {m['final_cosine']:.4f} |")
+    return lines
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -384,6 +406,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--data", type=Path, required=True, help="training set (.npz, TrainingSet.save)")
     parser.add_argument("--out", type=Path, required=True, help="weights file to write (.pt); the model card goes beside it (.md)")
     defaults = TrainConfig()
+    parser.add_argument("--heldout", type=Path, help="optional held-out set (.npz) to report per heading source")
     parser.add_argument("--seed", type=int, default=defaults.seed)
     parser.add_argument("--max-epochs", type=int, default=defaults.max_epochs)
     parser.add_argument("--batch-size", type=int, default=defaults.batch_size)
@@ -400,6 +423,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             num_threads=args.num_threads, progress=not args.no_progress,
         )
         dataset = TrainingSet.load(args.data)
+        heldout = TrainingSet.load(args.heldout) if args.heldout else None
         result = train(dataset, config)
         train_config = {k: v for k, v in dataclasses.asdict(config).items() if k != "model"}
         metadata = {
@@ -417,6 +441,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             "duration_s": result.duration_s,
             "machine": machine_description() | {"torch_threads": config.num_threads},
         }
+        if heldout is not None:
+            metadata["heldout_file"] = str(args.heldout)
+            metadata["heldout_by_heading"] = evaluate(result.model, heldout)
         args.out.parent.mkdir(parents=True, exist_ok=True)
         save_model(args.out, result.model, config.model, metadata)
         write_model_card(args.out.with_suffix(".md"), args.data, dataset, result, config, metadata)
