@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
+from numba import njit
 
 
 @dataclass(frozen=True)
@@ -56,42 +57,51 @@ def cast_rays(
     """Ranges (A, num_rays) in metres from each origin over its front 180 degrees.
 
     Rays stop at walls and at agent discs; `self_index[a]` names the disc of the casting
-    agent itself (ignored), -1 for none. A ray that hits nothing reads `max_range_m`.
+    agent itself (ignored), -1 for none. A ray that hits nothing reads `max_range_m`; an
+    origin inside another disc reads 0.
     """
-    origins = np.asarray(origins, dtype=float)
-    yaw = np.asarray(facing_yaw, dtype=float)[:, None] + ray_angles(num_rays)[None, :]
-    directions = np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)  # (A, R, 2)
-    ranges = np.full(yaw.shape, float(max_range_m))
-
-    if len(walls.segments):
-        a = walls.segments[:, 0]
-        edge = walls.segments[:, 1] - a                              # (W, 2)
-        offset = a[None, :, :] - origins[:, None, :]                 # (A, W, 2)
-        denom = _cross(directions[:, :, None, :], edge[None, None])  # (A, R, W)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = _cross(offset[:, None], edge[None, None]) / denom            # along the ray
-            u = _cross(offset[:, None], directions[:, :, None, :]) / denom   # along the wall
-        hit = (np.abs(denom) > 1e-12) & (t >= 0.0) & (u >= 0.0) & (u <= 1.0)
-        ranges = np.minimum(ranges, np.where(hit, t, np.inf).min(axis=2))
-
-    disc_centres = np.asarray(disc_centres, dtype=float).reshape(-1, 2)
-    if len(disc_centres):
-        rel = disc_centres[None, :, :] - origins[:, None, :]               # (A, D, 2)
-        along = np.einsum("ark,adk->ard", directions, rel)                 # (A, R, D)
-        dist_sq = np.einsum("adk,adk->ad", rel, rel)[:, None, :]
-        radii_sq = np.asarray(disc_radii, dtype=float)[None, None, :] ** 2
-        disc = along**2 - dist_sq + radii_sq
-        inside = dist_sq <= radii_sq
-        with np.errstate(invalid="ignore"):
-            t = np.where(inside, 0.0, along - np.sqrt(np.maximum(disc, 0.0)))
-        hit = inside | ((disc >= 0.0) & (t >= 0.0))
-        if self_index is not None:
-            own = np.asarray(self_index)
-            mask = own[:, None] == np.arange(len(disc_centres))[None, :]
-            hit &= ~mask[:, None, :]
-        ranges = np.minimum(ranges, np.where(hit, t, np.inf).min(axis=2))
-    return ranges
+    origins = np.ascontiguousarray(origins, dtype=np.float64).reshape(-1, 2)
+    yaw = np.asarray(facing_yaw, dtype=np.float64).reshape(-1)[:, None] + ray_angles(num_rays)[None, :]
+    own = np.full(len(origins), -1, dtype=np.int64) if self_index is None else np.asarray(self_index, dtype=np.int64)
+    return _cast(origins, np.cos(yaw), np.sin(yaw), np.ascontiguousarray(walls.segments, dtype=np.float64).reshape(-1, 2, 2),
+                 np.ascontiguousarray(disc_centres, dtype=np.float64).reshape(-1, 2),
+                 np.ascontiguousarray(disc_radii, dtype=np.float64).reshape(-1), float(max_range_m), own)
 
 
-def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+@njit(cache=True)
+def _cast(origins, cos, sin, segments, centres, radii, max_range, own):  # type: ignore[no-untyped-def]
+    num_agents, num_rays = cos.shape
+    out = np.full((num_agents, num_rays), max_range)
+    for a in range(num_agents):
+        ox, oy = origins[a, 0], origins[a, 1]
+        for r in range(num_rays):
+            dx, dy = cos[a, r], sin[a, r]
+            best = max_range
+            for w in range(segments.shape[0]):
+                ax, ay = segments[w, 0, 0], segments[w, 0, 1]
+                ex, ey = segments[w, 1, 0] - ax, segments[w, 1, 1] - ay
+                denom = dx * ey - dy * ex
+                if abs(denom) <= 1e-12:
+                    continue
+                qx, qy = ax - ox, ay - oy
+                t = (qx * ey - qy * ex) / denom   # along the ray
+                u = (qx * dy - qy * dx) / denom   # along the wall
+                if t >= 0.0 and 0.0 <= u <= 1.0 and t < best:
+                    best = t
+            for d in range(centres.shape[0]):
+                if d == own[a]:
+                    continue
+                rx, ry = centres[d, 0] - ox, centres[d, 1] - oy
+                dist_sq = rx * rx + ry * ry
+                radius_sq = radii[d] * radii[d]
+                if dist_sq <= radius_sq:
+                    best = 0.0
+                    break
+                along = dx * rx + dy * ry
+                disc = along * along - dist_sq + radius_sq
+                if along > 0.0 and disc >= 0.0:
+                    t = along - np.sqrt(disc)
+                    if t < best:
+                        best = t
+            out[a, r] = best
+    return out
