@@ -5,7 +5,6 @@ import math
 import numpy as np
 import pytest
 import torch
-
 from personality_estimator.belief import BeliefConfig, entropy, expected_personality, finite_rows, uniform, update
 from personality_estimator.errors import ConfigError, EstimatorError
 from personality_estimator.likelihood import cosine_log_likelihood, gaussian_log_likelihood

@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 import torch
-
 from personality_estimator.errors import FeatureError
 from personality_estimator.features import (
     MIN_FACING_SPEED_MPS,

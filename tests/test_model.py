@@ -5,11 +5,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-
 from personality_estimator.errors import ConfigError, ModelLoadError
 from personality_estimator.features import NEIGHBOUR_CHANNELS, STATE_SIZE, Features
-from personality_estimator.model import (BehaviourModel, ModelConfig, WindowConv1d, count_parameters, load_model,
-                                        save_model)
+from personality_estimator.model import (
+    BehaviourModel,
+    ModelConfig,
+    WindowConv1d,
+    count_parameters,
+    load_model,
+    save_model,
+)
 from personality_estimator.units import MAX_NEIGHBOURS, NUM_RAYS, T_H
 
 torch.set_num_threads(1)

@@ -5,7 +5,6 @@ import math
 import numpy as np
 import pytest
 import torch
-
 from personality_estimator.belief import BeliefConfig, uniform, update
 from personality_estimator.errors import ConfigError, EstimatorError, TrackError
 from personality_estimator.tracks import TrackBeliefs, TrackConfig

@@ -7,7 +7,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-
 from personality_estimator.errors import ConfigError, DatasetError
 from personality_estimator.features import NEIGHBOUR_CHANNELS, STATE_SIZE, Features
 from personality_estimator.model import ModelConfig, load_model
@@ -129,7 +128,7 @@ def test_cli_writes_weights_and_model_card(tmp_path: Path, capsys: pytest.Captur
     out = tmp_path / "models" / "behaviour.pt"
     assert main(["--data", str(data_path), "--heldout", str(heldout_path), "--out", str(out), "--max-epochs", "2",
                  "--num-threads", "1", "--no-progress"]) == 0
-    model, metadata = load_model(out)
+    _, metadata = load_model(out)
     assert metadata["data_hash"] == TrainingSet.load(data_path).data_hash()
     assert len(metadata["train_losses"]) == 2 and metadata["dataset_metadata"]["generator"] == "synthetic"
     card = out.with_suffix(".md").read_text()

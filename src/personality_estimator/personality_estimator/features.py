@@ -211,4 +211,4 @@ def _check_inputs(
         raise FeatureError("rays hold NaN")
     if np.any(np.linalg.norm(headings[subjects], axis=-1) < 1e-9):
         raise FeatureError("a subject's heading is the zero vector")
-    return num_agents
+    return int(num_agents)

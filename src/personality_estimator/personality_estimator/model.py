@@ -71,16 +71,20 @@ class WindowConv1d(nn.Module):
 
     def __init__(self, in_channels: int, out_channels: int, kernel_size: int, stride: int) -> None:
         super().__init__()
-        reference = nn.Conv1d(in_channels, out_channels, kernel_size)   # its initialisation
-        self.weight = nn.Parameter(reference.weight.detach().clone())
-        self.bias = nn.Parameter(reference.bias.detach().clone())
+        self.weight = nn.Parameter(torch.empty(out_channels, in_channels, kernel_size))
+        self.bias = nn.Parameter(torch.empty(out_channels))
+        # nn.Conv1d's initialisation
+        nn.init.kaiming_uniform_(self.weight, a=math.sqrt(5))
+        bound = 1.0 / math.sqrt(in_channels * kernel_size)
+        nn.init.uniform_(self.bias, -bound, bound)
         self.kernel_size, self.stride = kernel_size, stride
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         pad = self.kernel_size // 2
         windows = nn.functional.pad(x, (0, 0, pad, pad)).unfold(1, self.kernel_size, self.stride)  # (B, L_out, C, k)
         flat_weight = self.weight.reshape(self.weight.shape[0], -1)                              # (C_out, C * k)
-        return nn.functional.linear(windows.reshape(*windows.shape[:2], -1), flat_weight, self.bias)
+        out: torch.Tensor = nn.functional.linear(windows.reshape(*windows.shape[:2], -1), flat_weight, self.bias)
+        return out
 
 
 class Encoding(NamedTuple):
@@ -92,6 +96,9 @@ class Encoding(NamedTuple):
 
 class BehaviourModel(nn.Module):
     """NN_F and NN_f. Shapes: B subjects, M personalities, K neighbours, T_H steps."""
+
+    state_scale: torch.Tensor
+    neighbour_scale: torch.Tensor
 
     def __init__(self, config: ModelConfig = ModelConfig()) -> None:
         super().__init__()
@@ -135,7 +142,8 @@ class BehaviourModel(nn.Module):
         lead = rays.shape[:-1]
         channels_last = self.ray_conv(rays.reshape(-1, rays.shape[-1], 1))          # (B, L_out, C)
         flat = channels_last.transpose(1, 2).flatten(1)                             # nn.Conv1d's (C, L) order
-        return self.ray_encoder(flat).reshape(*lead, -1)
+        code: torch.Tensor = self.ray_encoder(flat)
+        return code.reshape(*lead, -1)
 
     def encode(
         self,
@@ -173,13 +181,15 @@ class BehaviourModel(nn.Module):
     def intermediate(self, latent: torch.Tensor, phi: torch.Tensor) -> torch.Tensor:
         """Intermediate action mu_hat (B, 2), ego frame m/s, for phi (B, 3) or (3,)."""
         phi_term = self.head_phi(phi * self.config.phi_scale)
-        return self.head_rest(self.head_latent(latent) + phi_term)
+        mu_hat: torch.Tensor = self.head_rest(self.head_latent(latent) + phi_term)
+        return mu_hat
 
     def intermediate_all(self, latent: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
         """mu_hat (B, M, 2) for every personality of `grid` (M, 3), one encoder pass."""
         latent_term = self.head_latent(latent).unsqueeze(1)                 # (B, 1, h)
         phi_term = self.head_phi(grid * self.config.phi_scale).unsqueeze(0)  # (1, M, h)
-        return self.head_rest(latent_term + phi_term)
+        mu_hat: torch.Tensor = self.head_rest(latent_term + phi_term)
+        return mu_hat
 
     # --- NN_f ---------------------------------------------------------------------------
     def final(self, ray_code: torch.Tensor, mu_hat: torch.Tensor) -> torch.Tensor:
@@ -188,7 +198,7 @@ class BehaviourModel(nn.Module):
         if mu_hat.dim() == ray_code.dim() + 1:      # one ray code for all M personalities
             ray_term = ray_term.unsqueeze(-2)
         scale = self.config.speed_scale_mps
-        correction = self.filter_rest(ray_term + self.filter_action(mu_hat / scale))
+        correction: torch.Tensor = self.filter_rest(ray_term + self.filter_action(mu_hat / scale))
         return mu_hat + correction * scale
 
     # --- conveniences -------------------------------------------------------------------

@@ -21,10 +21,11 @@ import platform
 import sys
 import time
 import zipfile
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -92,16 +93,16 @@ class TrainingSet:
         episode: np.ndarray,
         heading_source: np.ndarray,
         metadata: dict[str, Any] | None = None,
-    ) -> "TrainingSet":
+    ) -> TrainingSet:
         """Build (and validate) a set from Features and the per-sample labels, casting dtypes."""
         arrays = dataclasses.asdict(features) | {
             "phi": phi, "target_velocity_ego": target_velocity_ego, "episode": episode, "heading_source": heading_source,
         }
-        cast = {name: np.asarray(arrays[name]).astype(dtype, copy=False) for name, (dtype, _) in TRAINING_SET_FIELDS.items()}
+        cast: dict[str, Any] = {name: np.asarray(arrays[name]).astype(dtype, copy=False) for name, (dtype, _) in TRAINING_SET_FIELDS.items()}
         return TrainingSet(**cast, metadata=dict(metadata or {}))
 
     @staticmethod
-    def concatenate(parts: Sequence["TrainingSet"], metadata: dict[str, Any]) -> "TrainingSet":
+    def concatenate(parts: Sequence[TrainingSet], metadata: dict[str, Any]) -> TrainingSet:
         """One set from several (episode ids must already be distinct across parts)."""
         if not parts:
             raise DatasetError("concatenate needs at least one TrainingSet")
@@ -141,7 +142,7 @@ class TrainingSet:
             )
 
     @staticmethod
-    def load(path: str | Path) -> "TrainingSet":
+    def load(path: str | Path) -> TrainingSet:
         """Read and validate a file written by `save`.
 
         Raises:
@@ -271,11 +272,11 @@ def _train(dataset: TrainingSet, config: TrainConfig, start: float) -> TrainResu
         model.train()
         order = torch.from_numpy(train_index)[torch.randperm(len(train_index), generator=shuffle)]
         total, seen = 0.0, 0
-        for batch in order.split(config.batch_size):
+        for batch in torch.split(order, config.batch_size):
             final_mse, intermediate_mse = _batch_losses(model, tensors, batch)
             loss = final_mse + config.intermediate_weight * intermediate_mse
             optimiser.zero_grad(set_to_none=True)
-            loss.backward()
+            torch.autograd.backward(loss)
             optimiser.step()
             total += float(loss.detach()) * len(batch)
             seen += len(batch)
@@ -342,7 +343,7 @@ def _evaluate(model: BehaviourModel, tensors: dict[str, torch.Tensor], index: to
     """Mean squared errors (m/s)^2 of mu and mu_hat, and the mean cosine of mu to the target."""
     model.eval()
     sums = {"final_mse": 0.0, "intermediate_mse": 0.0, "final_cosine": 0.0}
-    for batch in index.split(8192):
+    for batch in torch.split(index, 8192):
         mu_hat, mu = _predict(model, tensors, batch)
         target = tensors["target_velocity_ego"][batch]
         sums["final_mse"] += float((mu - target).square().sum(-1).sum())
@@ -370,17 +371,18 @@ def write_model_card(path: Path, data_path: Path, dataset: TrainingSet, result: 
     lines = [
         f"# Behaviour model `{path.with_suffix('.pt').name}`", "",
         f"- date (UTC): {metadata['date_utc']}",
-        f"- data: `{data_path}` ({len(dataset)} samples, {len(np.unique(dataset.episode))} episodes), "
-        f"sha256 `{metadata['data_hash']}`",
+        (f"- data: `{data_path}` ({len(dataset)} samples, {len(np.unique(dataset.episode))} episodes), "
+         f"sha256 `{metadata['data_hash']}`"),
         f"- split by episode: {result.num_train} training / {result.num_validation} validation samples",
         f"- parameters: {metadata['parameters']}",
-        f"- epochs: {len(result.train_losses)} (best {result.best_epoch}, "
-        f"{'early stop' if result.stopped_early else 'max_epochs reached'})",
-        f"- training time: {result.duration_s:.1f} s on {metadata['machine']['processor']}, "
-        f"{metadata['machine']['cpu_count']} CPUs, {config.num_threads} torch threads, torch {metadata['machine']['torch']}",
+        (f"- epochs: {len(result.train_losses)} (best {result.best_epoch}, "
+         f"{'early stop' if result.stopped_early else 'max_epochs reached'})"),
+        (f"- training time: {result.duration_s:.1f} s on {metadata['machine']['processor']}, "
+         f"{metadata['machine']['cpu_count']} CPUs, {config.num_threads} torch threads, "
+         f"torch {metadata['machine']['torch']}"),
         "", "## Losses ((m/s)^2, ego frame)", "",
-        f"- best validation objective: {result.best_validation_loss:.5f} "
-        f"(final + {config.intermediate_weight} x intermediate)",
+        (f"- best validation objective: {result.best_validation_loss:.5f} "
+         f"(final + {config.intermediate_weight} x intermediate)"),
         f"- constant predictor (mean training velocity), final MSE: {result.baseline_validation_mse:.5f}",
         f"- last training objective: {result.train_losses[-1]:.5f}",
         "", "Validation split:", "", *_metrics_table(result.validation_by_heading),
@@ -430,7 +432,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "data_file": str(args.data),
             "data_hash": dataset.data_hash(),
             "dataset_metadata": dataset.metadata,
-            "date_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "date_utc": datetime.now(UTC).isoformat(timespec="seconds"),
             "train_config": train_config,
             "parameters": count_parameters(result.model),
             "train_losses": list(result.train_losses),
