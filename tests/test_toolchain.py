@@ -62,7 +62,8 @@ def _sample_value(slot_type: Any) -> Any:
 
 def _filled(message_class: type) -> Any:
     message = message_class()
-    for field, slot_type in zip(message.get_fields_and_field_types(), message.SLOT_TYPES, strict=True):
+    fields = message.get_fields_and_field_types()
+    for field, slot_type in zip(fields, message.SLOT_TYPES, strict=True):
         setattr(message, field, _sample_value(slot_type))
     return message
 
@@ -104,7 +105,8 @@ def test_setuptools_keeps_symlink_install() -> None:
 
 @pytest.mark.parametrize("package", PYTHON_PACKAGES)
 def test_python_package_is_symlinked_to_src(package: str) -> None:
-    egg_links = glob.glob(str(INSTALL / package / "lib" / "python3.*" / "site-packages" / "*.egg-link"))
+    site_packages = INSTALL / package / "lib" / "python3.*" / "site-packages"
+    egg_links = glob.glob(str(site_packages / "*.egg-link"))
     assert len(egg_links) == 1, f"{package} is not a develop (symlink) install: {egg_links}"
     build_dir = Path(Path(egg_links[0]).read_text(encoding="utf-8").splitlines()[0])
     module_dir = build_dir / package
@@ -114,7 +116,8 @@ def test_python_package_is_symlinked_to_src(package: str) -> None:
 
 
 def test_rosidl_cmake_exports_name_this_python() -> None:
-    exports = glob.glob(str(ROOT / ".venv" / "share" / "*" / "cmake" / "*rosidl_generator_pyExport.cmake"))
+    pattern = ROOT / ".venv" / "share" / "*" / "cmake" / "*rosidl_generator_pyExport.cmake"
+    exports = glob.glob(str(pattern))
     assert exports
     stale = [path for path in exports if "/opt/python/" in Path(path).read_text(encoding="utf-8")]
     assert not stale, f"setup's fix-up missed {stale}"

@@ -84,7 +84,10 @@ for path in glob.glob(f"{venv}/share/*/cmake/*rosidl_generator_pyExport.cmake"):
     with open(path, "w", encoding="utf-8") as f:
         f.write(text)
     fixed += 1
-print(f"[setup] fixup   {'rewrote %d rosidl_generator_py CMake exports' % fixed if fixed else 'rosidl CMake exports already local'}")
+if fixed:
+    print(f"[setup] fixup   rewrote {fixed} rosidl_generator_py CMake exports")
+else:
+    print("[setup] fixup   rosidl CMake exports already local")
 PY
 
 # --- build ------------------------------------------------------------------------------------

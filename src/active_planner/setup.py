@@ -22,7 +22,10 @@ setup(
     zip_safe=False,
     maintainer="Crowd Personality Team",
     maintainer_email="dev@crowd-personality.org",
-    description="Robot controllers: a waypoint patrol and the active planner that moves to reduce the uncertainty of personality beliefs.",
+    description=(
+        "Robot controllers: a waypoint patrol and the active planner that moves to reduce "
+        "the uncertainty of personality beliefs."
+    ),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

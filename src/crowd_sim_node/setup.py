@@ -22,7 +22,10 @@ setup(
     zip_safe=False,
     maintainer="Crowd Personality Team",
     maintainer_email="dev@crowd-personality.org",
-    description="Crowd simulator with ORCA ground-truth personalities, its ROS node, the bag recorder and the run orchestration.",
+    description=(
+        "Crowd simulator with ORCA ground-truth personalities, its ROS node, the bag "
+        "recorder and the run orchestration."
+    ),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

@@ -16,13 +16,17 @@ setup(
     name=PACKAGE,
     version="0.1.0",
     packages=find_packages(exclude=["test", "test.*", "tests", "tests.*"]),
-    package_data={PACKAGE: ["py.typed"]},
+    # The trained behaviour model ships inside the package (estimator.SHIPPED_MODEL).
+    package_data={PACKAGE: ["py.typed", "models/*.pt"]},
     data_files=data_files,
     install_requires=["setuptools"],
     zip_safe=False,
     maintainer="Crowd Personality Team",
     maintainer_email="dev@crowd-personality.org",
-    description="Bayesian estimation of Eysenck PEN personalities from tracked people: the learned behaviour model, the batched belief filter and its ROS node.",
+    description=(
+        "Bayesian estimation of Eysenck PEN personalities from tracked people: the "
+        "learned behaviour model, the batched belief filter and its ROS node."
+    ),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
