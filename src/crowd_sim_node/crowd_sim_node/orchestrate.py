@@ -49,6 +49,7 @@ DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / 'crowd_ros_domains'
 LOG_TAIL_LINES = 20
 POLL_S = 0.05
 GRAPH_SETTLE_S = 0.5  # the graph must be connected and unchanged this long before the start
+START_RETRY_S = 0.2  # between calls of a start service that refused
 DRAIN_S = 0.5  # after the sim exits, time for its last messages to reach the recorder
 EXIT_FAILED = 1
 EXIT_CONFIG = 2
@@ -532,29 +533,36 @@ class GraphProbe:
             for name, _ in sorted(node.get_topic_names_and_types()))
         return tuple(sorted(node.get_node_names())), topics
 
-    def trigger(self, service: str, timeout_s: float) -> tuple[bool, str]:
-        """Call a std_srvs/Trigger service; (False, why) when it is absent or silent."""
+    def trigger(self, service: str, timeout_s: float) -> tuple[bool | None, str]:
+        """Call a std_srvs/Trigger service: (success, message), or (None, why) when it is
+        absent or does not answer within ``timeout_s``."""
         from std_srvs.srv import Trigger
 
         client = self._clients.get(service)
         if client is None:
             client = self._clients[service] = self.node.create_client(Trigger, service)
         if not client.wait_for_service(timeout_sec=timeout_s):
-            return False, f'service {service} not available'
+            return None, f'service {service} not available'
         future = client.call_async(Trigger.Request())
         self.executor.spin_until_future_complete(future, timeout_sec=timeout_s)
         response = future.result()
         if response is None:
             client.remove_pending_request(future)
-            return False, f'no answer from {service} within {timeout_s:.1f} s'
+            return None, f'no answer from {service} within {timeout_s:.1f} s'
         return bool(response.success), str(response.message)
 
     def start_sim(self, service: str, timeout_s: float) -> None:
-        """Call the sim's start service."""
-        ok, message = self.trigger(service, timeout_s)
-        if not ok:
-            msg = f'starting the sim failed: {message}'
-            raise OrchestrationError(msg)
+        """Call the sim's start service, again while it refuses (a sim may refuse until its
+        endpoints have matched their peers), until ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            ok, message = self.trigger(service, max(deadline - time.monotonic(), POLL_S))
+            if ok:
+                return
+            if ok is None or time.monotonic() > deadline:
+                msg = f'starting the sim failed: {message}'
+                raise OrchestrationError(msg)
+            time.sleep(START_RETRY_S)
 
     def close(self) -> None:
         """Leave the graph."""

@@ -1,0 +1,108 @@
+"""Whole lock-step runs of the real graph (sim_node + patrol_node + recorder) through the
+orchestrator: every step recorded, same seed same payloads, concurrent runs kept apart."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+
+from crowd_sim_node import bag
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+REPO = Path(__file__).resolve().parents[1]
+STEPS = 300
+HUMANS = 10
+# The sim publishes steps 0..STEPS (STEPS + 1 states) and the patrol answers each odom with one
+# command, so every per-step topic holds STEPS + 1 messages.
+PER_STEP_TOPICS = ('/clock', 'robot/odom', 'robot/scan', 'tracked_agents', 'crowd/ground_truth',
+                   'visualization/crowd', 'cmd_vel', 'planner/diagnostics')
+COMPARED_TOPICS = ('tracked_agents', 'crowd/ground_truth', 'robot/odom', 'cmd_vel')
+WALL_CLOCK_FIELDS = frozenset({'compute_time_s'})
+RUN_TIMEOUT_S = 500
+
+
+def _start(out_dir: Path, name: str, seed: int, steps: int) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, '-m', 'crowd_sim_node.orchestrate',
+         '--config', str(REPO / 'config' / 'default.yaml'), '--out-dir', str(out_dir),
+         '--name', name, '--seed', str(seed), '--steps', str(steps), '--humans', str(HUMANS),
+         '--scenario', 'room'],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        env=dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path)))
+
+
+def _finish(proc: subprocess.Popen[str]) -> str:
+    output, _ = proc.communicate(timeout=RUN_TIMEOUT_S)
+    assert proc.returncode == 0, output
+    return output
+
+
+def _plain(value: Any) -> Any:
+    """A decoded message as nested builtins, wall-clock fields dropped, for comparison."""
+    if dataclasses.is_dataclass(value):
+        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)
+                if f.name not in WALL_CLOCK_FIELDS}
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+def _payloads(bag_path: Path, topic: str) -> list[Any]:
+    return [_plain(msg) for _, _, msg in bag.read_messages(bag_path, [topic])]
+
+
+@pytest.fixture(scope='module')
+def two_runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """The same seed twice, at the same time (each run picks its own domain)."""
+    out = tmp_path_factory.mktemp('runs')
+    procs = [_start(out, name, 0, STEPS) for name in ('a', 'b')]
+    for proc in procs:
+        _finish(proc)
+    return out / 'a', out / 'b'
+
+
+def test_every_step_is_recorded(two_runs: tuple[Path, Path]) -> None:
+    for run_dir in two_runs:
+        counts = bag.message_counts(run_dir / 'bag')
+        assert set(counts) == set(PER_STEP_TOPICS)
+        assert counts == dict.fromkeys(PER_STEP_TOPICS, STEPS + 1), run_dir
+        assert 'no cmd_vel' not in (run_dir / 'logs' / 'sim_node.log').read_text()
+        steps = [msg.step for _, _, msg in bag.read_messages(run_dir / 'bag',
+                                                              ['crowd/ground_truth'])]
+        assert steps == list(range(STEPS + 1))
+        clock = [t for _, t, _ in bag.read_messages(run_dir / 'bag', ['/clock'])]
+        assert clock == [k * 250_000_000 for k in range(STEPS + 1)]  # log times: sim time
+        info = yaml.safe_load((run_dir / 'run.yaml').read_text())
+        assert info['exit_code'] == 0 and info['seed'] == 0
+        assert info['stops']['recorder'] == 'SIGINT' and info['stops']['sim_node'] == 'exited'
+
+
+def test_concurrent_runs_use_their_own_domains(two_runs: tuple[Path, Path]) -> None:
+    domains = [yaml.safe_load((d / 'run.yaml').read_text())['domain_id'] for d in two_runs]
+    assert domains[0] != domains[1]
+
+
+@pytest.mark.parametrize('topic', COMPARED_TOPICS)
+def test_the_same_seed_gives_the_same_payloads(two_runs: tuple[Path, Path], topic: str) -> None:
+    first, second = (_payloads(d / 'bag', topic) for d in two_runs)
+    assert len(first) == STEPS + 1
+    assert first == second
+
+
+def test_another_seed_gives_another_crowd(two_runs: tuple[Path, Path], tmp_path: Path) -> None:
+    _finish(_start(tmp_path, 'seed1', 1, 5))
+    other = _payloads(tmp_path / 'seed1' / 'bag', 'crowd/ground_truth')
+    same = _payloads(two_runs[0] / 'bag', 'crowd/ground_truth')[:len(other)]
+    assert len(other) == 6
+    assert [m['humans'] for m in other] != [m['humans'] for m in same]
