@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import rclpy
-from crowd_msgs.msg import CrowdGroundTruth, TrackedAgentArray
+from crowd_msgs.msg import CrowdCategoryProportions, CrowdGroundTruth, TrackedAgentArray
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from personality_estimator.config import param
@@ -41,6 +41,7 @@ class SimNodeConfig:
     realtime_factor: float = param(1.0, "realtime: simulated seconds per wall second")
     max_steps: int = param(0, "exit after this many steps (0 = run until stopped)")
     autostart: bool = param(True, "start stepping at once; false waits for the sim/start service")
+    lockstep_wait_for_estimator: bool = param(False, "lockstep: also wait for the estimator's output of the current step (personality/crowd_proportions), so no belief lags behind the world")
     wall_marker_period_steps: int = param(40, "republish the wall markers every this many steps")
     model_path: str = param("", "behaviour-model weights for motion_model 'learned' (empty: the shipped model)")
 
@@ -69,9 +70,14 @@ class SimNode(Node):
         self.marker_pub = self.create_publisher(MarkerArray, "visualization/crowd", MARKER_QOS)
         self.create_subscription(Twist, "cmd_vel", self.on_cmd_vel, STATE_QOS)
         self.create_service(Trigger, "sim/start", self.on_start)
+        if self.settings.lockstep_wait_for_estimator:
+            self.create_subscription(CrowdCategoryProportions, "personality/crowd_proportions", self.on_estimate,
+                                     STATE_QOS)
         self.command: tuple[np.ndarray, float] = (np.zeros(2), 0.0)
         self.running = False
         self.waiting_since: float | None = None  # wall time the current step was published (lock-step)
+        self.have_command = False                # lock-step: the command of the current step arrived
+        self.have_estimate = not self.settings.lockstep_wait_for_estimator
         self.done = False
         if self.settings.clock_mode == "lockstep":
             self.create_timer(0.05, self.check_timeout)
@@ -101,15 +107,30 @@ class SimNode(Node):
                 f"cmd_vel rejected: non-finite linear={linear.tolist()} angular.z={yaw_rate}; the robot stops this step")
             linear, yaw_rate = np.zeros(2), 0.0
         self.command = (linear, yaw_rate)
-        if self.running and self.waiting_since is not None:
+        self.have_command = True
+        self.advance_when_ready()
+
+    def on_estimate(self, msg: CrowdCategoryProportions) -> None:
+        if (msg.header.stamp.sec, msg.header.stamp.nanosec) == self.current_stamp():
+            self.have_estimate = True
+            self.advance_when_ready()
+
+    def current_stamp(self) -> tuple[int, int]:
+        stamp = conversions.stamp_from_seconds(self.sim.time_s)
+        return stamp.sec, stamp.nanosec
+
+    def advance_when_ready(self) -> None:
+        if self.running and self.waiting_since is not None and self.have_command and self.have_estimate:
             self.advance()
 
     def check_timeout(self) -> None:
         if self.running and self.waiting_since is not None:
             waited = time.monotonic() - self.waiting_since
             if waited > self.settings.lockstep_timeout_s:
+                missing = " and ".join(name for name, have in (("cmd_vel", self.have_command),
+                                                                ("estimator output", self.have_estimate)) if not have)
                 self.get_logger().warning(
-                    f"no cmd_vel for step {self.sim.step_index} within {self.settings.lockstep_timeout_s:.2f} s; "
+                    f"no {missing} for step {self.sim.step_index} within {self.settings.lockstep_timeout_s:.2f} s; "
                     "stepping with the last command")
                 self.advance()
 
@@ -139,6 +160,8 @@ class SimNode(Node):
         walls = sim.step_index % self.settings.wall_marker_period_steps == 0
         self.marker_pub.publish(conversions.markers_to_msg(sim, stamp, include_walls=walls))
         if self.settings.clock_mode == "lockstep":
+            self.have_command = False
+            self.have_estimate = not self.settings.lockstep_wait_for_estimator
             self.waiting_since = time.monotonic()
 
 
