@@ -43,6 +43,8 @@ def machine_info() -> dict[str, Any]:
         "machine": platform.machine(),
         "cpu_count": os.cpu_count(),
         "python": platform.python_version(),
+        # The machine may be shared: a high load inflates the timings.
+        "load_avg_1m": round(os.getloadavg()[0], 2),
     }
 
 

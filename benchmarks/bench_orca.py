@@ -58,21 +58,23 @@ def bench(count: int, steps: int, seed: int = 0) -> dict[str, float | int]:
     margin = RADIUS_M + 0.1
     goals = rng.uniform(margin, side - margin, (count, 2))
     velocities = np.zeros((count, 2))
-    times_ms = []
+    times_ms, cpu_ms = [], []
     num_lp3 = 0
     for step in range(WARMUP_STEPS + steps):
         offset = goals - positions
         dist = np.linalg.norm(offset, axis=1, keepdims=True)
         pref = offset / np.maximum(dist, 1e-12) * np.minimum(PREF_SPEED_MPS, dist / DT_S)
         pref += rng.normal(0.0, 1e-4, pref.shape)  # RVO2's symmetry-breaking perturbation
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         velocities, used = orca_velocities_with_stats(
             positions, velocities, pref, agents, obstacles, DT_S
         )
         positions = positions + velocities * DT_S
         elapsed_ms = (time.perf_counter() - start) * 1e3
+        elapsed_cpu_ms = (time.process_time() - start_cpu) * 1e3
         if step >= WARMUP_STEPS:
             times_ms.append(elapsed_ms)
+            cpu_ms.append(elapsed_cpu_ms)
             num_lp3 += used
         arrived = np.linalg.norm(positions - goals, axis=1) < 0.5
         goals[arrived] = rng.uniform(margin, side - margin, (int(arrived.sum()), 2))
@@ -83,6 +85,9 @@ def bench(count: int, steps: int, seed: int = 0) -> dict[str, float | int]:
         "mean_ms": float(times.mean()),
         "p50_ms": float(np.percentile(times, 50)),
         "p95_ms": float(np.percentile(times, 95)),
+        # CPU time of this process: unaffected by other load on a shared machine.
+        "cpu_mean_ms": float(np.mean(cpu_ms)),
+        "cpu_p95_ms": float(np.percentile(cpu_ms, 95)),
         "lp3_share": round(num_lp3 / (count * steps), 3),
     }
 
@@ -97,7 +102,7 @@ def main() -> None:
     rows = [bench(count, args.steps) for count in (10, 30, 100)]
     _common.print_table(rows)
     meta = {
-        "what": "orca_velocities + position update per step, after warm-up",
+        "what": "orca_velocities + position update per step, after warm-up (wall and CPU)",
         "params": PARAMS,
         "timed_steps": args.steps,
         "warmup_steps": WARMUP_STEPS,
