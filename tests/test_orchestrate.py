@@ -215,6 +215,43 @@ def test_wait_until_times_out_with_a_fresh_reason() -> None:
         orch.wait_until(lambda: False, [], 0.1, lambda: next(reasons))
 
 
+# ---- the bag after a run ------------------------------------------------------------------
+
+def _killed_recording(path: Path, steps: int) -> None:
+    """A bag whose writer died: flushed every message, then the file cut short."""
+    typestore = bag.make_typestore()
+    Clock, Time = (typestore.types[t] for t in ('rosgraph_msgs/msg/Clock',
+                                                  'builtin_interfaces/msg/Time'))
+    writer = bag.BagWriter(path, [bag.TopicSpec('/clock', 'rosgraph_msgs/msg/Clock')],
+                           typestore=typestore, flush_period_s=1e-9)
+    writer.open()
+    for k in range(steps):
+        msg = Clock(clock=Time(sec=k // 4, nanosec=(k % 4) * 250_000_000))
+        writer.write('/clock', k * 250_000_000,
+                     bytes(typestore.serialize_cdr(msg, 'rosgraph_msgs/msg/Clock')))
+    writer.flush()  # no close(): no summary, as after a SIGKILL
+
+
+def test_a_killed_recorders_bag_is_recovered_and_summarised(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    _killed_recording(tmp_path / 'bag', 9)
+    monkeypatch.setattr(orch, 'SUMMARIES', [orch.bag_summary, lambda path: [f'extra {path.name}']])
+    lines: list[str] = []
+    assert orch.finish_bag(tmp_path / 'bag', 'SIGKILL', 0, lines.append) == 0
+    assert lines[0] == 'bag recovered: kept 9 messages, dropped the last 0 bytes'
+    assert 'steps: 8   simulated: 2.00 s' in lines
+    assert lines[-1] == 'extra bag'
+
+
+def test_a_failing_summary_fails_the_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    _killed_recording(tmp_path / 'bag', 3)
+    lines: list[str] = []
+    # The recorder stopped on SIGINT, so nobody recovers the bag: reading it fails.
+    assert orch.finish_bag(tmp_path / 'bag', 'SIGINT', 0, lines.append) == orch.EXIT_FAILED
+    assert 'recover_bag' in lines[-1]
+    assert orch.finish_bag(tmp_path / 'none', 'SIGINT', 0, lines.append) == orch.EXIT_FAILED
+
+
 # ---- whole runs of stand-in nodes ---------------------------------------------------------
 
 def _talker_config(steps: int, extra_nodes: list[dict] | None = None) -> orch.RunConfig:

@@ -442,9 +442,9 @@ def wait_until(done: Callable[[], bool], watched: Sequence[NodeProcess], timeout
         time.sleep(POLL_S)
 
 
-def node_env(domain_id: int, base: Mapping[str, str] | None = None) -> dict[str, str]:
+def node_env(domain_id: int) -> dict[str, str]:
     """The environment of every node of a run in ``domain_id``."""
-    env = dict(os.environ if base is None else base)
+    env = dict(os.environ)
     env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0')
     return env
@@ -682,10 +682,10 @@ def run(config: RunConfig, out_dir: Path, record_info: Mapping[str, Any],
             info['exit_code'] = code
             _write_yaml(run_dir / 'run.yaml', info)
     say(clean_shared_memory())
-    return _finish_bag(bag_path, stops.get(config.recorder), code, say)
+    return finish_bag(bag_path, stops.get(config.recorder), code, say)
 
 
-def _finish_bag(bag_path: Path, recorder_stop: str | None, code: int,
+def finish_bag(bag_path: Path, recorder_stop: str | None, code: int,
                 say: Callable[[str], None]) -> int:
     """Recover the bag when the recorder did not close it, then print the summaries."""
     if not bag_path.exists():
