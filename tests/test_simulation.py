@@ -37,7 +37,9 @@ def test_no_overlaps_and_everyone_keeps_moving_over_5000_steps(scenario, num_hum
     for _ in range(2):
         run(sim, 2500, record)
         arrivals_half = sim.arrivals.copy() if arrivals_half is None else sim.arrivals - arrivals_half
-    assert min(closest) > 2 * BODY_RADIUS_M, f"bodies overlapped: closest centre distance {min(closest):.3f} m"
+    assert min(closest) > 2 * BODY_RADIUS_M - 1e-6, f"bodies overlapped: closest centre distance {min(closest):.3f} m"
+    # ORCA itself keeps the bodies apart: contacts needing separation stay rare
+    assert sim.contacts_separated <= 1e-3 * num_humans * 5000, f"{sim.contacts_separated} contacts separated"
     assert np.all(sim.scenario.contains(sim.positions[:-1], margin_m=BODY_RADIUS_M - 1e-6))
     # no permanent deadlock: over the second half everyone walks, and goals keep being reached
     assert np.all(travelled > 5.0), f"someone stood still: min distance walked {travelled.min():.2f} m"

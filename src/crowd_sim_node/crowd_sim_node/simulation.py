@@ -153,6 +153,7 @@ class Simulation:
         self.robot_yaw_rate = 0.0
         self.step_index = 0
         self.arrivals = np.zeros(n, dtype=np.int64)
+        self.contacts_separated = 0  # human pairs pushed apart after ORCA let their bodies touch
         self.history = np.repeat(self.positions[None], T_H + 1, axis=0)  # oldest first
 
     # ---- construction -------------------------------------------------------------
@@ -259,6 +260,7 @@ class Simulation:
         self.velocities[:n] = human_v
         self.velocities[n] = robot_v
         self.positions += self.velocities * c.dt_s
+        self._separate_bodies()
         self.robot_yaw = float(np.arctan2(np.sin(self.robot_yaw + self.robot_yaw_rate * c.dt_s),
                                           np.cos(self.robot_yaw + self.robot_yaw_rate * c.dt_s)))
         moving = np.linalg.norm(human_v, axis=1) > STANDING_SPEED_MPS
@@ -266,6 +268,36 @@ class Simulation:
         self._update_goals()
         self.history = np.concatenate([self.history[1:], self.positions[None]])
         self.step_index += 1
+
+    def _separate_bodies(self) -> None:
+        """Bodies cannot interpenetrate: push apart humans that ORCA let touch.
+
+        RVO2 itself lets pairs come closer than their radii in dense crowds, when its 3-D LP
+        can only minimise the violation; with personal-space radii above the body radius
+        that rarely reaches the bodies. When it does, both move apart by half the overlap,
+        and their velocity becomes the displacement a tracker would measure. Counted in
+        `contacts_separated`; robot-human contacts are never hidden (they are collisions).
+        """
+        n = self.num_humans
+        if n < 2:
+            return
+        before = self.positions[:n] - self.velocities[:n] * self.config.dt_s
+        moved = np.zeros(n, dtype=bool)
+        for _ in range(12):  # chains of contacts need a few rounds
+            p = self.positions[:n]
+            delta = p[:, None] - p[None]
+            dist = np.linalg.norm(delta, axis=-1)
+            np.fill_diagonal(dist, np.inf)
+            overlap = 2 * BODY_RADIUS_M + 1e-6 - dist
+            touching = overlap > 0
+            if not touching.any():
+                break
+            self.contacts_separated += int(np.triu(touching, 1).sum())
+            direction = delta / np.maximum(dist, 1e-9)[..., None]
+            push = np.where(touching, overlap / 2, 0.0)[..., None] * direction
+            self.positions[:n] += push.sum(axis=1)
+            moved |= touching.any(axis=1)
+        self.velocities[:n][moved] = (self.positions[:n][moved] - before[moved]) / self.config.dt_s
 
     def _update_goals(self) -> None:
         n = self.num_humans
