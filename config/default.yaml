@@ -23,6 +23,7 @@ run:
   nodes:                  # started in this order, each `python -m MODULE`
     - {name: recorder, module: crowd_sim_node.recorder_node}
     - {name: sim_node, module: crowd_sim_node.sim_node}
+    - {name: estimator_node, module: personality_estimator.estimator_node}
     - {name: patrol_node, module: active_planner.patrol_node}
   record:                 # topic:type; the run starts once each has a publisher
     - /clock:rosgraph_msgs/msg/Clock
@@ -33,6 +34,9 @@ run:
     - visualization/crowd:visualization_msgs/msg/MarkerArray
     - cmd_vel:geometry_msgs/msg/Twist
     - planner/diagnostics:crowd_msgs/msg/PlannerDiagnostics
+    - personality/beliefs:crowd_msgs/msg/PersonalityBeliefArray
+    - personality/crowd_proportions:crowd_msgs/msg/CrowdCategoryProportions
+    - personality/grid:crowd_msgs/msg/PersonalityGrid
 
 recorder:
   ros__parameters:
@@ -42,6 +46,16 @@ sim_node:
   ros__parameters:
     clock_mode: lockstep
     lockstep_timeout_s: 1.0
+    lockstep_wait_for_estimator: true   # every step's beliefs are in the bag before the world moves on
+
+estimator_node:
+  ros__parameters:
+    use_sim_time: true
+    scenario: room        # set from run.scenario: the map the rays are cast in
+    grid: prior           # prior (M representative personalities) or categories
+    num_personalities: 27
+    likelihood: gaussian  # gaussian (heading and speed) or cosine (the paper's)
+    crowd_level: false    # true: only category proportions leave the node
 
 patrol_node:
   ros__parameters:

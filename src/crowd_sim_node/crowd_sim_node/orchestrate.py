@@ -41,6 +41,7 @@ from typing import IO, Any
 import yaml
 
 from . import bag
+from .run_summary import estimation_summary
 from .errors import CrowdSimError
 
 REPO_CONFIG = Path(__file__).resolve().parents[3] / 'config' / 'default.yaml'
@@ -483,7 +484,7 @@ def bag_summary(bag_path: Path) -> list[str]:
 
 
 # Later features append hooks here; each gets the bag directory and returns summary lines.
-SUMMARIES: list[Callable[[Path], list[str]]] = [bag_summary]
+SUMMARIES: list[Callable[[Path], list[str]]] = [bag_summary, estimation_summary]
 
 
 # ---- the graph (rclpy) --------------------------------------------------------------------

@@ -16,7 +16,8 @@ from personality_estimator.errors import EstimatorError
 from personality_estimator.ros_params import declare_config
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.duration import Duration
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import LaserScan
 from std_srvs.srv import Trigger
@@ -68,6 +69,8 @@ class SimNode(Node):
         self.tracks_pub = self.create_publisher(TrackedAgentArray, "tracked_agents", STATE_QOS)
         self.truth_pub = self.create_publisher(CrowdGroundTruth, "crowd/ground_truth", STATE_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, "visualization/crowd", MARKER_QOS)
+        self.state_publishers = (self.clock_pub, self.odom_pub, self.scan_pub, self.tracks_pub, self.truth_pub,
+                                 self.marker_pub)
         self.create_subscription(Twist, "cmd_vel", self.on_cmd_vel, STATE_QOS)
         self.create_service(Trigger, "sim/start", self.on_start)
         if self.settings.lockstep_wait_for_estimator:
@@ -90,11 +93,28 @@ class SimNode(Node):
             self.start()
 
     def on_start(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        response.success = not self.running
-        response.message = "started" if response.success else "already running"
-        if response.success:
-            self.start()
+        if self.running:
+            response.success, response.message = False, "already running"
+            return response
+        waiting = self.unmatched_topics()
+        if waiting:  # discovery is not complete: step 0 would be lost by someone
+            response.success, response.message = False, f"waiting for connections on {', '.join(waiting)}"
+            return response
+        response.success, response.message = True, "started"
+        self.start()
         return response
+
+    def unmatched_topics(self) -> list[str]:
+        """Topics where some peer the graph shows is not matched to this node yet."""
+        waiting = [p.topic_name for p in self.state_publishers if p.get_subscription_count() < self.count_subscribers(p.topic_name)]
+        waiting += [s.topic_name for s in self.subscriptions if s.get_publisher_count() < self.count_publishers(s.topic_name)]
+        return waiting
+
+    def wait_for_delivery(self, timeout_s: float = 2.0) -> None:
+        """Before exiting, let every subscriber acknowledge the last steps (reliable topics)."""
+        for publisher in self.state_publishers:
+            if publisher.qos_profile.reliability == ReliabilityPolicy.RELIABLE:
+                publisher.wait_for_all_acked(Duration(seconds=timeout_s))
 
     def start(self) -> None:
         self.running = True
@@ -173,6 +193,8 @@ def main(args: list[str] | None = None) -> None:
         node = SimNode()
         while rclpy.ok() and not node.done:
             rclpy.spin_once(node, timeout_sec=0.1)
+        if node.done:
+            node.wait_for_delivery()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (CrowdSimError, EstimatorError, ValueError) as err:
