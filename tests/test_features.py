@@ -32,12 +32,12 @@ def test_ego_rotation_on_a_hand_made_case() -> None:
 
     assert f.facing_yaw[0] == pytest.approx(np.pi / 2)
     assert f.state.shape == (1, STATE_SIZE)
-    np.testing.assert_allclose(f.state[0, :2], [1.0, 0.0], atol=1e-6)                 # speed along x
-    np.testing.assert_allclose(f.state[0, 2:2 + 2 * T_H], np.tile([DT_S, 0.0], T_H), atol=1e-6)
+    np.testing.assert_allclose(f.state[0, :2], [1.0, 0.0], atol=1e-6)                 # moving along x
+    np.testing.assert_allclose(f.state[0, 2:2 + 2 * T_H], np.tile([1.0, 0.0], T_H), atol=1e-6)  # directions only
     np.testing.assert_allclose(f.state[0, -2:], [1.0, 0.0], atol=1e-6)                # heading ahead
-    # East of a north-walking person is its right: ego y = -2; it approaches at -1 m/s in x.
+    # East of a north-walking person is its right: ego y = -2; it stands still (own velocity 0).
     assert f.neighbour_mask[0].tolist() == [1.0] + [0.0] * (MAX_NEIGHBOURS - 1)
-    np.testing.assert_allclose(f.neighbours[0, 0, -1], [0.0, -2.0, -1.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose(f.neighbours[0, 0, -1], [0.0, -2.0, 0.0, 0.0], atol=1e-6)
     # History positions are relative to the subject's current position: a still neighbour stays put.
     np.testing.assert_allclose(f.neighbours[0, 0, 0, :2], [0.0, -2.0], atol=1e-6)
     assert np.all(f.neighbours[0, 1:] == 0.0)
@@ -53,7 +53,20 @@ def test_standing_subject_faces_its_heading() -> None:
                        np.full((1, NUM_RAYS), 1.0))
     assert f.facing_yaw[0] == pytest.approx(np.pi)
     np.testing.assert_allclose(f.state[0, -2:], [1.0, 0.0], atol=1e-6)
-    np.testing.assert_allclose(f.state[0, :2], [-0.01, 0.0], atol=1e-6)   # slightly backwards
+    np.testing.assert_allclose(f.state[0, :2], [0.0, 0.0], atol=1e-6)   # too slow to show a direction
+
+
+def test_no_speed_reaches_the_state() -> None:
+    """The own speed must come from phi: twice the speed gives the same state."""
+    positions = np.array([[0.0, 0.0], [2.0, 1.0]])
+    headings = np.array([[1.0, 0.0], [1.0, 0.0]])
+    states = []
+    for speed in (0.6, 1.2):
+        velocities = np.array([[speed, 0.0], [0.0, 0.5]])
+        states.append(build_features(straight_history(positions, velocities), velocities, headings, np.array([0]),
+                                     np.full((1, NUM_RAYS), 3.0)))
+    np.testing.assert_array_equal(states[0].state, states[1].state)
+    np.testing.assert_array_equal(states[0].neighbours, states[1].neighbours)
 
 
 def test_neighbours_sorted_capped_and_range_limited() -> None:

@@ -7,12 +7,15 @@ slower than `MIN_FACING_SPEED_MPS`. The model reads and writes velocities in tha
 
 Units: everything in SI (m, m/s) except the rays, which are ranges divided by d_H in [0, 1].
 
-s_i = own velocity (2), own displacements over the last T_H steps, oldest first (T_H x 2,
-      metres per step), intended heading unit vector (2).
+s_i = own direction of motion (2), directions of the own steps over the last T_H steps,
+      oldest first (T_H x 2), intended heading (2): unit vectors, zero where the person
+      stood. No speed enters s_i or o_i: the speed a person walks at is the clearest
+      expression of its personality, so the model must take it from phi, not from the
+      person's own recent speed (which would leave the belief nothing to learn from).
 o_i = rays (NUM_RAYS) and the histories of up to MAX_NEIGHBOURS nearest agents within d_H
       (nearest first): for each of the last T_H steps (the last one is now) the neighbour's
-      position relative to i's *current* position and its velocity relative to i's velocity
-      at that step (finite differences of the position history), plus a mask.
+      position relative to i's *current* position and the neighbour's own velocity at that
+      step (finite differences of the position history), in i's ego frame, plus a mask.
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ from .units import D_H_M, DT_S, MAX_NEIGHBOURS, NUM_RAYS, T_H
 MIN_FACING_SPEED_MPS = 0.05     # below this speed the velocity direction is noise
 MIN_HEADING_TRAVEL_M = 0.1      # net travel over the track below which it gives no heading
 STATE_SIZE = 2 + 2 * T_H + 2
-NEIGHBOUR_CHANNELS = 4          # relative position (2), relative velocity (2)
+NEIGHBOUR_CHANNELS = 4          # relative position (2), the neighbour's velocity (2)
 
 ArrayT = TypeVar("ArrayT", np.ndarray, torch.Tensor)
 
@@ -40,7 +43,7 @@ class Features:
 
     state: np.ndarray            # (B, STATE_SIZE)
     rays: np.ndarray             # (B, NUM_RAYS) range / d_H in [0, 1]
-    neighbours: np.ndarray       # (B, MAX_NEIGHBOURS, T_H, 4) rel. position m, rel. velocity m/s
+    neighbours: np.ndarray       # (B, MAX_NEIGHBOURS, T_H, 4) rel. position m, neighbour velocity m/s
     neighbour_mask: np.ndarray   # (B, MAX_NEIGHBOURS) 1.0 where a neighbour is present
     facing_yaw: np.ndarray       # (B,) rad, map frame: the ego frame's x axis
 
@@ -146,10 +149,9 @@ def build_features(
         return np.stack((c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1]), axis=-1)
 
     steps = np.diff(positions_hist, axis=0)                                # (T_H, A, 2) m/step
-    own_steps = ego(steps[:, subjects].transpose(1, 0, 2))                 # (B, T_H, 2)
-    state = np.concatenate(
-        [ego(velocities[subjects]), own_steps.reshape(num_subjects, -1), ego(headings[subjects])], axis=1
-    )
+    own_steps = _directions(ego(steps[:, subjects].transpose(1, 0, 2)), MIN_FACING_SPEED_MPS * DT_S)  # (B, T_H, 2)
+    own_motion = _directions(ego(velocities[subjects]), MIN_FACING_SPEED_MPS)
+    state = np.concatenate([own_motion, own_steps.reshape(num_subjects, -1), ego(headings[subjects])], axis=1)
 
     now = positions_hist[-1]
     distance = np.linalg.norm(now[subjects][:, None, :] - now[None, :, :], axis=-1)   # (B, A)
@@ -165,8 +167,8 @@ def build_features(
     history = positions_hist[1:]                                           # (T_H, A, 2)
     velocity_hist = steps / DT_S                                           # (T_H, A, 2)
     rel_position = history[:, nearest] - now[subjects][None, :, None, :]    # (T_H, B, K, 2)
-    rel_velocity = velocity_hist[:, nearest] - velocity_hist[:, subjects][:, :, None, :]
-    block = np.concatenate([ego(rel_position.transpose(1, 2, 0, 3)), ego(rel_velocity.transpose(1, 2, 0, 3))], -1)
+    neighbour_velocity = velocity_hist[:, nearest]                         # (T_H, B, K, 2)
+    block = np.concatenate([ego(rel_position.transpose(1, 2, 0, 3)), ego(neighbour_velocity.transpose(1, 2, 0, 3))], -1)
     block = np.where(present[:, :, None, None], block, 0.0)
 
     neighbours = np.zeros((num_subjects, MAX_NEIGHBOURS, T_H, NEIGHBOUR_CHANNELS), dtype=np.float32)
@@ -180,6 +182,12 @@ def build_features(
         neighbour_mask=mask,
         facing_yaw=yaw.astype(np.float32),
     )
+
+
+def _directions(vectors: np.ndarray, min_length: float) -> np.ndarray:
+    """Unit vectors (..., 2) of `vectors`, zero where shorter than `min_length`."""
+    length = np.linalg.norm(vectors, axis=-1, keepdims=True)
+    return np.where(length >= min_length, vectors / np.maximum(length, 1e-12), 0.0)
 
 
 def _check_inputs(
