@@ -390,7 +390,8 @@ def write_model_card(path: Path, data_path: Path, dataset: TrainingSet, result: 
     if "heldout_by_heading" in metadata:
         lines += ["", f"Held-out set `{metadata['heldout_file']}`:", "", *_metrics_table(metadata["heldout_by_heading"])]
     lines += ["", "## Configuration", "", "```json",
-              json.dumps({"train": metadata["train_config"], "dataset": dataset.metadata}, indent=2, sort_keys=True),
+              json.dumps({"train": metadata["train_config"], "model": dataclasses.asdict(config.model),
+                          "dataset": dataset.metadata}, indent=2, sort_keys=True),
               "```", ""]
     path.write_text("\n".join(lines))
 
@@ -416,6 +417,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--patience-epochs", type=int, default=defaults.patience_epochs)
     parser.add_argument("--validation-fraction", type=float, default=defaults.validation_fraction)
     parser.add_argument("--num-threads", type=int, default=defaults.num_threads)
+    parser.add_argument("--hide-own-speed", action="store_true",
+                        help="ModelConfig(own_speed_input=False): the speed must come from phi")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     try:
@@ -423,6 +426,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             seed=args.seed, max_epochs=args.max_epochs, batch_size=args.batch_size, learning_rate=args.learning_rate,
             patience_epochs=args.patience_epochs, validation_fraction=args.validation_fraction,
             num_threads=args.num_threads, progress=not args.no_progress,
+            model=ModelConfig(own_speed_input=not args.hide_own_speed),
         )
         dataset = TrainingSet.load(args.data)
         heldout = TrainingSet.load(args.heldout) if args.heldout else None
