@@ -1,0 +1,778 @@
+"""The paper's simulation experiments: run them through the orchestrator, evaluate the bags,
+write RESULTS.md and its plots.
+
+    python -m crowd_sim_node.experiments --preset quick|full [--jobs 2] [--controller auto]
+        [--out bags/experiments] [--results RESULTS.md] [--plots results] [--set NODE.PARAM=VALUE]...
+
+Experiments (each run: sim_node + estimator_node + one controller + recorder, its own
+ROS_DOMAIN_ID through the orchestrator):
+- grid: N x {ring, room} x {active, inactive} x seeds; learned-model humans with heading
+  noise sigma = pi/6, personalities from the prior. Both modes of a cell use the same seeds,
+  so each active run has an inactive twin with the same crowd.
+- noise: sigma in {0, pi/6, pi/3, pi/2} (active, ring).
+- ring3x: active and inactive in the ring at three times its size.
+- mismatch: ORCA humans (the planner still predicts with the learned model), a 33/33/34
+  aggressive/normal/shy crowd in the ring.
+- categories: the 33/33/34 crowd in the room with learned-model humans (PEN scatter).
+- privacy: the same crowd, estimator in crowd-level mode (only category proportions).
+
+The controller is ``active_planner.planner_node`` (parameter ``mode`` = active | inactive);
+``--controller auto`` falls back to ``active_planner.patrol_node`` for both modes while the
+planner node does not exist, and RESULTS.md says so.
+
+Runs go ``--jobs`` at a time, with a progress bar. Resume: a run whose directory holds a
+run.yaml with exit code 0 and the same resolved config, and a readable bag whose ground
+truth reaches the last step, is skipped; any other run directory of the same name is moved
+to ``<out>/<preset>/failed/`` and the run starts again.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import importlib.util
+import json
+import math
+import platform
+import shutil
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
+from dataclasses import dataclass
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from personality_estimator import metrics, personality
+from tqdm import tqdm
+
+from . import bag, evaluate, orchestrate, plots
+from .errors import CrowdSimError
+
+REPO = Path(__file__).resolve().parents[3]
+MODES = ('active', 'inactive')
+NOISE_LEVELS_RAD = (0.0, math.pi / 6, math.pi / 3, math.pi / 2)
+PAPER_NOISE_RAD = math.pi / 6
+THREE_CATEGORIES = 'aggressive=0.33,normal=0.33,shy=0.34'
+RECORDER, SIM, ESTIMATOR = 'recorder', 'sim_node', 'estimator_node'
+RECORD = (
+    '/clock:rosgraph_msgs/msg/Clock',
+    'robot/odom:nav_msgs/msg/Odometry',
+    'tracked_agents:crowd_msgs/msg/TrackedAgentArray',
+    'crowd/ground_truth:crowd_msgs/msg/CrowdGroundTruth',
+    'cmd_vel:geometry_msgs/msg/Twist',
+    'planner/diagnostics:crowd_msgs/msg/PlannerDiagnostics',
+    'personality/beliefs:crowd_msgs/msg/PersonalityBeliefArray',
+    'personality/crowd_proportions:crowd_msgs/msg/CrowdCategoryProportions',
+    'personality/grid:crowd_msgs/msg/PersonalityGrid',
+)
+
+
+class ExperimentError(CrowdSimError):
+    """A bad preset, controller or option; the message names it."""
+
+
+@dataclass(frozen=True)
+class Preset:
+    """How much of the paper's experiments one command runs."""
+
+    name: str
+    steps: int                        # simulation steps of every run
+    seeds: tuple[int, ...]            # of the grid (the same for both modes)
+    grid_humans: tuple[int, ...]
+    side_humans: int                  # N of the noise sweep, ring3x and mismatch runs
+    side_seeds: tuple[int, ...]       # seeds of those runs
+    crowd_humans: int                 # N of the 33/33/34 crowd (categories, privacy)
+    timeout_s: float                  # wall-clock limit of one run's stepping
+    # Lock-step waits this long for the controller's command and the estimator's output before
+    # stepping anyway: a stall guard only, well above one planning step at the preset's largest N.
+    lockstep_timeout_s: float
+    scenarios: tuple[str, ...] = ('ring', 'room')
+
+
+PRESETS = {
+    'quick': Preset('quick', steps=150, seeds=(0, 1, 2), grid_humans=(1, 5, 10), side_humans=10,
+                    side_seeds=(0,), crowd_humans=30, timeout_s=600.0, lockstep_timeout_s=10.0),
+    'full': Preset('full', steps=2000, seeds=(0, 1, 2), grid_humans=(1, 5, 10, 30, 100), side_humans=30,
+                   side_seeds=(0, 1, 2), crowd_humans=100, timeout_s=7200.0,
+                   lockstep_timeout_s=60.0),
+}
+
+
+@dataclass(frozen=True)
+class Controller:
+    """The node that drives the robot: its ROS name, module, and whether it takes ``mode``."""
+
+    name: str
+    module: str
+    takes_mode: bool
+
+
+CONTROLLERS = {
+    'planner': Controller('planner_node', 'active_planner.planner_node', True),
+    'patrol': Controller('patrol_node', 'active_planner.patrol_node', False),
+}
+
+
+def resolve_controller(choice: str) -> Controller:
+    """The controller for ``choice`` (auto: the planner node when it is installed, else patrol)."""
+    if choice == 'auto':
+        return CONTROLLERS['planner' if importlib.util.find_spec(CONTROLLERS['planner'].module) else 'patrol']
+    if choice not in CONTROLLERS:
+        msg = f'--controller: {choice!r} is not one of auto, {", ".join(CONTROLLERS)}'
+        raise ExperimentError(msg)
+    return CONTROLLERS[choice]
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of one experiment."""
+
+    experiment: str
+    scenario: str
+    humans: int
+    mode: str
+    seed: int
+    steps: int
+    crowd: str = 'random'
+    motion_model: str = 'learned'
+    heading_noise_rad: float = PAPER_NOISE_RAD
+    crowd_level: bool = False
+
+    @property
+    def name(self) -> str:
+        """Unique within a preset; the noise level appears in the noise sweep's names."""
+        noise = f'-sigma{round(math.degrees(self.heading_noise_rad))}' if self.experiment == 'noise' else ''
+        return f'{self.experiment}-{self.scenario}-n{self.humans}-{self.mode}{noise}-s{self.seed}'
+
+    @property
+    def cell(self) -> tuple[str, str, int, float]:
+        """What the seeds of one table cell share (mode aside)."""
+        return self.experiment, self.scenario, self.humans, self.heading_noise_rad
+
+
+def plan_runs(preset: Preset) -> list[RunSpec]:
+    """Every run of a preset, grid first."""
+    steps = preset.steps
+    runs = [RunSpec('grid', scenario, humans, mode, seed, steps)
+            for scenario in preset.scenarios for humans in preset.grid_humans
+            for mode in MODES for seed in preset.seeds]
+    side = preset.side_humans
+    for seed in preset.side_seeds:
+        runs += [RunSpec('noise', 'ring', side, 'active', seed, steps, heading_noise_rad=sigma)
+                 for sigma in NOISE_LEVELS_RAD]
+        runs += [RunSpec('ring3x', 'ring3x', side, mode, seed, steps) for mode in MODES]
+        runs.append(RunSpec('mismatch', 'ring', side, 'active', seed, steps, crowd=THREE_CATEGORIES,
+                            motion_model='orca'))
+    runs.append(RunSpec('categories', 'room', preset.crowd_humans, 'active', preset.seeds[0], steps,
+                        crowd=THREE_CATEGORIES))
+    runs.append(RunSpec('privacy', 'room', preset.crowd_humans, 'active', preset.seeds[0], steps,
+                        crowd=THREE_CATEGORIES, crowd_level=True))
+    return runs
+
+
+def run_config(spec: RunSpec, controller: Controller, preset: Preset, sets: Sequence[str] = ()) -> dict[str, Any]:
+    """The orchestrator config of one run (``sets``: NODE.PARAM=VALUE overrides)."""
+    record = [t for t in RECORD if not (spec.crowd_level and t.startswith('personality/beliefs:'))]
+    control: dict[str, Any] = {'scenario': spec.scenario}
+    if controller.takes_mode:
+        control.update(seed=spec.seed, mode=spec.mode)
+    raw = {
+        'run': {
+            'name': spec.name, 'steps': spec.steps, 'seed': spec.seed, 'scenario': spec.scenario,
+            'humans': spec.humans, 'sim': SIM, 'recorder': RECORDER, 'timeout_s': preset.timeout_s,
+            'nodes': [{'name': RECORDER, 'module': 'crowd_sim_node.recorder_node'},
+                      {'name': SIM, 'module': 'crowd_sim_node.sim_node'},
+                      {'name': ESTIMATOR, 'module': 'personality_estimator.estimator_node'},
+                      {'name': controller.name, 'module': controller.module}],
+            'record': record,
+        },
+        RECORDER: {orchestrate.PARAMS_KEY: {'use_sim_time': True}},
+        SIM: {orchestrate.PARAMS_KEY: {
+            'clock_mode': 'lockstep', 'lockstep_timeout_s': preset.lockstep_timeout_s,
+            'lockstep_wait_for_estimator': True, 'crowd': spec.crowd, 'motion_model': spec.motion_model,
+            'heading_noise_rad': spec.heading_noise_rad}},
+        ESTIMATOR: {orchestrate.PARAMS_KEY: {'scenario': spec.scenario, 'crowd_level': spec.crowd_level}},
+        controller.name: {orchestrate.PARAMS_KEY: control},
+    }
+    try:
+        out = orchestrate.apply_overrides(raw, {}, sets)
+        orchestrate.parse_config(out)
+    except orchestrate.OrchestrationError as err:
+        msg = f'--set: {err}'
+        raise ExperimentError(msg) from err
+    return _plain(out)
+
+
+def _plain(value: Any) -> Any:
+    """``value`` as run.yaml gives it back (a YAML round trip: tuples become lists)."""
+    return yaml.safe_load(yaml.safe_dump(value, sort_keys=False))
+
+
+# ---- resume -------------------------------------------------------------------------------
+
+class Status(Enum):
+    """Where a run stands on disk."""
+
+    MISSING = 'missing'
+    COMPLETE = 'complete'
+    INCOMPLETE = 'incomplete'   # failed, killed or truncated
+    STALE = 'stale'             # finished with another config
+
+
+def run_status(run_dir: Path, config: Mapping[str, Any]) -> tuple[Status, str]:
+    """(status, why) of the run directory ``run_dir`` for ``config``."""
+    if not run_dir.exists():
+        return Status.MISSING, 'not run yet'
+    try:
+        info = yaml.safe_load((run_dir / 'run.yaml').read_text())
+    except (OSError, yaml.YAMLError):
+        return Status.INCOMPLETE, 'no readable run.yaml'
+    if not isinstance(info, dict):
+        return Status.INCOMPLETE, 'run.yaml is not a mapping'
+    if info.get('config') != config:
+        return Status.STALE, 'run.yaml holds another config'
+    if info.get('exit_code') != 0:
+        return Status.INCOMPLETE, f'exit code {info.get("exit_code")}'
+    try:
+        steps = [m.step for _, _, m in bag.read_messages(run_dir / 'bag', [evaluate.GROUND_TRUTH])]
+    except bag.BagError as err:
+        return Status.INCOMPLETE, str(err)
+    last = config['run']['steps']
+    if steps[-1:] != [last] or len(steps) != last + 1:
+        return Status.INCOMPLETE, f'ground truth holds {len(steps)} steps, ending at {steps[-1:]}, of 0..{last}'
+    return Status.COMPLETE, 'complete'
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What became of one run in this invocation."""
+
+    spec: RunSpec
+    status: Status
+    detail: str
+    launched: bool
+    wall_s: float
+
+
+Launcher = Callable[[Path, Path, Path], int]  # (config file, runs dir, log file) -> exit code
+
+
+def launch_orchestrator(config_path: Path, runs_dir: Path, log_path: Path) -> int:
+    """Run one orchestrated run as a child process; its output goes to ``log_path``."""
+    with log_path.open('w') as log:
+        done = subprocess.run([sys.executable, '-m', 'crowd_sim_node.orchestrate', '--config', str(config_path),
+                               '--out-dir', str(runs_dir)], stdout=log, stderr=subprocess.STDOUT, check=False)
+    return done.returncode
+
+
+def set_aside(run_dir: Path, failed_dir: Path) -> Path:
+    """Move an unusable run directory to ``failed_dir/<name>.<k>`` (k = first free)."""
+    failed_dir.mkdir(parents=True, exist_ok=True)
+    k = 0
+    while (target := failed_dir / f'{run_dir.name}.{k}').exists():
+        k += 1
+    shutil.move(str(run_dir), target)
+    return target
+
+
+class Workspace:
+    """One preset's directories under the output root."""
+
+    def __init__(self, root: Path, preset: Preset) -> None:
+        self.root = root / preset.name
+        self.runs = self.root / 'runs'
+        self.configs = self.root / 'configs'
+        self.logs = self.root / 'logs'
+        self.failed = self.root / 'failed'
+        self.evaluations = self.root / 'eval'
+        self.timings = self.root / 'timings.json'
+
+    def run_dir(self, spec: RunSpec) -> Path:
+        return self.runs / spec.name
+
+    def load_timings(self) -> dict[str, float]:
+        try:
+            return {str(k): float(v) for k, v in json.loads(self.timings.read_text()).items()}
+        except (OSError, ValueError, AttributeError):
+            return {}
+
+
+def execute_one(spec: RunSpec, config: Mapping[str, Any], space: Workspace, launcher: Launcher) -> Outcome:
+    """Skip a complete run; otherwise set an old attempt aside, run it and check the result."""
+    run_dir = space.run_dir(spec)
+    status, detail = run_status(run_dir, config)
+    if status is Status.COMPLETE:
+        return Outcome(spec, status, 'skipped: ' + detail, False, 0.0)
+    if status is not Status.MISSING:
+        set_aside(run_dir, space.failed)
+    for folder in (space.runs, space.configs, space.logs):
+        folder.mkdir(parents=True, exist_ok=True)
+    config_path = space.configs / f'{spec.name}.yaml'
+    config_path.write_text(yaml.safe_dump(dict(config), sort_keys=False))
+    start = time.monotonic()
+    code = launcher(config_path, space.runs, space.logs / f'{spec.name}.log')
+    wall_s = time.monotonic() - start
+    status, detail = run_status(run_dir, config)
+    if status is not Status.COMPLETE:
+        detail = f'orchestrator exit {code}: {detail} (log {space.logs / (spec.name + ".log")})'
+    return Outcome(spec, status, detail, True, wall_s)
+
+
+def execute(specs: Sequence[RunSpec], configs: Mapping[str, Mapping[str, Any]], space: Workspace,
+            launcher: Launcher = launch_orchestrator, jobs: int = 2, progress: bool = True) -> list[Outcome]:
+    """Run (or skip) every spec, ``jobs`` at a time; run wall times accumulate in timings.json."""
+    if jobs < 1:
+        msg = f'--jobs: must be >= 1, got {jobs}'
+        raise ExperimentError(msg)
+    timings = space.load_timings()
+    outcomes: list[Outcome] = []
+    with ThreadPoolExecutor(max_workers=jobs) as pool, \
+            tqdm(total=len(specs), desc=f'experiments ({space.root.name})', unit='run', disable=not progress) as bar:
+        futures = [pool.submit(execute_one, spec, configs[spec.name], space, launcher) for spec in specs]
+        for future in as_completed(futures):
+            outcome = future.result()
+            outcomes.append(outcome)
+            if outcome.launched:
+                timings[outcome.spec.name] = round(outcome.wall_s, 1)
+                space.root.mkdir(parents=True, exist_ok=True)
+                space.timings.write_text(json.dumps(timings, indent=1, sort_keys=True) + '\n')
+            if outcome.status is not Status.COMPLETE:
+                bar.write(f'{outcome.spec.name}: {outcome.status.value}: {outcome.detail}')
+            bar.update(1)
+            bar.set_postfix(ran=sum(o.launched for o in outcomes),
+                            failed=sum(o.status is not Status.COMPLETE for o in outcomes))
+    order = {spec.name: i for i, spec in enumerate(specs)}
+    return sorted(outcomes, key=lambda o: order[o.spec.name])
+
+
+# ---- evaluation and tables ----------------------------------------------------------------
+
+def _evaluate(run_dir: Path) -> evaluate.Evaluation:
+    return evaluate.evaluate_bag(run_dir)
+
+
+def evaluate_runs(specs: Sequence[RunSpec], space: Workspace, jobs: int) -> dict[str, evaluate.Evaluation]:
+    """Evaluations of every spec whose run has a bag (truncated ones included: they say so);
+    each run's CSVs and summary.json go to ``<preset>/eval/<run>/``."""
+    todo = [s for s in specs if (space.run_dir(s) / 'bag').is_dir()]
+    out: dict[str, evaluate.Evaluation] = {}
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        futures = {pool.submit(_evaluate, space.run_dir(s)): s for s in todo}
+        for future in as_completed(futures):
+            spec = futures[future]
+            try:
+                result = future.result()
+            except (evaluate.EvaluationError, bag.BagError) as err:
+                print(f'experiments: {spec.name}: not evaluated: {err}', file=sys.stderr)
+                continue
+            evaluate.write_evaluation(result, space.evaluations / spec.name, with_plots=False)
+            out[spec.name] = result
+    return out
+
+
+def _values(evaluations: Mapping[str, evaluate.Evaluation], specs: Sequence[RunSpec], key: str) -> np.ndarray:
+    """``key`` of each spec's summary, NaN where the run has no evaluation or no value."""
+    out = []
+    for spec in specs:
+        value = evaluations[spec.name].summary.get(key) if spec.name in evaluations else None
+        out.append(float('nan') if value is None else float(value))
+    return np.array(out)
+
+
+def _mean_sd(values: np.ndarray, digits: int) -> str:
+    finite = values[np.isfinite(values)]
+    if len(finite) == 0:
+        return '-'
+    if len(finite) == 1:
+        return f'{finite[0]:.{digits}f}'
+    return f'{finite.mean():.{digits}f} ± {finite.std(ddof=1):.{digits}f}'
+
+
+def _pct_ci(values: np.ndarray) -> str:
+    mean, low, high, n = metrics.mean_ci(values)
+    if n == 0:
+        return '-'
+    if n < 2:
+        return f'{100 * mean:.1f}% (n=1)'
+    return f'{100 * mean:.1f}% [{100 * low:.1f}, {100 * high:.1f}] (n={n})'
+
+
+def paired(specs: Sequence[RunSpec]) -> dict[tuple[str, str, int, float], dict[str, list[RunSpec]]]:
+    """Specs grouped by cell, then by mode, seeds in ascending order (so index i pairs seed i)."""
+    cells: dict[tuple[str, str, int, float], dict[str, list[RunSpec]]] = {}
+    for spec in sorted(specs, key=lambda s: s.seed):
+        cells.setdefault(spec.cell, {}).setdefault(spec.mode, []).append(spec)
+    return cells
+
+
+TABLE_METRICS = (('pe', 'PE', 3), ('be', 'BE', 3), ('interactions', '#Itr', 0), ('collisions', 'collisions', 0))
+
+
+def grid_tables(specs: Sequence[RunSpec], evaluations: Mapping[str, evaluate.Evaluation]) -> list[str]:
+    """Per scenario: rows N, columns PE / BE / #Itr / collisions for active and inactive."""
+    lines: list[str] = []
+    cells = paired([s for s in specs if s.experiment == 'grid'])
+    for scenario in dict.fromkeys(cell[1] for cell in cells):
+        header = ['N'] + [f'{title} {mode}' for _, title, _ in TABLE_METRICS for mode in MODES]
+        lines += [f'### {scenario}', '', '| ' + ' | '.join(header) + ' |', '|' + '---|' * len(header)]
+        for cell, modes in cells.items():
+            if cell[1] != scenario:
+                continue
+            row = [str(cell[2])] + [_mean_sd(_values(evaluations, modes.get(mode, []), key), digits)
+                                    for key, _, digits in TABLE_METRICS for mode in MODES]
+            lines.append('| ' + ' | '.join(row) + ' |')
+        lines.append('')
+    return lines
+
+
+def reductions(specs: Sequence[RunSpec], evaluations: Mapping[str, evaluate.Evaluation],
+               key: str) -> dict[tuple[str, int], np.ndarray]:
+    """Seed-paired reductions 1 - active / inactive of ``key`` per (scenario, N) grid cell."""
+    out = {}
+    for cell, modes in paired([s for s in specs if s.experiment == 'grid']).items():
+        active, inactive = modes.get('active', []), modes.get('inactive', [])
+        if [s.seed for s in active] != [s.seed for s in inactive]:
+            msg = f'grid cell {cell}: active seeds {[s.seed for s in active]} != inactive {[s.seed for s in inactive]}'
+            raise ExperimentError(msg)
+        out[(cell[1], cell[2])] = metrics.seed_reductions(_values(evaluations, active, key),
+                                                          _values(evaluations, inactive, key))
+    return out
+
+
+def reduction_table(specs: Sequence[RunSpec], evaluations: Mapping[str, evaluate.Evaluation]) -> list[str]:
+    """The active/inactive reductions of PE and BE per cell and over every cell."""
+    pe, be = reductions(specs, evaluations, 'pe'), reductions(specs, evaluations, 'be')
+    lines = ['| scenario | N | PE reduction | BE reduction |', '|---|---|---|---|']
+    lines += [f'| {scenario} | {n} | {_pct_ci(pe[(scenario, n)])} | {_pct_ci(be[(scenario, n)])} |'
+              for scenario, n in pe]
+    pooled = [np.concatenate(list(r.values())) if r else np.array([]) for r in (pe, be)]
+    lines.append(f'| all | all | {_pct_ci(pooled[0])} | {_pct_ci(pooled[1])} |')
+    return lines + ['']
+
+
+def planner_time_table(specs: Sequence[RunSpec], evaluations: Mapping[str, evaluate.Evaluation]) -> list[str]:
+    """Planning-step time per grid cell and mode: the mean over seeds of each run's p50 / p95."""
+    lines = ['| scenario | N | ' + ' | '.join(f'{mode} p50 / p95 (ms)' for mode in MODES) + ' |', '|---|---|---|---|']
+    for cell, modes in paired([s for s in specs if s.experiment == 'grid']).items():
+        cols = []
+        for mode in MODES:
+            p50 = _values(evaluations, modes.get(mode, []), 'planner_time_p50_s')
+            p95 = _values(evaluations, modes.get(mode, []), 'planner_time_p95_s')
+            cols.append(f'{1e3 * np.nanmean(p50):.1f} / {1e3 * np.nanmean(p95):.1f}'
+                        if np.isfinite(p50).any() else '-')
+        lines.append(f'| {cell[1]} | {cell[2]} | ' + ' | '.join(cols) + ' |')
+    return lines + ['']
+
+
+def simple_table(specs: Sequence[RunSpec], evaluations: Mapping[str, evaluate.Evaluation], label: Callable[[RunSpec], str],
+                 keys: Sequence[tuple[str, str, int]]) -> list[str]:
+    """One row per group of specs with the same label (mean ± sd over its seeds)."""
+    if not specs:
+        return []
+    groups: dict[str, list[RunSpec]] = {}
+    for spec in specs:
+        groups.setdefault(label(spec), []).append(spec)
+    lines = ['| run | seeds | ' + ' | '.join(title for _, title, _ in keys) + ' |', '|' + '---|' * (len(keys) + 2)]
+    for name, group in groups.items():
+        values = [_mean_sd(_values(evaluations, group, key), digits) for key, _, digits in keys]
+        lines.append(f'| {name} | {len(group)} | ' + ' | '.join(values) + ' |')
+    return lines + ['']
+
+
+def category_table(result: evaluate.Evaluation) -> list[str]:
+    """Per true category: count, mean estimated PEN against the category's PEN, and spread."""
+    human = result.per_human
+    estimated = np.stack([human['est_p'], human['est_e'], human['est_n']], axis=1)
+    seen = human['num_updates'] > 0
+    lines = ['| category | believed | mean estimated PEN | true PEN | RMS spread | classified as itself |',
+             '|---|---|---|---|---|---|']
+    for c, name in enumerate(personality.CATEGORY_NAMES):
+        rows = seen & (human['true_category'] == name)
+        if not rows.any():
+            continue
+        centre = estimated[rows].mean(axis=0)
+        spread = float(np.sqrt(np.mean(np.sum((estimated[rows] - centre) ** 2, axis=1))))
+        own = float(np.mean(human['estimated_category'][rows] == name))
+        truth = personality.category_pen(name)
+        lines.append(f'| {name} | {int(rows.sum())} | ({", ".join(f"{v:.2f}" for v in centre)}) | '
+                     f'({", ".join(f"{v:.2f}" for v in truth)}) | {spread:.3f} | {100 * own:.0f}% |')
+    return lines + ['']
+
+
+# ---- plots --------------------------------------------------------------------------------
+
+def _bands(results: Sequence[evaluate.Evaluation], label: str, key: str) -> plots.Band | None:
+    """The seeds' mean of ``key``_mean, shaded from the lowest ``key``_min to the highest
+    ``key``_max of any human of any seed (steps common to all seeds)."""
+    if not results:
+        return None
+    length = min(len(r.per_step['step']) for r in results)
+    stack = {s: np.array([r.per_step[f'{key}_{s}'][:length] for r in results]) for s in ('mean', 'min', 'max')}
+    return plots.Band(label, results[0].per_step['step'][:length], np.nanmean(stack['mean'], axis=0),
+                      np.nanmin(stack['min'], axis=0), np.nanmax(stack['max'], axis=0))
+
+
+def _results(evaluations: Mapping[str, evaluate.Evaluation], specs: Sequence[RunSpec]) -> list[evaluate.Evaluation]:
+    return [evaluations[s.name] for s in specs if s.name in evaluations]
+
+
+def comparison_plot(cells: Mapping[str, Sequence[RunSpec]], evaluations: Mapping[str, evaluate.Evaluation],
+                    path: Path, title: str) -> Path | None:
+    """PE and BE over time for each labelled group of runs (seed means, per-human range)."""
+    pe, be = [], []
+    for label, specs in cells.items():
+        results = _results(evaluations, specs)
+        if (p := _bands(results, label, 'pe')) is not None and (b := _bands(results, label, 'be')) is not None:
+            pe.append(p)
+            be.append(b)
+    return plots.pe_be(pe, be, path, title) if pe else None
+
+
+def interactions_plot(cells: Mapping[str, Sequence[RunSpec]], evaluations: Mapping[str, evaluate.Evaluation],
+                      path: Path, title: str) -> Path | None:
+    """Cumulative observed interactions per group: mean over seeds, range shaded."""
+    bands = []
+    for label, specs in cells.items():
+        results = _results(evaluations, specs)
+        if not results:
+            continue
+        length = min(len(r.per_step['step']) for r in results)
+        counts = np.array([r.per_step['interactions_cumulative'][:length] for r in results], dtype=float)
+        bands.append(plots.Band(label, results[0].per_step['step'][:length], counts.mean(axis=0),
+                                counts.min(axis=0), counts.max(axis=0)))
+    return plots.over_time(bands, path, 'observed interactions (cumulative)', title) if bands else None
+
+
+def belief_plot(active: evaluate.Evaluation | None, inactive: evaluate.Evaluation | None, path: Path) -> Path | None:
+    """The belief in the true personality of the active run's most-observed human, beside the
+    same human (same seed, same crowd) under the inactive controller."""
+    if active is None or (j := evaluate.followed_human(active.data)) is None:
+        return None
+    track = active.data.track_ids[j]
+    bands = [plots.Band(f'active, track {track}', active.data.steps, active.data.belief_true[:, j])]
+    if inactive is not None and track in inactive.data.track_ids:
+        k = int(np.flatnonzero(inactive.data.track_ids == track)[0])
+        bands.append(plots.Band(f'inactive, track {track}', inactive.data.steps, inactive.data.belief_true[:, k]))
+    return plots.over_time(bands, path, 'belief in the grid point nearest the true PEN', active.data.name)
+
+
+def scatter_plot(result: evaluate.Evaluation | None, path: Path) -> Path | None:
+    """PEN scatter early vs late of a run with a three-category crowd."""
+    if result is None or not result.data.three_category_crowd or not result.data.has_beliefs:
+        return None
+    data = result.data
+    stages = []
+    for row in (evaluate.early_row(data), len(data.steps) - 1):
+        pen, seen = evaluate.pen_at(data, row)
+        stages.append((f'step {data.steps[row]}', pen, data.true_category[seen]))
+    return plots.pen_scatter(stages, path, data.name)
+
+
+def proportions_plot(result: evaluate.Evaluation | None, path: Path) -> Path | None:
+    """Estimated category proportions of the crowd-level run."""
+    if result is None or not np.isfinite(result.data.proportions).any():
+        return None
+    data = result.data
+    return plots.proportions(data.steps, data.proportions, data.proportion_names,
+                             metrics.category_proportions(data.true_category), path, data.name)
+
+
+# ---- RESULTS.md ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Context:
+    """What the report says about how it was made."""
+
+    preset: Preset
+    controller: Controller
+    jobs: int
+    command: str
+    elapsed_s: float
+    timings: Mapping[str, float]
+    outcomes: Sequence[Outcome]
+
+
+def _relative(path: Path, start: Path) -> str:
+    try:
+        return str(path.resolve().relative_to(start.resolve()))
+    except ValueError:
+        return str(path)
+
+
+def _image(path: Path | None, results_md: Path, caption: str) -> list[str]:
+    return [f'![{caption}]({_relative(path, results_md.parent)})', '', f'*{caption}*', ''] if path else []
+
+
+def write_results(context: Context, specs: Sequence[RunSpec], evaluations: Mapping[str, evaluate.Evaluation],
+                  results_md: Path, plots_dir: Path) -> Path:
+    """RESULTS.md with the tables in the paper's layout and the plots (written to plots_dir)."""
+    preset, by_exp = context.preset, {}
+    for spec in specs:
+        by_exp.setdefault(spec.experiment, []).append(spec)
+    grid = by_exp.get('grid', [])
+    big = max(preset.grid_humans)
+
+    def group(experiment: str, scenario: str, humans: int) -> dict[str, list[RunSpec]]:
+        return {mode: [s for s in by_exp.get(experiment, []) if s.scenario == scenario and s.humans == humans
+                       and s.mode == mode] for mode in MODES}
+
+    def first(experiment: str) -> evaluate.Evaluation | None:
+        found = _results(evaluations, by_exp.get(experiment, []))
+        return found[0] if found else None
+
+    ring_big, room_big = group('grid', 'ring', big), group('grid', 'room', big)
+    ring3x = group('ring3x', 'ring3x', preset.side_humans)
+    noise = {f'sigma = {math.degrees(sigma):.0f} deg': [s for s in by_exp.get('noise', [])
+                                                       if s.heading_noise_rad == sigma] for sigma in NOISE_LEVELS_RAD}
+    pairs_ring = {m: _results(evaluations, ring_big[m][:1]) for m in MODES}
+    figures = {
+        'pe_be_ring': comparison_plot(ring_big, evaluations, plots_dir / 'pe_be_ring.png',
+                                      f'ring, {big} humans: PE and BE (mean over seeds, per-human range shaded)'),
+        'pe_be_ring3x': comparison_plot(ring3x, evaluations, plots_dir / 'pe_be_ring3x.png',
+                                        f'ring3x, {preset.side_humans} humans'),
+        'interactions_room': interactions_plot(room_big, evaluations, plots_dir / 'interactions_room.png',
+                                               f'room, {big} humans'),
+        'belief_true': belief_plot((pairs_ring['active'] or [None])[0], (pairs_ring['inactive'] or [None])[0],
+                                   plots_dir / 'belief_true.png'),
+        'noise': comparison_plot(noise, evaluations, plots_dir / 'pe_be_noise.png',
+                                 f'noise sweep, ring, {preset.side_humans} humans, active'),
+        'scatter_categories': scatter_plot(first('categories'), plots_dir / 'pen_scatter_categories.png'),
+        'scatter_mismatch': scatter_plot(first('mismatch'), plots_dir / 'pen_scatter_mismatch.png'),
+        'proportions': proportions_plot(first('privacy'), plots_dir / 'proportions_privacy.png'),
+    }
+    total_run_s = sum(context.timings.get(s.name, 0.0) for s in specs)
+    failed = [o for o in context.outcomes if o.status is not Status.COMPLETE]
+    truncated = [r.summary for r in evaluations.values() if r.summary['truncated']]
+    md = results_md
+    lines = [
+        '# Results: simulation experiments', '',
+        f'Generated by `{context.command}` on {datetime.date.today().isoformat()} '
+        f'(git {orchestrate.git_commit(REPO)}), {platform.processor() or platform.machine()}, '
+        f'{context.jobs} runs at a time. Numbers are measured on this machine; rerun the command to refresh.', '',
+    ]
+    if context.controller.name == 'patrol_node':
+        lines += ['**Controller: the patrol controller drives the robot in both modes** (the active planner '
+                  'node `active_planner.planner_node` was not available), so "active" and "inactive" differ '
+                  'only by name: their differences are noise, not the effect of active information gathering.', '']
+    lines += [
+        '## Setup', '',
+        f'- Preset `{preset.name}`: {preset.steps} steps per run (dt = 0.25 s, so '
+        f'{preset.steps * 0.25:.0f} s simulated); grid N in {list(preset.grid_humans)}, scenarios '
+        f'{list(preset.scenarios)}, seeds {list(preset.seeds)} (the same seeds for both modes: paired); '
+        f'noise sweep, ring3x and mismatch with N = {preset.side_humans}, seeds {list(preset.side_seeds)}; '
+        f'33/33/34 crowd (categories, privacy) with N = {preset.crowd_humans}.',
+        f'- Controller `{context.controller.module}`' + (' with parameter `mode`' if context.controller.takes_mode else '')
+        + '; estimator `personality_estimator.estimator_node` with its defaults; humans driven by the learned '
+        f'model with heading noise sigma = pi/6 unless stated.',
+        f'- Runs: {len(specs)}; this invocation ran {sum(o.launched for o in context.outcomes)} and skipped '
+        f'{sum(not o.launched for o in context.outcomes)} (complete already); it took {context.elapsed_s / 60:.1f} min. '
+        f'Sum of the runs\' wall times: {total_run_s / 60:.1f} min '
+        f'({total_run_s / max(len(specs), 1):.0f} s per run on average).',
+        '- Metrics (`crowd_sim_node.evaluate`, from the bags alone): PE = mean over P, E, N of the squared error '
+        'of the expected PEN against the expressed true PEN; BE = belief entropy (nats); both at the last step, '
+        'averaged over every human of the crowd, a human never observed counting with the uniform belief over the '
+        'grid. #Itr = pair-steps closer than 0.3 d_H among the robot and the humans it tracks; collisions = '
+        'contact onsets (centre distance <= 2 r) between the robot and a human. Cells: mean ± sd over seeds.',
+        '- Reductions: per seed, 1 - active / inactive of the seed-paired runs; mean with a two-sided 95% '
+        'Student-t interval over the seeds (the "all" row pools every cell\'s seeds).', '',
+    ]
+    if failed:
+        lines += ['**Runs that did not complete**: ' + '; '.join(f'{o.spec.name} ({o.detail})' for o in failed), '']
+    if truncated:
+        lines += ['**Truncated runs (evaluated as far as they go)**: '
+                  + '; '.join(f'{s["run"]}: {"; ".join(s["truncation"])}' for s in truncated), '']
+    lines += ['## PE, BE, interactions and collisions (paper tables: ring, room)', '']
+    lines += grid_tables(grid, evaluations)
+    lines += ['## Active vs inactive: reduction of PE and BE', '', 'Paper: 29.2% (PE) and 79.9% (BE) on average.', '']
+    lines += reduction_table(grid, evaluations)
+    lines += ['## Planning time per step', '', '`planner/diagnostics` compute_time_s; paper (RTX 3060): 0.075 s, '
+              '0.192 s, 0.463 s for 1, 10, 30 humans.', '']
+    lines += planner_time_table(grid, evaluations)
+    lines += ['## PE and BE over time', '']
+    lines += _image(figures['pe_be_ring'], md, f'ring, {big} humans')
+    lines += _image(figures['pe_be_ring3x'], md, f'ring3x, {preset.side_humans} humans')
+    lines += simple_table(by_exp.get('ring3x', []), evaluations, lambda s: f'ring3x {s.mode}', TABLE_METRICS)
+    lines += ['## Interactions over time', '']
+    lines += _image(figures['interactions_room'], md, f'room, {big} humans')
+    lines += ['## One human\'s belief', '']
+    lines += _image(figures['belief_true'], md, 'belief in the true personality (grid point nearest it)')
+    lines += ['## Noise robustness', '']
+    lines += simple_table(by_exp.get('noise', []), evaluations,
+                          lambda s: f'sigma = {math.degrees(s.heading_noise_rad):.0f} deg',
+                          [('pe', 'PE', 3), ('be', 'BE', 3), ('accuracy_seen', 'accuracy (observed)', 2)])
+    lines += _image(figures['noise'], md, 'PE and BE per heading-noise level')
+    lines += ['## Model mismatch (ORCA humans, learned-model predictions, 3 categories)', '']
+    if (mismatch := first('mismatch')) is not None:
+        lines += category_table(mismatch)
+    lines += _image(figures['scatter_mismatch'], md, 'expected PEN, early and late (stars: categories)')
+    lines += ['## 33/33/34 crowd (learned-model humans)', '']
+    if (categories := first('categories')) is not None:
+        lines += category_table(categories)
+    lines += _image(figures['scatter_categories'], md, 'expected PEN, early and late (stars: categories)')
+    lines += ['## Crowd-level privacy mode', '']
+    if (privacy := first('privacy')) is not None:
+        shares = ', '.join(f'{n} {v:.2f}' for n, v in zip(privacy.data.proportion_names, privacy.data.proportions[-1]))
+        error = privacy.summary['proportion_error']
+        lines += [f'Final estimated proportions of the tracked crowd: {shares}; total-variation distance to the true '
+                  f'shares of the tracked people: {"-" if error is None else f"{error:.3f}"}.', '']
+    lines += _image(figures['proportions'], md, 'category proportions over time (dotted: true shares)')
+    lines += ['## Every run', '', evaluate.summary_table([evaluations[s.name].summary for s in specs
+                                                          if s.name in evaluations])]
+    results_md.write_text('\n'.join(lines))
+    return results_md
+
+
+# ---- command line -------------------------------------------------------------------------
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog='python -m crowd_sim_node.experiments', description=__doc__.splitlines()[0])
+    parser.add_argument('--preset', choices=sorted(PRESETS), default='quick')
+    parser.add_argument('--jobs', type=int, default=2, help='runs at a time (default 2)')
+    parser.add_argument('--controller', default='auto', help='auto, planner or patrol (default auto)')
+    parser.add_argument('--out', type=Path, default=Path('bags') / 'experiments', help='runs and evaluations')
+    parser.add_argument('--results', type=Path, default=Path('RESULTS.md'), help='the report to write')
+    parser.add_argument('--plots', type=Path, default=None, help='plot folder (default results/<preset>)')
+    parser.add_argument('--set', dest='sets', action='append', default=[], metavar='NODE.PARAM=VALUE',
+                        help='override a node parameter of every run (repeatable)')
+    parser.add_argument('--only', default='', help='comma-separated experiments to run (default: all)')
+    parser.add_argument('--steps', type=int, default=None, help="override the preset's steps (smoke tests)")
+    parser.add_argument('--no-progress', action='store_true')
+    args = parser.parse_args(argv)
+    start = time.monotonic()
+    try:
+        preset = PRESETS[args.preset]
+        if args.steps is not None:
+            if args.steps < 1:
+                raise ExperimentError(f'--steps: must be >= 1, got {args.steps}')
+            preset = dataclasses.replace(preset, steps=args.steps)
+        controller = resolve_controller(args.controller)
+        specs = plan_runs(preset)
+        if args.only:
+            wanted = set(args.only.split(','))
+            specs = [s for s in specs if s.experiment in wanted]
+        configs = {s.name: run_config(s, controller, preset, args.sets) for s in specs}
+        space = Workspace(args.out, preset)
+        print(f'experiments: preset {preset.name}, {len(specs)} runs, controller {controller.module}, '
+              f'{args.jobs} at a time, in {space.root}')
+        outcomes = execute(specs, configs, space, jobs=args.jobs, progress=not args.no_progress)
+        evaluations = evaluate_runs(specs, space, args.jobs)
+    except ExperimentError as err:
+        print(f'experiments: {err}', file=sys.stderr)
+        return 2
+    command = 'python -m crowd_sim_node.experiments ' + ' '.join(sys.argv[1:] if argv is None else argv)
+    context = Context(preset, controller, args.jobs, command.strip(), time.monotonic() - start,
+                      space.load_timings(), outcomes)
+    write_results(context, specs, evaluations, args.results, args.plots or Path('results') / preset.name)
+    failed = sum(o.status is not Status.COMPLETE for o in outcomes)
+    print(f'experiments: wrote {args.results}; {len(outcomes) - failed} of {len(outcomes)} runs complete')
+    return 1 if failed else 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

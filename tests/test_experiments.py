@@ -1,0 +1,187 @@
+"""The experiment runner without ROS: run plans, seed pairing, configs, resume and skip."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+
+from crowd_sim_node import bag, experiments, orchestrate
+from crowd_sim_node.bag import BagWriter, TopicSpec
+from crowd_sim_node.experiments import RunSpec, Status
+
+TS = bag.make_typestore()
+PATROL = experiments.CONTROLLERS['patrol']
+PLANNER = experiments.CONTROLLERS['planner']
+TINY = experiments.Preset('tiny', steps=4, seeds=(0, 1, 2), grid_humans=(1, 5), side_humans=3, side_seeds=(0,),
+                          crowd_humans=6, timeout_s=60.0, lockstep_timeout_s=1.0, scenarios=('ring',))
+
+
+@pytest.mark.parametrize('name', sorted(experiments.PRESETS))
+def test_every_grid_cell_has_the_same_seeds_in_both_modes(name: str) -> None:
+    preset = experiments.PRESETS[name]
+    specs = experiments.plan_runs(preset)
+    assert len({s.name for s in specs}) == len(specs)
+    cells = experiments.paired([s for s in specs if s.experiment == 'grid'])
+    assert len(cells) == len(preset.scenarios) * len(preset.grid_humans)
+    for modes in cells.values():
+        assert set(modes) == {'active', 'inactive'}
+        seeds = [[s.seed for s in modes[m]] for m in experiments.MODES]
+        assert seeds[0] == seeds[1] and len(seeds[0]) >= 3
+    assert {s.scenario for s in specs if s.experiment == 'grid'} == {'ring', 'room'}
+    noise = sorted(s.heading_noise_rad for s in specs if s.experiment == 'noise' and s.seed == preset.side_seeds[0])
+    assert noise == pytest.approx([0.0, math.pi / 6, math.pi / 3, math.pi / 2])
+    mismatch = [s for s in specs if s.experiment == 'mismatch']
+    assert mismatch and all(s.motion_model == 'orca' and s.crowd == experiments.THREE_CATEGORIES for s in mismatch)
+    assert [s.crowd_level for s in specs if s.experiment == 'privacy'] == [True]
+    assert {s.mode for s in specs if s.experiment == 'ring3x'} == {'active', 'inactive'}
+
+
+def test_full_preset_covers_the_paper_grid() -> None:
+    full = experiments.PRESETS['full']
+    assert full.grid_humans == (1, 5, 10, 30, 100)
+    assert max(experiments.PRESETS['quick'].grid_humans) < max(full.grid_humans)
+    assert experiments.PRESETS['quick'].steps < full.steps
+
+
+def test_run_configs_parse_and_carry_the_run() -> None:
+    specs = experiments.plan_runs(TINY)
+    for spec in specs:
+        config = experiments.run_config(spec, PLANNER, TINY)
+        parsed = orchestrate.parse_config(config)
+        assert (parsed.name, parsed.seed, parsed.humans, parsed.steps) == (spec.name, spec.seed, spec.humans, 4)
+        assert config['planner_node']['ros__parameters']['mode'] == spec.mode
+        sim = config['sim_node']['ros__parameters']
+        assert (sim['motion_model'], sim['crowd']) == (spec.motion_model, spec.crowd)
+        assert sim['heading_noise_rad'] == pytest.approx(spec.heading_noise_rad)
+        beliefs_recorded = any(t.name == 'personality/beliefs' for t in parsed.record)
+        assert beliefs_recorded != spec.crowd_level  # a crowd-level estimator publishes none
+        assert config['estimator_node']['ros__parameters']['crowd_level'] == spec.crowd_level
+    patrol = experiments.run_config(specs[0], PATROL, TINY, ['sim_node.model_path=/m.pt', 'run.graph_timeout_s=9'])
+    assert 'mode' not in patrol['patrol_node']['ros__parameters']
+    assert patrol['sim_node']['ros__parameters']['model_path'] == '/m.pt' and patrol['run']['graph_timeout_s'] == 9
+    with pytest.raises(experiments.ExperimentError, match='--set'):
+        experiments.run_config(specs[0], PATROL, TINY, ['nonsense'])
+    with pytest.raises(experiments.ExperimentError, match='--controller'):
+        experiments.resolve_controller('joystick')
+    assert experiments.resolve_controller('patrol') is PATROL
+
+
+def test_names_tell_the_runs_apart() -> None:
+    spec = RunSpec('noise', 'ring', 10, 'active', 2, 100, heading_noise_rad=math.pi / 3)
+    assert spec.name == 'noise-ring-n10-active-sigma60-s2'
+    assert RunSpec('grid', 'room', 30, 'inactive', 1, 100).name == 'grid-room-n30-inactive-s1'
+
+
+def _truth(step: int) -> bytes:
+    msgtype = 'crowd_msgs/msg/CrowdGroundTruth'
+    stamp = TS.types['builtin_interfaces/msg/Time'](sec=step, nanosec=0)
+    header = TS.types['std_msgs/msg/Header'](stamp=stamp, frame_id='map')
+    return bytes(TS.serialize_cdr(TS.types[msgtype](header=header, step=step, scenario='ring', humans=[]), msgtype))
+
+
+def fake_run(run_dir: Path, config: dict[str, Any], exit_code: int = 0, last_step: int | None = None) -> None:
+    """A run directory as the orchestrator leaves it: run.yaml and a bag with ground truth."""
+    run_dir.mkdir(parents=True)
+    (run_dir / 'run.yaml').write_text(yaml.safe_dump({'config': config, 'exit_code': exit_code}))
+    last = config['run']['steps'] if last_step is None else last_step
+    with BagWriter(run_dir / 'bag', [TopicSpec('crowd/ground_truth', 'crowd_msgs/msg/CrowdGroundTruth')],
+                   typestore=TS) as writer:
+        for k in range(last + 1):
+            writer.write('crowd/ground_truth', k, _truth(k))
+
+
+def test_run_status(tmp_path: Path) -> None:
+    spec = experiments.plan_runs(TINY)[0]
+    config = experiments.run_config(spec, PATROL, TINY)
+    assert experiments.run_status(tmp_path / 'none', config)[0] is Status.MISSING
+    (tmp_path / 'empty').mkdir()
+    assert experiments.run_status(tmp_path / 'empty', config)[0] is Status.INCOMPLETE
+    fake_run(tmp_path / 'ok', config)
+    assert experiments.run_status(tmp_path / 'ok', config) == (Status.COMPLETE, 'complete')
+    other = experiments.run_config(spec, PATROL, TINY, ['sim_node.lockstep_timeout_s=2.0'])
+    assert experiments.run_status(tmp_path / 'ok', other)[0] is Status.STALE
+    fake_run(tmp_path / 'failed', config, exit_code=1)
+    assert experiments.run_status(tmp_path / 'failed', config) == (Status.INCOMPLETE, 'exit code 1')
+    fake_run(tmp_path / 'short', config, last_step=2)
+    status, why = experiments.run_status(tmp_path / 'short', config)
+    assert status is Status.INCOMPLETE and 'ground truth holds 3 steps' in why
+    fake_run(tmp_path / 'cut', config)
+    mcap = tmp_path / 'cut' / 'bag' / 'bag.mcap'
+    mcap.write_bytes(mcap.read_bytes()[:-200])
+    assert experiments.run_status(tmp_path / 'cut', config)[0] is Status.INCOMPLETE
+
+
+class FakeOrchestrator:
+    """Stands in for the orchestrator: makes the run directory its config names."""
+
+    def __init__(self, fail: frozenset[str] = frozenset()) -> None:
+        self.launched: list[str] = []
+        self.fail = fail
+
+    def __call__(self, config_path: Path, runs_dir: Path, log_path: Path) -> int:
+        config = yaml.safe_load(config_path.read_text())
+        name = config['run']['name']
+        self.launched.append(name)
+        log_path.write_text('fake\n')
+        fake_run(runs_dir / name, config, exit_code=1 if name in self.fail else 0)
+        return 1 if name in self.fail else 0
+
+
+def test_execute_skips_complete_runs_and_redoes_the_others(tmp_path: Path) -> None:
+    specs = experiments.plan_runs(TINY)[:6]
+    configs = {s.name: experiments.run_config(s, PATROL, TINY) for s in specs}
+    space = experiments.Workspace(tmp_path, TINY)
+    broken = specs[1].name
+    first = FakeOrchestrator(fail=frozenset({broken}))
+    outcomes = experiments.execute(specs, configs, space, launcher=first, jobs=2, progress=False)
+    assert sorted(first.launched) == sorted(configs)
+    assert [o.spec.name for o in outcomes] == [s.name for s in specs]  # in plan order
+    assert [o.status for o in outcomes].count(Status.INCOMPLETE) == 1
+    timings = space.load_timings()
+    assert set(timings) == set(configs)
+    # a second pass reruns only the failed run, and keeps the failed attempt aside
+    second = FakeOrchestrator()
+    outcomes = experiments.execute(specs, configs, space, launcher=second, jobs=2, progress=False)
+    assert second.launched == [broken]
+    assert all(o.status is Status.COMPLETE for o in outcomes)
+    assert [o.launched for o in outcomes].count(False) == 5
+    assert (space.failed / f'{broken}.0' / 'run.yaml').is_file()
+    # a changed config makes every run stale: all rerun
+    changed = {n: experiments.run_config(s, PATROL, TINY, ['sim_node.lockstep_timeout_s=3.0'])
+               for n, s in zip(configs, specs)}
+    third = FakeOrchestrator()
+    experiments.execute(specs, changed, space, launcher=third, jobs=1, progress=False)
+    assert sorted(third.launched) == sorted(configs)
+    with pytest.raises(experiments.ExperimentError, match='--jobs'):
+        experiments.execute(specs, configs, space, launcher=third, jobs=0, progress=False)
+
+
+def _fake_evaluations(specs: list[RunSpec], pe: dict[str, float]) -> dict[str, Any]:
+    return {s.name: SimpleNamespace(summary={'pe': pe[s.mode] * (1 + s.seed), 'be': 1.0, 'interactions': 10,
+                                             'collisions': 0, 'planner_time_p50_s': 0.01,
+                                             'planner_time_p95_s': 0.02}) for s in specs}
+
+
+def test_reductions_pair_seeds_and_tables_follow_the_paper_layout() -> None:
+    specs = [s for s in experiments.plan_runs(TINY) if s.experiment == 'grid']
+    evaluations = _fake_evaluations(specs, {'active': 0.5, 'inactive': 2.0})
+    reductions = experiments.reductions(specs, evaluations, 'pe')
+    assert set(reductions) == {('ring', 1), ('ring', 5)}
+    assert reductions[('ring', 1)] == pytest.approx([0.75, 0.75, 0.75])  # seed by seed
+    table = experiments.reduction_table(specs, evaluations)
+    assert '| ring | 1 | 75.0% [75.0, 75.0] (n=3) | 0.0% [0.0, 0.0] (n=3) |' in table
+    assert table[-2].startswith('| all | all | 75.0%')
+    grid = experiments.grid_tables(specs, evaluations)
+    assert grid[2] == ('| N | PE active | PE inactive | BE active | BE inactive | #Itr active | #Itr inactive | '
+                       'collisions active | collisions inactive |')
+    assert grid[4].startswith('| 1 | 1.000 ± 0.500 | 4.000 ± 2.000 | 1.000 ± 0.000 |')
+    missing_inactive = [s for s in specs if not (s.mode == 'inactive' and s.seed == 2)]
+    with pytest.raises(experiments.ExperimentError, match='active seeds'):
+        experiments.reductions(missing_inactive, evaluations, 'pe')
+    assert np.isfinite(experiments._values(evaluations, specs, 'pe')).all()
