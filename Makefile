@@ -2,6 +2,7 @@
 # then runs inside tools/env.sh: the venv, the built workspace and the ROS variables.
 #   make test [PYTEST_ARGS="-m 'not slow'"]
 #   make run [ARGS="--steps 500"]      make train [ARGS="..."]      make bench
+#   make experiments [PRESET=quick|full] [ARGS="--jobs 2"]
 SHELL := /bin/bash
 .SHELLFLAGS := -eo pipefail -c
 .DEFAULT_GOAL := test
@@ -10,7 +11,7 @@ ARGS ?=
 PYTEST_ARGS ?=
 IN_ENV := source tools/env.sh &&
 
-.PHONY: setup test run bench train clean distclean
+.PHONY: setup test run bench train experiments clean distclean
 
 setup:
 	@bash tools/setup.sh
@@ -39,6 +40,12 @@ train: setup
 	  python -m personality_estimator.train --data $(DATA_DIR)/orca_train.npz --out $(MODEL) \
 	    --max-epochs 60 --patience-epochs 8 --batch-size 1024 --learning-rate 2e-3 $(ARGS) && \
 	  python -m personality_estimator.calibrate --model $(MODEL) --data $(DATA_DIR)/orca_heldout.npz
+
+# The paper's simulation experiments through the orchestrator, evaluated from the bags into
+# RESULTS.md and results/$(PRESET)/; complete runs under bags/experiments/ are skipped (resume).
+PRESET ?= quick
+experiments: setup
+	@$(IN_ENV) python -m crowd_sim_node.experiments --preset $(PRESET) $(ARGS)
 
 # Build outputs only; the venv (slow to recreate) stays. distclean removes it too.
 clean:
