@@ -13,7 +13,7 @@ def test_named_categories_have_the_documented_pen():
 
 def test_pen_to_parameters_and_back_is_exact_inside_the_box():
     rng = np.random.default_rng(0)
-    pens = pm.parameters_to_pen(pm.sample_prior_parameters(200, rng)) * 0.3
+    pens = pm.sample_prior_pen(200, rng) * 0.3
     exact = 0
     for pen in pens:
         e = pm.express(pen)
@@ -34,15 +34,31 @@ def test_clipping_is_recorded_and_expressed_pen_differs():
 
 
 def test_max_neighbors_is_an_integer_at_least_one():
-    e = pm.express_parameters(np.array([15.0, 1.2, 30.0, 0.8, 1.4]))
-    assert e.max_neighbors == 1
+    e = pm.express(pm.parameters_to_pen(np.array([15.0, 1.2, 30.0, 0.8, 1.4])))
+    assert e.max_neighbors >= 1 and isinstance(e.max_neighbors, int)
+    assert pm.express(np.array([-0.3, -0.2, 0.0])).max_neighbors == 1  # clipped at the box's floor
+
+
+def test_prior_samples_are_valid_agents_that_express_their_pen():
+    pens = pm.sample_prior_pen(500, np.random.default_rng(4))
+    for pen in pens[:50]:
+        e = pm.express(pen)
+        assert not e.clipped
+        np.testing.assert_allclose(e.pen_expressed, pen, atol=1e-12)
+    assert pens.std(axis=0).min() > 0.2  # a spread-out prior, not a point
+
+
+def test_categories_walk_with_their_pseudo_inverse_parameters():
+    aggressive = pm.express(pm.category_pen("aggressive"))
+    assert not aggressive.clipped
+    np.testing.assert_allclose(aggressive.parameters[[3, 4]], [0.61, 1.56], atol=0.01)  # small and fast
+    shy = pm.express(pm.category_pen("shy"))
+    np.testing.assert_allclose(shy.parameters[[3, 4]], [1.10, 1.25], atol=0.01)         # wide and slow
 
 
 def test_bad_pen_and_out_of_box_parameters_raise():
     with pytest.raises(pm.PersonalityError, match="finite"):
         pm.express(np.array([np.nan, 0.0, 0.0]))
-    with pytest.raises(pm.PersonalityError, match="study box"):
-        pm.express_parameters(np.array([15.0, 10.0, 30.0, 5.0, 1.4]))
     with pytest.raises(pm.PersonalityError, match="unknown category"):
         pm.category_pen("grumpy")
 
@@ -56,7 +72,7 @@ def test_representative_grid_is_deterministic_and_covers_the_prior():
     g1, g2 = pm.representative_grid(27, seed=3), pm.representative_grid(27, seed=3)
     np.testing.assert_array_equal(g1, g2)
     assert g1.shape == (27, 3)
-    samples = pm.parameters_to_pen(pm.sample_prior_parameters(5000, np.random.default_rng(1)))
+    samples = pm.sample_prior_pen(5000, np.random.default_rng(1))
     nearest = np.linalg.norm(samples[:, None] - g1[None], axis=-1).min(axis=1)
     spread = np.linalg.norm(samples - samples.mean(0), axis=1).mean()
     assert nearest.mean() < 0.3 * spread

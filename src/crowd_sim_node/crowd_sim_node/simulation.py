@@ -159,11 +159,11 @@ class Simulation:
     # ---- construction -------------------------------------------------------------
     def _make_humans(self) -> list[Human]:
         categories = parse_crowd(self.config.crowd, self.config.num_humans)
-        prior = personality.sample_prior_parameters(len(categories), self.rng)
+        prior = personality.sample_prior_pen(len(categories), self.rng)
         humans = []
         for i, category in enumerate(categories):
-            params = prior[i] if category == "random" else personality.CATEGORY_PARAMETERS[category]
-            humans.append(Human(i, category, personality.express_parameters(params)))
+            pen = prior[i] if category == "random" else personality.category_pen(category)
+            humans.append(Human(i, category, personality.express(pen)))
         return humans
 
     def _make_agent_arrays(self) -> AgentArrays:

@@ -5,9 +5,14 @@ x = (params - DEFAULT) / SCALE (order ND, MN, PH, R, S) and PEN = A_PEN @ x. Par
 a requested PEN come from the pseudo-inverse, clipped to the study's box; the PEN that the
 clipped parameters express is kept beside the requested one.
 
-Prior (settled): the five parameters uniform in the study box, PEN = A_PEN @ x, so every
-prior sample is a valid agent whose expressed PEN equals its requested PEN. The M
-representative personalities are a k-means quantisation of that distribution.
+Every simulated person walks with the parameters of its PEN (pseudo-inverse, clipped), so
+its behaviour is a function of its personality alone: what the estimator infers is what
+the crowd expresses. The named categories are the PEN of Guy et al.'s named parameter sets.
+
+Prior (settled): PEN = A_PEN @ x of parameters x uniform in the study box, kept when the
+pseudo-inverse of that PEN lies in the box too (38 % of proposals), so every prior sample is
+a valid agent whose expressed PEN equals its requested PEN. The M representative
+personalities are a k-means quantisation of that distribution.
 """
 
 from __future__ import annotations
@@ -23,9 +28,9 @@ PARAMETER_NAMES = ("neighbor_dist_m", "max_neighbors", "time_horizon_s", "radius
 DEFAULT_PARAMETERS = np.array([15.0, 10.0, 30.0, 0.8, 1.4])
 PARAMETER_SCALES = np.array([13.5, 49.5, 14.5, 0.85, 0.5])
 # Study ranges inferred from the scales (half of round ranges); the radius never goes below the
-# body, and the horizon reaches 31 s because the named aggressive set uses 31 s.
+# body, and the horizon reaches 32 s so that the aggressive category (31.6 s) lies inside.
 PARAMETER_MIN = np.array([3.0, 1.0, 1.0, max(0.3, BODY_RADIUS_M), 1.2])
-PARAMETER_MAX = np.array([30.0, 100.0, 31.0, 2.0, 2.2])
+PARAMETER_MAX = np.array([30.0, 100.0, 32.0, 2.0, 2.2])
 
 A_PEN = np.array([
     # ND     MN     PH     R      S
@@ -84,18 +89,14 @@ def express(pen: np.ndarray) -> Expression:
     return Expression(np.asarray(pen, dtype=float).copy(), parameters_to_pen(clipped), clipped, names)
 
 
-def express_parameters(parameters: np.ndarray) -> Expression:
-    """The Expression of a parameter set that already lies in the study box (prior samples, categories)."""
-    parameters = np.asarray(parameters, dtype=float)
-    if np.any(parameters < PARAMETER_MIN - 1e-12) or np.any(parameters > PARAMETER_MAX + 1e-12):
-        raise PersonalityError(f"parameters {parameters.tolist()} leave the study box")
-    pen = parameters_to_pen(parameters)
-    return Expression(pen, pen.copy(), parameters.copy(), ())
-
-
-def sample_prior_parameters(count: int, rng: np.random.Generator) -> np.ndarray:
-    """`count` parameter vectors (count, 5) uniform in the study box."""
-    return rng.uniform(PARAMETER_MIN, PARAMETER_MAX, size=(count, 5))
+def sample_prior_pen(count: int, rng: np.random.Generator) -> np.ndarray:
+    """`count` personalities (count, 3) from the prior: in-box parameters whose PEN maps back in-box."""
+    out = np.zeros((0, 3))
+    while len(out) < count:
+        pen = parameters_to_pen(rng.uniform(PARAMETER_MIN, PARAMETER_MAX, size=(3 * (count - len(out)) + 8, 5)))
+        raw = pen_to_parameters(pen)
+        out = np.concatenate([out, pen[np.all((raw >= PARAMETER_MIN) & (raw <= PARAMETER_MAX), axis=1)]])
+    return out[:count]
 
 
 def category_pen(name: str) -> np.ndarray:
@@ -121,7 +122,7 @@ def representative_grid(num_personalities: int, seed: int = 0, num_samples: int 
     if num_personalities < 1:
         raise PersonalityError(f"num_personalities must be >= 1, got {num_personalities}")
     rng = np.random.default_rng(seed)
-    samples = parameters_to_pen(sample_prior_parameters(num_samples, rng))
+    samples = sample_prior_pen(num_samples, rng)
     centres, _ = kmeans2(samples, num_personalities, minit="++", seed=rng, iter=50)
     order = np.lexsort(centres.T[::-1])
     return centres[order]
