@@ -161,20 +161,3 @@ def test_ray_encoder_matches_a_conv1d_network(model: BehaviourModel) -> None:
     with torch.no_grad():
         torch.testing.assert_close(model.encode_rays(rays), model.ray_encoder(x.flatten(1)), rtol=1e-5, atol=1e-6)
 
-
-def test_hidden_own_speed_makes_the_encoder_speed_invariant() -> None:
-    torch.manual_seed(0)
-    blind = BehaviourModel(ModelConfig(own_speed_input=False)).eval()
-    f = random_features(4, seed=6)
-    state = f.state.copy()
-    state[:, 2:-2] = np.abs(state[:, 2:-2]) + 0.2          # every track moves (mean speed > 0.1 m/s)
-    faster = state.copy()
-    faster[:, :-2] *= 2.0                                   # same track shape, twice the speed
-    with torch.no_grad():
-        slow_z = blind.encode_features(Features(state, f.rays, f.neighbours, f.neighbour_mask, f.facing_yaw)).latent
-        fast_z = blind.encode_features(Features(faster, f.rays, f.neighbours, f.neighbour_mask, f.facing_yaw)).latent
-        torch.testing.assert_close(slow_z, fast_z, rtol=1e-5, atol=1e-5)
-        seeing = BehaviourModel(ModelConfig()).eval()
-        assert not torch.allclose(
-            seeing.encode_features(Features(state, f.rays, f.neighbours, f.neighbour_mask, f.facing_yaw)).latent,
-            seeing.encode_features(Features(faster, f.rays, f.neighbours, f.neighbour_mask, f.facing_yaw)).latent)

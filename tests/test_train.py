@@ -127,10 +127,8 @@ def test_cli_writes_weights_and_model_card(tmp_path: Path, capsys: pytest.Captur
     synthetic_set(100, 2, seed=7).save(heldout_path)
     out = tmp_path / "models" / "behaviour.pt"
     assert main(["--data", str(data_path), "--heldout", str(heldout_path), "--out", str(out), "--max-epochs", "2",
-                 "--hide-own-speed",
                  "--num-threads", "1", "--no-progress"]) == 0
-    loaded, metadata = load_model(out)
-    assert not loaded.config.own_speed_input
+    _, metadata = load_model(out)
     assert metadata["data_hash"] == TrainingSet.load(data_path).data_hash()
     assert len(metadata["train_losses"]) == 2 and metadata["dataset_metadata"]["generator"] == "synthetic"
     card = out.with_suffix(".md").read_text()

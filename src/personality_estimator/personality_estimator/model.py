@@ -31,7 +31,6 @@ from .features import NEIGHBOUR_CHANNELS, Features
 from .units import D_H_M, DT_S, NUM_RAYS, T_H
 
 MODEL_FILE_VERSION = 1
-MIN_TRACK_SPEED_MPS = 0.1    # own_speed_input=False: slower tracks are scaled as if at this speed
 
 
 @dataclass(frozen=True)
@@ -50,14 +49,11 @@ class ModelConfig:
     speed_scale_mps: float = 1.5         # velocities are divided by this
     distance_scale_m: float = D_H_M / 2  # neighbour positions are divided by this
     phi_scale: float = 2.0               # the prior's PEN spread is 0.3-0.6 per factor
-    # False: own velocity and displacements are divided by the person's mean speed over the
-    # track, so the model sees the shape of the track but must take the speed from phi.
-    own_speed_input: bool = True
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
             value = getattr(self, field.name)
-            if not isinstance(value, bool) and not value > 0:
+            if not value > 0:
                 raise ConfigError(f"ModelConfig.{field.name} must be > 0, got {value!r}")
 
     @property
@@ -134,6 +130,8 @@ class BehaviourModel(nn.Module):
         self.filter_rest = nn.Sequential(
             nn.ReLU(), nn.Linear(c.filter_hidden, c.filter_hidden), nn.ReLU(), nn.Linear(c.filter_hidden, 2)
         )
+        # The state holds unit vectors since the features became speed-free; these divisors
+        # stay as they were so that trained files keep their meaning.
         speed, step = c.speed_scale_mps, c.speed_scale_mps * DT_S
         state_scale = [speed] * 2 + [step] * (2 * c.history_steps) + [1.0, 1.0]
         self.register_buffer("state_scale", torch.tensor(state_scale), persistent=False)
@@ -158,8 +156,6 @@ class BehaviourModel(nn.Module):
     ) -> Encoding:
         """Encode B subjects: state (B, S), rays (B, R), neighbours (B, K, T_H, 4), mask (B, K)."""
         num_subjects, num_neighbours = neighbour_mask.shape
-        if not self.config.own_speed_input:
-            state = self._without_own_speed(state)
         state_code = self.state_encoder(state / self.state_scale)
         ray_code = self.encode_rays(rays)
 
@@ -178,13 +174,6 @@ class BehaviourModel(nn.Module):
         neighbour_code = torch.cat([mean, peak, count / max(num_neighbours, 1)], dim=1)
         latent = self.fuse(torch.cat([state_code, ray_code, neighbour_code], dim=1))
         return Encoding(latent, ray_code)
-
-    def _without_own_speed(self, state: torch.Tensor) -> torch.Tensor:
-        steps_m = state[:, 2:-2].reshape(state.shape[0], -1, 2)
-        mean_speed = (steps_m.norm(dim=-1).mean(dim=1, keepdim=True) / DT_S).clamp(min=MIN_TRACK_SPEED_MPS)
-        # Rescaled to the model's speed scale so the inputs keep their usual magnitude.
-        gain = self.config.speed_scale_mps / mean_speed
-        return torch.cat([state[:, :2] * gain, state[:, 2:-2] * gain, state[:, -2:]], dim=1)
 
     def encode_features(self, features: Features) -> Encoding:
         """`encode` on a numpy `Features` record (no copy)."""

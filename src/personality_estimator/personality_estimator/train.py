@@ -417,8 +417,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--patience-epochs", type=int, default=defaults.patience_epochs)
     parser.add_argument("--validation-fraction", type=float, default=defaults.validation_fraction)
     parser.add_argument("--num-threads", type=int, default=defaults.num_threads)
-    parser.add_argument("--hide-own-speed", action="store_true",
-                        help="ModelConfig(own_speed_input=False): the speed must come from phi")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     try:
@@ -426,7 +424,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             seed=args.seed, max_epochs=args.max_epochs, batch_size=args.batch_size, learning_rate=args.learning_rate,
             patience_epochs=args.patience_epochs, validation_fraction=args.validation_fraction,
             num_threads=args.num_threads, progress=not args.no_progress,
-            model=ModelConfig(own_speed_input=not args.hide_own_speed),
         )
         dataset = TrainingSet.load(args.data)
         heldout = TrainingSet.load(args.heldout) if args.heldout else None
