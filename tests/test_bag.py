@@ -93,6 +93,12 @@ def test_counts_equal_written(tmp_path: Path) -> None:
             for t in info['topics_with_message_count']} == counts
 
 
+def test_reading_selected_topics_reads_only_those(tmp_path: Path) -> None:
+    _write_steps(tmp_path / 'run', 5)
+    assert {t for t, _, _ in bag.read_messages(tmp_path / 'run', ['cmd_vel'])} == {'cmd_vel'}
+    assert list(bag.read_messages(tmp_path / 'run', ['not/recorded'])) == []
+
+
 def test_definitions_embedded(tmp_path: Path) -> None:
     # read_messages decodes with a typestore built only from the definitions in the file.
     _write_steps(tmp_path / 'run', 5)

@@ -31,7 +31,7 @@ def _config(**run: object) -> dict:
 
 def test_default_config_is_valid() -> None:
     config = orch.parse_config(DEFAULT)
-    assert [n.name for n in config.nodes] == ['recorder', 'sim_node', 'patrol_node']
+    assert [n.name for n in config.nodes] == ['recorder', 'sim_node', 'estimator_node', 'patrol_node']
     assert config.sim == 'sim_node' and config.recorder == 'recorder'
     assert bag.TopicSpec('/clock', 'rosgraph_msgs/msg/Clock') in config.record
 
@@ -58,8 +58,8 @@ def test_config_errors_name_the_bad_key(change: dict, bad_key: str) -> None:
 
 def test_node_section_errors_name_the_section() -> None:
     raw = _config()
-    raw['estimator_node'] = {'ros__parameters': {'x': 1}}
-    with pytest.raises(OrchestrationError, match='estimator_node: .*not in run.nodes'):
+    raw['mapper_node'] = {'ros__parameters': {'x': 1}}
+    with pytest.raises(OrchestrationError, match='mapper_node: .*not in run.nodes'):
         orch.parse_config(raw)
     raw = _config()
     raw['sim_node'] = {'parameters': {}}
@@ -261,7 +261,7 @@ def _talker_config(steps: int, extra_nodes: list[dict] | None = None) -> orch.Ru
         nodes=[{'name': 'recorder', 'module': 'crowd_sim_node.recorder_node'},
                {'name': 'talker', 'module': 'nodes.talker'}, *(extra_nodes or [])],
         record=['/clock:rosgraph_msgs/msg/Clock', 'chatter:std_msgs/msg/String'])
-    for section in ('sim_node', 'patrol_node'):
+    for section in ('sim_node', 'estimator_node', 'patrol_node'):
         del raw[section]
     return orch.parse_config(raw)
 

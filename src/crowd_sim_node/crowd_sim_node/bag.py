@@ -414,6 +414,8 @@ def read_messages(
     reader = _open_reader(Path(path))
     try:
         conns = [c for c in reader.connections if topics is None or c.topic in topics]
+        if not conns:  # rosbags reads every connection when given none
+            return
         for conn, log_time_ns, data in reader.messages(connections=conns):
             yield conn.topic, log_time_ns, reader.deserialize(data, conn.msgtype)
     finally:
