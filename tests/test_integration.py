@@ -1,5 +1,6 @@
-"""Whole lock-step runs of the real graph (sim_node + patrol_node + recorder) through the
-orchestrator: every step recorded, same seed same payloads, concurrent runs kept apart."""
+"""Whole lock-step runs of the real graph (sim_node + estimator_node + patrol_node + recorder)
+through the orchestrator: every step recorded, same seed same payloads, concurrent runs kept
+apart, and the offline replay reproducing the online beliefs."""
 
 from __future__ import annotations
 
@@ -24,8 +25,9 @@ HUMANS = 10
 # The sim publishes steps 0..STEPS (STEPS + 1 states) and the patrol answers each odom with one
 # command, so every per-step topic holds STEPS + 1 messages.
 PER_STEP_TOPICS = ('/clock', 'robot/odom', 'robot/scan', 'tracked_agents', 'crowd/ground_truth',
-                   'visualization/crowd', 'cmd_vel', 'planner/diagnostics')
-COMPARED_TOPICS = ('tracked_agents', 'crowd/ground_truth', 'robot/odom', 'cmd_vel')
+                   'visualization/crowd', 'cmd_vel', 'planner/diagnostics', 'personality/beliefs',
+                   'personality/crowd_proportions')
+COMPARED_TOPICS = ('tracked_agents', 'crowd/ground_truth', 'robot/odom', 'cmd_vel', 'personality/beliefs')
 WALL_CLOCK_FIELDS = frozenset({'compute_time_s'})
 RUN_TIMEOUT_S = 500
 
@@ -75,8 +77,7 @@ def two_runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
 def test_every_step_is_recorded(two_runs: tuple[Path, Path]) -> None:
     for run_dir in two_runs:
         counts = bag.message_counts(run_dir / 'bag')
-        assert set(counts) == set(PER_STEP_TOPICS)
-        assert counts == dict.fromkeys(PER_STEP_TOPICS, STEPS + 1), run_dir
+        assert counts == dict.fromkeys(PER_STEP_TOPICS, STEPS + 1) | {'personality/grid': 1}, run_dir
         assert 'no cmd_vel' not in (run_dir / 'logs' / 'sim_node.log').read_text()
         steps = [msg.step for _, _, msg in bag.read_messages(run_dir / 'bag',
                                                               ['crowd/ground_truth'])]
@@ -106,3 +107,23 @@ def test_another_seed_gives_another_crowd(two_runs: tuple[Path, Path], tmp_path:
     same = _payloads(two_runs[0] / 'bag', 'crowd/ground_truth')[:len(other)]
     assert len(other) == 6
     assert [m['humans'] for m in other] != [m['humans'] for m in same]
+
+
+def test_replay_reproduces_the_online_beliefs(two_runs: tuple[Path, Path], tmp_path: Path) -> None:
+    run_dir = two_runs[0]
+    result = subprocess.run(
+        [sys.executable, '-m', 'crowd_sim_node.replay', str(run_dir / 'bag'), '--out', str(tmp_path / 'replay'),
+         '--no-progress'], capture_output=True, text=True, timeout=RUN_TIMEOUT_S,
+        env=dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path)))
+    assert result.returncode == 0, result.stderr
+    online = list(bag.read_messages(run_dir / 'bag', ['personality/beliefs']))
+    offline = list(bag.read_messages(tmp_path / 'replay', ['personality/beliefs']))
+    assert len(offline) == len(online) == STEPS + 1
+    for (_, t_on, on), (_, t_off, off) in zip(online, offline):
+        assert t_on == t_off
+        assert [b.track_id for b in on.beliefs] == [b.track_id for b in off.beliefs]
+        for a, b in zip(on.beliefs, off.beliefs):
+            np.testing.assert_allclose(a.probabilities, b.probabilities, atol=1e-6)
+            assert a.num_updates == b.num_updates
+            assert abs(a.entropy_nats - b.entropy_nats) < 1e-6
+    assert sum(len(m.beliefs) for _, _, m in online) > 0  # someone was believed about
