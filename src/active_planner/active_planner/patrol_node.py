@@ -3,23 +3,20 @@
 from __future__ import annotations
 
 import math
-import sys
 import time
 from dataclasses import dataclass
 
 import numpy as np
-import rclpy
 from crowd_msgs.msg import PlannerDiagnostics
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from personality_estimator.config import param
+from personality_estimator.node_main import run_node
 from personality_estimator.ros_params import declare_config
 from personality_estimator.scenarios import make_scenario
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
-from .errors import PlannerError
 from .patrol import PatrolConfig, WaypointLoop, go_to
 
 STATE_QOS = QoSProfile(depth=10)
@@ -63,23 +60,7 @@ class PatrolNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node: PatrolNode | None = None
-    code = 0
-    try:
-        node = PatrolNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (PlannerError, ValueError) as err:
-        print(f"patrol_node: invalid configuration: {err}", file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    sys.exit(code)
-
+    run_node(PatrolNode, "patrol_node", args=args)
 
 if __name__ == "__main__":
     main()

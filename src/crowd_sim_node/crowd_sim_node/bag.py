@@ -20,7 +20,6 @@ recorded topic, or at the fallback clock (the recorder's clock) before the first
 from __future__ import annotations
 
 import os
-import shutil
 import struct
 import tempfile
 import time

@@ -13,7 +13,6 @@ label is the velocity ORCA gives it in the next step, in its ego frame.
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import sys
 import time

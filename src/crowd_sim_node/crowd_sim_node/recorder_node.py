@@ -15,11 +15,9 @@ from __future__ import annotations
 
 import functools
 import importlib
-import sys
 
-import rclpy
+from personality_estimator.node_main import run_node
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.clock import Clock, ClockType
 from rclpy.parameter import Parameter
@@ -107,23 +105,7 @@ class RecorderNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Run the recorder until SIGINT/SIGTERM, then close the bag cleanly."""
-    rclpy.init(args=args)
-    node: RecorderNode | None = None
-    code = 0
-    try:
-        node = RecorderNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except CrowdSimError as err:
-        print(f'recorder: {err}', file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    sys.exit(code)
+    run_node(RecorderNode, 'recorder', fatal=(CrowdSimError,), on_exit=RecorderNode.close, args=args)
 
 
 if __name__ == '__main__':

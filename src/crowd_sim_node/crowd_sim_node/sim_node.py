@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import dataclass
 
@@ -13,8 +12,8 @@ from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from personality_estimator.config import param
 from personality_estimator.errors import EstimatorError
+from personality_estimator.node_main import run_node
 from personality_estimator.ros_params import declare_config
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.duration import Duration
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -185,27 +184,16 @@ class SimNode(Node):
             self.waiting_since = time.monotonic()
 
 
-def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node: SimNode | None = None
-    code = 0
-    try:
-        node = SimNode()
-        while rclpy.ok() and not node.done:
-            rclpy.spin_once(node, timeout_sec=0.1)
-        if node.done:
-            node.wait_for_delivery()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (CrowdSimError, EstimatorError, ValueError) as err:
-        print(f"sim_node: cannot start: {err}", file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    sys.exit(code)
+def spin_until_done(node: SimNode) -> None:
+    """Step until max_steps, then let the subscribers acknowledge the last steps."""
+    while rclpy.ok() and not node.done:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    if node.done:
+        node.wait_for_delivery()
 
+
+def main(args: list[str] | None = None) -> None:
+    run_node(SimNode, "sim_node", fatal=(CrowdSimError, EstimatorError, ValueError), spin=spin_until_done, args=args)
 
 if __name__ == "__main__":
     main()

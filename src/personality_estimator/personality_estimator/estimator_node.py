@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import dataclass
 
-import rclpy
 import torch
 from crowd_msgs.msg import CrowdCategoryProportions, PersonalityBeliefArray, PersonalityGrid, TrackedAgentArray
 from nav_msgs.msg import Odometry
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
 
@@ -18,6 +15,7 @@ from . import conversions
 from .config import param
 from .errors import EstimatorError
 from .estimator import EstimatorConfig, PersonalityEstimator, crowd_proportions
+from .node_main import run_node
 from .pairing import OdometryPairing
 from .ros_params import declare_config
 
@@ -93,23 +91,7 @@ class EstimatorNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node: EstimatorNode | None = None
-    code = 0
-    try:
-        node = EstimatorNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (EstimatorError, ValueError) as err:
-        print(f"estimator_node: cannot start: {err}", file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    sys.exit(code)
-
+    run_node(EstimatorNode, "estimator_node", fatal=(EstimatorError, ValueError), args=args)
 
 if __name__ == "__main__":
     main()
