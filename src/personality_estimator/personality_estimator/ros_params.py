@@ -6,6 +6,7 @@ import dataclasses
 from typing import TypeVar
 
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 
 from .config import describe, replace_checked
@@ -25,7 +26,10 @@ def declare_config(node: Node, default: T, read_only: bool = True) -> T:
         value = getattr(default, f.name)
         declared = list(value) if isinstance(value, tuple) else value
         descriptor = ParameterDescriptor(description=descriptions[f.name], read_only=read_only)
-        values[f.name] = node.declare_parameter(f.name, declared, descriptor).value
+        try:
+            values[f.name] = node.declare_parameter(f.name, declared, descriptor).value
+        except ParameterException as err:  # e.g. a string given for an integer
+            raise ValueError(f"{f.name}: {' '.join(str(err).split())}") from err
     config = replace_checked(default, values)
     validate = getattr(config, "validate", None)
     if callable(validate):

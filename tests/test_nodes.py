@@ -1,0 +1,153 @@
+"""The nodes in-process: bad parameters fail clearly at start, bad messages never crash a node."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+from crowd_msgs.msg import CrowdGroundTruth, PersonalityBeliefArray, TrackedAgent, TrackedAgentArray  # noqa: E402
+from crowd_sim_node.errors import CrowdSimError  # noqa: E402
+from crowd_sim_node.sim_node import SimNode  # noqa: E402
+from geometry_msgs.msg import Twist  # noqa: E402
+from personality_estimator.errors import ConfigError  # noqa: E402
+from personality_estimator.estimator_node import EstimatorNode  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.fixture()
+def ros():
+    rclpy.init()
+    yield
+    rclpy.try_shutdown()
+
+
+def _overrides(**values) -> list[Parameter]:
+    return [Parameter(name, value=value) for name, value in values.items()]
+
+
+class _NodeWith(Node):
+    """Lets a test build a node class with parameter overrides (they are declared in __init__)."""
+
+
+def make(node_class, **params):
+    original = Node.__init__
+
+    def init(self, name, **kwargs):
+        original(self, name, parameter_overrides=_overrides(**params), **kwargs)
+
+    Node.__init__ = init
+    try:
+        return node_class()
+    finally:
+        Node.__init__ = original
+
+
+def spin_until(executor, condition, timeout_s: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+        if condition():
+            return True
+    return False
+
+
+@pytest.mark.parametrize("params,match", [
+    ({"num_humans": -3}, "num_humans"),
+    ({"scenario": "maze"}, "scenario"),
+    ({"clock_mode": "warp"}, "clock_mode"),
+    ({"num_humans": "ten"}, "num_humans"),
+])
+def test_sim_node_rejects_invalid_parameters_by_name(ros, params, match):
+    with pytest.raises((CrowdSimError, ValueError), match=match):
+        make(SimNode, **params)
+
+
+def test_estimator_node_rejects_invalid_parameters_by_name(ros):
+    with pytest.raises(ConfigError, match="likelihood"):
+        make(EstimatorNode, likelihood="psychic")
+
+
+def test_sim_node_survives_non_finite_commands_and_keeps_stepping(ros):
+    sim = make(SimNode, num_humans=3, lockstep_timeout_s=5.0)
+    peer = Node("peer")
+    truths: list[CrowdGroundTruth] = []
+    peer.create_subscription(CrowdGroundTruth, "crowd/ground_truth", truths.append, 10)
+    cmd = peer.create_publisher(Twist, "cmd_vel", 10)
+    executor = SingleThreadedExecutor()
+    executor.add_node(sim)
+    executor.add_node(peer)
+    try:
+        assert spin_until(executor, lambda: cmd.get_subscription_count() > 0)
+        before = sim.sim.robot_position.copy()
+        for bad in (math.nan, math.inf):
+            msg = Twist()
+            msg.linear.x = bad
+            cmd.publish(msg)
+            steps = sim.sim.step_index
+            assert spin_until(executor, lambda: sim.sim.step_index == steps + 1), "the bad command still ends the step"
+        assert (sim.sim.robot_position == before).all()  # the robot stopped instead
+        good = Twist()
+        good.linear.x = 0.5
+        cmd.publish(good)
+        assert spin_until(executor, lambda: sim.sim.step_index == 3)
+        assert sim.sim.robot_position[0] > before[0]
+    finally:
+        executor.shutdown()
+        sim.destroy_node()
+        peer.destroy_node()
+
+
+def _tracks(stamp_s: float, ids, positions) -> TrackedAgentArray:
+    msg = TrackedAgentArray()
+    msg.header.frame_id = "map"
+    msg.header.stamp.sec = int(stamp_s)
+    msg.header.stamp.nanosec = int(round((stamp_s % 1) * 1e9))
+    for i, (x, y) in zip(ids, positions):
+        agent = TrackedAgent(track_id=i, radius_m=0.3)
+        agent.pose.pose.position.x, agent.pose.pose.position.y = x, y
+        agent.twist.twist.linear.x = 0.8
+        msg.agents.append(agent)
+    return msg
+
+
+def test_estimator_node_skips_bad_messages_and_keeps_estimating(ros):
+    estimator = make(EstimatorNode)
+    peer = Node("peer")
+    beliefs: list[PersonalityBeliefArray] = []
+    peer.create_subscription(PersonalityBeliefArray, "personality/beliefs", beliefs.append, 10)
+    tracks = peer.create_publisher(TrackedAgentArray, "tracked_agents", 10)
+    executor = SingleThreadedExecutor()
+    executor.add_node(estimator)
+    executor.add_node(peer)
+    try:
+        assert spin_until(executor, lambda: tracks.get_subscription_count() > 0 and
+                          estimator.count_publishers("personality/beliefs") > 0)
+        sequence = [
+            _tracks(0.25, [1, 2], [(0.0, 0.0), (2.0, 0.0)]),
+            _tracks(0.50, [1, 2], [(0.2, 0.0), (math.nan, 0.0)]),      # NaN: skipped
+            _tracks(0.75, [1, 1], [(0.4, 0.0), (2.4, 0.0)]),           # duplicate id: skipped
+            _tracks(0.60, [1, 2], [(0.4, 0.0), (2.4, 0.0)]),           # time going backwards: skipped
+            _tracks(1.00, [1, 2], [(0.6, 0.0), (2.6, 0.0)]),
+            _tracks(1.25, [], []),                                     # empty: fine
+        ]
+        wrong_frame = _tracks(1.5, [1], [(0.8, 0.0)])
+        wrong_frame.header.frame_id = "odom"                           # wrong frame: skipped
+        for msg in sequence + [wrong_frame]:
+            tracks.publish(msg)
+        assert spin_until(executor, lambda: len(beliefs) >= 3)
+        spin_until(executor, lambda: False, timeout_s=1.0)
+        stamps = [b.header.stamp.sec + b.header.stamp.nanosec * 1e-9 for b in beliefs]
+        assert stamps == [0.25, 1.0, 1.25]
+        for belief in beliefs[1].beliefs:
+            assert abs(sum(belief.probabilities) - 1.0) < 1e-5 and math.isfinite(belief.entropy_nats)
+    finally:
+        executor.shutdown()
+        estimator.destroy_node()
+        peer.destroy_node()
