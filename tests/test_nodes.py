@@ -16,37 +16,23 @@ from personality_estimator.errors import ConfigError  # noqa: E402
 from personality_estimator.estimator_node import EstimatorNode  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
 
 @pytest.fixture()
 def ros():
-    rclpy.init()
-    yield
+    """Starts rclpy with `-p name:=value` overrides (as a parameters file would give them)."""
+    def start(**params) -> None:
+        overrides = [arg for k, v in params.items() for arg in ("-p", f"{k}:={v}")]
+        rclpy.init(args=["--ros-args", *overrides] if overrides else None)
+    yield start
     rclpy.try_shutdown()
 
 
-def _overrides(**values) -> list[Parameter]:
-    return [Parameter(name, value=value) for name, value in values.items()]
-
-
-class _NodeWith(Node):
-    """Lets a test build a node class with parameter overrides (they are declared in __init__)."""
-
-
-def make(node_class, **params):
-    original = Node.__init__
-
-    def init(self, name, **kwargs):
-        original(self, name, parameter_overrides=_overrides(**params), **kwargs)
-
-    Node.__init__ = init
-    try:
-        return node_class()
-    finally:
-        Node.__init__ = original
+def make(ros, node_class, **params):
+    ros(**params)
+    return node_class()
 
 
 def spin_until(executor, condition, timeout_s: float = 10.0) -> bool:
@@ -66,16 +52,16 @@ def spin_until(executor, condition, timeout_s: float = 10.0) -> bool:
 ])
 def test_sim_node_rejects_invalid_parameters_by_name(ros, params, match):
     with pytest.raises((CrowdSimError, ValueError), match=match):
-        make(SimNode, **params)
+        make(ros, SimNode, **params)
 
 
 def test_estimator_node_rejects_invalid_parameters_by_name(ros):
     with pytest.raises(ConfigError, match="likelihood"):
-        make(EstimatorNode, likelihood="psychic")
+        make(ros, EstimatorNode, likelihood="psychic")
 
 
 def test_sim_node_survives_non_finite_commands_and_keeps_stepping(ros):
-    sim = make(SimNode, num_humans=3, lockstep_timeout_s=5.0)
+    sim = make(ros, SimNode, num_humans=3, lockstep_timeout_s=5.0)
     peer = Node("peer")
     truths: list[CrowdGroundTruth] = []
     peer.create_subscription(CrowdGroundTruth, "crowd/ground_truth", truths.append, 10)
@@ -118,7 +104,7 @@ def _tracks(stamp_s: float, ids, positions) -> TrackedAgentArray:
 
 
 def test_estimator_node_skips_bad_messages_and_keeps_estimating(ros):
-    estimator = make(EstimatorNode)
+    estimator = make(ros, EstimatorNode)
     peer = Node("peer")
     beliefs: list[PersonalityBeliefArray] = []
     peer.create_subscription(PersonalityBeliefArray, "personality/beliefs", beliefs.append, 10)
