@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 from types import SimpleNamespace
@@ -151,7 +152,7 @@ def test_execute_skips_complete_runs_and_redoes_the_others(tmp_path: Path) -> No
     assert second.launched == [broken]
     assert all(o.status is Status.COMPLETE for o in outcomes)
     assert [o.launched for o in outcomes].count(False) == 5
-    assert (space.failed / f'{broken}.0' / 'run.yaml').is_file()
+    assert (space.replaced / f'{broken}.0' / 'run.yaml').is_file()
     # a changed config makes every run stale: all rerun
     changed = {n: experiments.run_config(s, PATROL, TINY, ['sim_node.lockstep_timeout_s=3.0'])
                for n, s in zip(configs, specs)}
@@ -185,3 +186,23 @@ def test_reductions_pair_seeds_and_tables_follow_the_paper_layout() -> None:
     with pytest.raises(experiments.ExperimentError, match='active seeds'):
         experiments.reductions(missing_inactive, evaluations, 'pe')
     assert np.isfinite(experiments._values(evaluations, specs, 'pe')).all()
+
+
+def test_throughput_fit_and_preset_estimates(tmp_path: Path) -> None:
+    space = experiments.Workspace(tmp_path, TINY)
+    specs = [s for s in experiments.plan_runs(TINY) if s.experiment == 'grid']
+    timings = {}
+    for spec in specs:  # 0.1 s + 0.02 s x N per step, 10 s around the stepping
+        stepping = spec.steps * (0.1 + 0.02 * spec.humans)
+        space.run_dir(spec).mkdir(parents=True)
+        (space.run_dir(spec) / 'run.yaml').write_text(yaml.safe_dump({'wall_s': stepping}))
+        timings[spec.name] = stepping + 10.0
+    space.timings.write_text(json.dumps(timings))
+    fit = experiments.measure_throughput(specs, space)
+    assert fit is not None and fit.samples == len(specs)
+    assert (fit.step_base_s, fit.step_per_human_s, fit.overhead_s) == (
+        pytest.approx(0.1), pytest.approx(0.02), pytest.approx(10.0))
+    assert fit.run_s(RunSpec('grid', 'room', 100, 'active', 0, 1000)) == pytest.approx(10.0 + 1000 * 2.1)
+    table = experiments.presets_table(fit, TINY, 12, 2, '3.0 min (measured)')
+    assert '| full | 83 | 2000 | [1, 5, 10, 30, 100] | ~' in '\n'.join(table)
+    assert experiments.measure_throughput(specs[:1], space) is None  # one N: no line to fit

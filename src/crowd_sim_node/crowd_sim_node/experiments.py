@@ -23,7 +23,7 @@ planner node does not exist, and RESULTS.md says so.
 Runs go ``--jobs`` at a time, with a progress bar. Resume: a run whose directory holds a
 run.yaml with exit code 0 and the same resolved config, and a readable bag whose ground
 truth reaches the last step, is skipped; any other run directory of the same name is moved
-to ``<out>/<preset>/failed/`` and the run starts again.
+to ``<out>/<preset>/replaced/`` and the run starts again.
 """
 
 from __future__ import annotations
@@ -271,11 +271,11 @@ def launch_orchestrator(config_path: Path, runs_dir: Path, log_path: Path) -> in
     return done.returncode
 
 
-def set_aside(run_dir: Path, failed_dir: Path) -> Path:
-    """Move an unusable run directory to ``failed_dir/<name>.<k>`` (k = first free)."""
-    failed_dir.mkdir(parents=True, exist_ok=True)
+def set_aside(run_dir: Path, replaced_dir: Path) -> Path:
+    """Move an unusable (failed or stale) run directory to ``replaced_dir/<name>.<k>``."""
+    replaced_dir.mkdir(parents=True, exist_ok=True)
     k = 0
-    while (target := failed_dir / f'{run_dir.name}.{k}').exists():
+    while (target := replaced_dir / f'{run_dir.name}.{k}').exists():
         k += 1
     shutil.move(str(run_dir), target)
     return target
@@ -289,7 +289,7 @@ class Workspace:
         self.runs = self.root / 'runs'
         self.configs = self.root / 'configs'
         self.logs = self.root / 'logs'
-        self.failed = self.root / 'failed'
+        self.replaced = self.root / 'replaced'
         self.evaluations = self.root / 'eval'
         self.timings = self.root / 'timings.json'
 
@@ -310,7 +310,7 @@ def execute_one(spec: RunSpec, config: Mapping[str, Any], space: Workspace, laun
     if status is Status.COMPLETE:
         return Outcome(spec, status, 'skipped: ' + detail, False, 0.0)
     if status is not Status.MISSING:
-        set_aside(run_dir, space.failed)
+        set_aside(run_dir, space.replaced)
     for folder in (space.runs, space.configs, space.logs):
         folder.mkdir(parents=True, exist_ok=True)
     config_path = space.configs / f'{spec.name}.yaml'
@@ -583,6 +583,67 @@ def proportions_plot(result: evaluate.Evaluation | None, path: Path) -> Path | N
                              metrics.category_proportions(data.true_category), path, data.name)
 
 
+# ---- wall time ----------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Throughput:
+    """Measured cost of runs: seconds per step (a + b N for N humans) and the fixed start-up
+    and shutdown time per run; fitted on the runs of this preset."""
+
+    step_base_s: float
+    step_per_human_s: float
+    overhead_s: float
+    samples: int
+
+    def run_s(self, spec: RunSpec) -> float:
+        return self.overhead_s + spec.steps * (self.step_base_s + self.step_per_human_s * spec.humans)
+
+
+def measure_throughput(specs: Sequence[RunSpec], space: Workspace) -> Throughput | None:
+    """Least-squares fit over the runs with a stepping time (run.yaml wall_s) and a total time
+    (timings.json); None with fewer than two distinct N."""
+    timings = space.load_timings()
+    rows = []
+    for spec in specs:
+        try:
+            info = yaml.safe_load((space.run_dir(spec) / 'run.yaml').read_text())
+        except (OSError, yaml.YAMLError):
+            continue
+        stepping = info.get('wall_s') if isinstance(info, dict) else None
+        if isinstance(stepping, (int, float)) and spec.name in timings:
+            rows.append((spec.humans, stepping / spec.steps, timings[spec.name] - stepping))
+    if len({n for n, _, _ in rows}) < 2:
+        return None
+    humans, step_s, overhead_s = (np.array(c, dtype=float) for c in zip(*rows))
+    per_human, base = np.polyfit(humans, step_s, 1)
+    return Throughput(max(float(base), 0.0), max(float(per_human), 0.0), float(np.median(overhead_s)), len(rows))
+
+
+def presets_table(throughput: Throughput | None, measured: Preset, runs: int, jobs: int,
+                  measured_text: str) -> list[str]:
+    """Every preset's runs and steps with its wall time: for the preset that ran (``runs`` runs
+    of ``measured``), ``measured_text``; for the others, an estimate from the measured
+    throughput (runs split evenly over the jobs)."""
+    lines = ['| preset | runs | steps per run | grid N | wall time |', '|---|---|---|---|---|']
+    for preset in PRESETS.values():
+        specs = plan_runs(preset)
+        count = len(specs)
+        if preset.name == measured.name:
+            preset, count, wall = measured, runs, measured_text
+        elif throughput is None:
+            wall = '-'
+        else:
+            estimate = sum(throughput.run_s(s) for s in specs) / jobs
+            wall = f'~{estimate / 60:.0f} min (estimated, {jobs} at a time)'
+        lines.append(f'| {preset.name} | {count} | {preset.steps} | {list(preset.grid_humans)} | {wall} |')
+    if throughput is not None:
+        lines += ['', f'Throughput measured on {throughput.samples} runs: '
+                  f'{1e3 * throughput.step_base_s:.1f} ms + {1e3 * throughput.step_per_human_s:.2f} ms x N per '
+                  f'step, {throughput.overhead_s:.0f} s start-up and shutdown per run; the estimate extrapolates '
+                  'this line to N = 100 (the planner\'s cost need not be linear in N).']
+    return lines + ['']
+
+
 # ---- RESULTS.md ---------------------------------------------------------------------------
 
 @dataclass(frozen=True)
@@ -596,6 +657,7 @@ class Context:
     elapsed_s: float
     timings: Mapping[str, float]
     outcomes: Sequence[Outcome]
+    throughput: Throughput | None
 
 
 def _relative(path: Path, start: Path) -> str:
@@ -687,6 +749,12 @@ def write_results(context: Context, specs: Sequence[RunSpec], evaluations: Mappi
     if truncated:
         lines += ['**Truncated runs (evaluated as far as they go)**: '
                   + '; '.join(f'{s["run"]}: {"; ".join(s["truncation"])}' for s in truncated), '']
+    lines += ['## Presets', '']
+    if all(o.launched for o in context.outcomes):
+        measured = f'{context.elapsed_s / 60:.1f} min (measured, {context.jobs} at a time, evaluation included)'
+    else:
+        measured = f'~{total_run_s / context.jobs / 60:.1f} min (sum of the run times / {context.jobs}; resumed)'
+    lines += presets_table(context.throughput, preset, len(specs), context.jobs, measured)
     lines += ['## PE, BE, interactions and collisions (paper tables: ring, room)', '']
     lines += grid_tables(grid, evaluations)
     lines += ['## Active vs inactive: reduction of PE and BE', '', 'Paper: 29.2% (PE) and 79.9% (BE) on average.', '']
@@ -767,7 +835,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     command = 'python -m crowd_sim_node.experiments ' + ' '.join(sys.argv[1:] if argv is None else argv)
     context = Context(preset, controller, args.jobs, command.strip(), time.monotonic() - start,
-                      space.load_timings(), outcomes)
+                      space.load_timings(), outcomes, measure_throughput(specs, space))
     write_results(context, specs, evaluations, args.results, args.plots or Path('results') / preset.name)
     failed = sum(o.status is not Status.COMPLETE for o in outcomes)
     print(f'experiments: wrote {args.results}; {len(outcomes) - failed} of {len(outcomes)} runs complete')
