@@ -206,3 +206,29 @@ def test_throughput_fit_and_preset_estimates(tmp_path: Path) -> None:
     table = experiments.presets_table(fit, TINY, 12, 2, '3.0 min (measured)')
     assert '| full | 83 | 2000 | [1, 5, 10, 30, 100] | ~' in '\n'.join(table)
     assert experiments.measure_throughput(specs[:1], space) is None  # one N: no line to fit
+
+
+def test_results_markdown_has_the_paper_tables_and_small_plots(tmp_path: Path) -> None:
+    from test_evaluate import scene_messages, write_bag
+
+    from crowd_sim_node import evaluate
+
+    specs = experiments.plan_runs(TINY)
+    per_person = evaluate.evaluate_bag(write_bag(tmp_path / 'a', scene_messages(categories=('aggressive', 'shy'))))
+    crowd_level = evaluate.evaluate_bag(write_bag(tmp_path / 'b', scene_messages(categories=('aggressive', 'shy'),
+                                                                                 crowd_level=True)))
+    evaluations = {s.name: crowd_level if s.crowd_level else per_person for s in specs}
+    outcomes = [experiments.Outcome(s, Status.COMPLETE, 'complete', True, 2.0) for s in specs]
+    context = experiments.Context(TINY, PATROL, 2, 'python -m crowd_sim_node.experiments --preset tiny', 60.0,
+                                  {s.name: 2.0 for s in specs}, outcomes, None)
+    md = experiments.write_results(context, specs, evaluations, tmp_path / 'RESULTS.md', tmp_path / 'results')
+    text = md.read_text()
+    assert 'patrol controller drives the robot in both modes' in text
+    assert '### ring' in text and '| all | all |' in text and '| tiny | ' in text
+    # the same bag stands for every seed and both modes
+    assert '| 1 | 0.042 ± 0.000 | 0.042 ± 0.000 | 0.347 ± 0.000 | 0.347 ± 0.000 | 9 ± 0 | 9 ± 0 | 2 ± 0 | 2 ± 0 |' in text
+    images = [line.split('](')[1].rstrip(')') for line in text.splitlines() if line.startswith('![')]
+    assert {'results/pe_be_ring.png', 'results/proportions_privacy.png', 'results/pen_scatter_categories.png',
+            'results/belief_true.png', 'results/pe_be_noise.png'} <= set(images)
+    for image in images:
+        assert (tmp_path / image).is_file() and (tmp_path / image).stat().st_size < 300_000

@@ -625,11 +625,11 @@ def presets_table(throughput: Throughput | None, measured: Preset, runs: int, jo
     of ``measured``), ``measured_text``; for the others, an estimate from the measured
     throughput (runs split evenly over the jobs)."""
     lines = ['| preset | runs | steps per run | grid N | wall time |', '|---|---|---|---|---|']
-    for preset in PRESETS.values():
+    for preset in {**PRESETS, measured.name: measured}.values():
         specs = plan_runs(preset)
         count = len(specs)
         if preset.name == measured.name:
-            preset, count, wall = measured, runs, measured_text
+            count, wall = runs, measured_text
         elif throughput is None:
             wall = '-'
         else:
