@@ -39,7 +39,7 @@ train: setup
 	  python -m crowd_sim_node.dataset --out $(DATA_DIR)/orca_heldout.npz --episodes 30 --seed 1 && \
 	  python -m personality_estimator.train --data $(DATA_DIR)/orca_train.npz --out $(MODEL) \
 	    --max-epochs 60 --patience-epochs 8 --batch-size 1024 --learning-rate 2e-3 $(ARGS) && \
-	  python -m personality_estimator.calibrate --model $(MODEL) --data $(DATA_DIR)/orca_heldout.npz
+	  python -m crowd_sim_node.calibrate --model $(MODEL) --data $(DATA_DIR)/orca_heldout.npz
 
 # The paper's simulation experiments through the orchestrator, evaluated from the bags into
 # RESULTS.md and results/$(PRESET)/; complete runs under bags/experiments/ are skipped (resume).

@@ -113,7 +113,9 @@ class PersonalityEstimator:
     """Per-person beliefs over M personalities from a stream of Observations."""
 
     def __init__(self, config: EstimatorConfig, model: BehaviourModel | None = None,
-                 metadata: dict[str, Any] | None = None, walls: Walls | None = None) -> None:
+                 metadata: dict[str, Any] | None = None, walls: Walls | None = None,
+                 grid: np.ndarray | None = None) -> None:
+        """`grid` (M, 3) replaces the configured grid (e.g. the true personalities, to measure errors)."""
         from .scenarios import make_scenario  # the map is only needed when no walls are given
 
         config.validate()
@@ -123,8 +125,11 @@ class PersonalityEstimator:
         self.model = model.eval()
         self.metadata = metadata or {}
         self.scale = likelihood_scale(config, self.metadata)
-        grid, self.labels = make_grid(config)
-        self.grid = grid
+        if grid is None:
+            grid, self.labels = make_grid(config)
+        else:
+            self.labels = [""] * len(grid)
+        self.grid = np.asarray(grid, dtype=float)
         self.grid_t = torch.as_tensor(grid, dtype=torch.float32)
         self.walls = walls if walls is not None else make_scenario(config.scenario).walls
         self.tracks = TrackBeliefs(len(grid), TrackConfig(config.forget_after_s, BeliefConfig(config.forgetting)))
@@ -136,6 +141,10 @@ class PersonalityEstimator:
     @property
     def num_personalities(self) -> int:
         return len(self.grid)
+
+    def predictions(self) -> dict[int, np.ndarray]:
+        """Track id -> (M, 2) map-frame velocity predicted for the next update, per personality."""
+        return dict(self._predicted)
 
     def update(self, obs: Observation) -> BeliefReport:
         """Score, fold in and predict for one Observation.
