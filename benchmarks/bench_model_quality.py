@@ -6,9 +6,10 @@
    freshly generated held-out ORCA set (seed 1, never used in training).
 2. Identifiability: the Bayesian filter on held-out ORCA crowds of 30 in the room
    (aggressive / normal / shy, a third each): share of humans whose expected PEN is nearest
-   to their true category after `--steps` observed steps, for both likelihoods (the
-   calibrated Gaussian, which scores speed, and the paper's cosine, heading only) and both
-   grids (the M = 27 prior grid, the 3 categories). Every human is observed (the question
+   to their true category after `--steps` observed steps, for the three likelihoods
+   (speed_heading: speed and heading scored apart; gaussian: on the velocity error; the
+   paper's cosine: heading only), all calibrated, and both grids (the M = 27 prior grid,
+   the 3 categories). Every human is observed (the question
    is whether the model tells them apart, not whether the robot sees them).
 3. A plot of the prediction error and belief entropy over steps.
 """
@@ -70,7 +71,7 @@ def main() -> None:
     _common.print_table(velocity_rows)
 
     rows, curves = [], {}
-    for likelihood in ("gaussian", "cosine"):
+    for likelihood in ("speed_heading", "gaussian", "cosine"):
         for grid in ("prior", "categories"):
             runs = [identify(model, metadata, likelihood, grid, 100 + s, args.steps) for s in range(args.seeds)]
             accuracy = np.array([r["accuracy"] for r in runs])

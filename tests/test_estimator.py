@@ -19,7 +19,8 @@ def tiny_estimator():
     torch.manual_seed(0)
     model = BehaviourModel(ModelConfig(state_hidden=8, ray_channels=2, ray_code_size=8, neighbour_hidden=8,
                                        latent_size=8, head_hidden=8, filter_hidden=8))
-    return PersonalityEstimator(EstimatorConfig(num_personalities=5, sigma_mps=0.3), model=model, metadata={})
+    return PersonalityEstimator(EstimatorConfig(num_personalities=5, likelihood="gaussian", sigma_mps=0.3), model=model,
+                                metadata={})
 
 
 def observe(sim: Simulation, ids=None) -> Observation:
@@ -90,7 +91,8 @@ def test_a_track_that_vanishes_keeps_its_belief_and_restarts_its_history(tiny_es
 
 def test_forgetting_drops_tracks_unseen_too_long():
     torch.manual_seed(0)
-    est = PersonalityEstimator(EstimatorConfig(num_personalities=3, sigma_mps=0.3, forget_after_s=1.0),
+    est = PersonalityEstimator(EstimatorConfig(num_personalities=3, likelihood="gaussian", sigma_mps=0.3,
+                                               forget_after_s=1.0),
                                model=BehaviourModel(), metadata={})
     sim = Simulation(SimConfig(num_humans=2, seed=4))
     walk(sim, est, 3)
@@ -116,14 +118,33 @@ def test_missing_or_corrupt_weights_give_a_clear_error(tmp_path):
         PersonalityEstimator(EstimatorConfig(model_path=str(corrupt)))
 
 
-def test_beliefs_converge_to_the_true_category_of_learned_model_humans():
-    """The shipped model drives the humans (no noise) and the estimator recognises their category."""
-    config = SimConfig(scenario="room", num_humans=12, crowd="aggressive=1,normal=1,shy=1", motion_model="learned",
-                       heading_noise_rad=0.0, seed=5)
+def test_beliefs_converge_to_the_true_personality_when_it_is_in_the_grid():
+    """People who move exactly as the model predicts for their grid personality are recognised."""
+    est = PersonalityEstimator(EstimatorConfig(grid="categories"))
+    rng = np.random.default_rng(3)
+    ids = np.arange(9)
+    truth = ids % 3
+    positions = np.stack([np.linspace(-8, 8, 9), rng.uniform(-8, 8, 9)], axis=1)
+    angle = rng.uniform(-np.pi, np.pi, 9)
+    velocities = np.stack([np.cos(angle), np.sin(angle)], axis=1)
+    for step in range(150):
+        report = est.update(Observation(step * 0.25, ids, positions.copy(), velocities.copy(), np.array([0.0, -15.0]),
+                                        np.zeros(2)))
+        predicted = est.predictions()
+        velocities = np.stack([predicted[i][truth[i]] for i in ids])
+        positions = positions + velocities * 0.25
+    assert np.all(report.probabilities.argmax(axis=1) == truth)
+    assert report.entropy_nats.mean() < 0.25  # from ln 3 = 1.10 (the calibrated likelihood is tempered)
+
+
+def test_learned_model_humans_are_mostly_recognised_despite_heading_noise():
+    """The paper's setting: the model drives the humans, with N(0, (pi/6)^2) noise on their heading."""
+    config = SimConfig(scenario="room", num_humans=15, crowd="aggressive=1,normal=1,shy=1", motion_model="learned",
+                       seed=7)
     sim = Simulation(config, make_motion_model(config))
     est = PersonalityEstimator(EstimatorConfig(grid="categories"))
-    report = walk(sim, est, 120)
+    report = walk(sim, est, 300)
     truth = np.array([personality.CATEGORY_NAMES.index(h.category) for h in sim.humans])
     accuracy = np.mean(report.probabilities.argmax(axis=1) == truth)
-    assert accuracy >= 0.9, f"category accuracy {accuracy:.2f}"
+    assert accuracy >= 0.7, f"category accuracy {accuracy:.2f}"  # measured 0.77-0.90 at N = 30
     assert report.entropy_nats.mean() < 0.6 * math.log(3)  # well below the uniform belief

@@ -9,7 +9,7 @@ a situation, not a single instant), so consecutive steps are not independent evi
 counted as such, beliefs lock onto the wrong personality within seconds. The calibration
 therefore also measures the errors' integrated autocorrelation time tau (in steps) along
 held-out ORCA tracks (the robot's-eye estimator, a crowd of 30 in the room), and tempers
-both scales by it: sigma = rms * sqrt(tau), alpha = rate / tau. Everything goes into the
+both scales by it: sigma = rms * sqrt(tau), alpha = rate / tau (and the speed term's sigma from the speed error). Everything goes into the
 model file's metadata ("calibration"), where the estimator finds it when its sigma_mps /
 alpha parameters are 0, with the velocity errors per category and heading source
 ("heldout_quality").
@@ -74,7 +74,8 @@ def error_correlation_steps(model: BehaviourModel, steps: int = 400, humans: int
     sim = Simulation(SimConfig(scenario="room", num_humans=humans, seed=seed))
     truth = np.array([h.expression.pen_expressed for h in sim.humans])
     # The "grid" is every person's true PEN: row i of person i's predictions is its own.
-    estimator = PersonalityEstimator(EstimatorConfig(sigma_mps=1.0), model=model, metadata={}, grid=truth)
+    estimator = PersonalityEstimator(EstimatorConfig(likelihood="gaussian", sigma_mps=1.0), model=model, metadata={},
+                                     grid=truth)
     errors = []
     for _ in range(steps):
         sim.step(np.zeros(2), 0.0)
@@ -108,10 +109,11 @@ def calibrate(model: BehaviourModel, data: TrainingSet) -> dict[str, Any]:
     cosine = np.sum(predicted * target, axis=1) / np.maximum(
         np.linalg.norm(predicted, axis=1) * np.linalg.norm(target, axis=1), 1e-12)
     rms = float(np.sqrt(np.mean(error**2)))
+    speed_rms = float(np.sqrt(np.mean((np.linalg.norm(predicted, axis=1) - np.linalg.norm(target, axis=1)) ** 2)))
     rate = float(1.0 / max(np.mean(1.0 - cosine[moving]), 1e-6))
     tau = error_correlation_steps(model)
     calibration = {
-        "sigma_mps": rms * float(np.sqrt(tau)), "alpha": rate / tau,
+        "sigma_mps": rms * float(np.sqrt(tau)), "sigma_speed_mps": speed_rms * float(np.sqrt(tau)), "alpha": rate / tau,
         "per_step_rms_mps": rms, "per_step_alpha": rate, "error_correlation_steps": tau,
         "samples": int(len(data)),
     }

@@ -25,13 +25,13 @@ from .config import param
 from .errors import ConfigError, EstimatorError
 from .features import Features, build_features, estimate_heading, facing_yaw, to_world
 from .geometry import Walls, cast_rays
-from .likelihood import cosine_log_likelihood, gaussian_log_likelihood
+from .likelihood import cosine_log_likelihood, gaussian_log_likelihood, speed_heading_log_likelihood
 from .model import BehaviourModel, load_model
 from .tracks import TrackBeliefs, TrackConfig
 from .units import BODY_RADIUS_M, D_H_M, DT_S, NUM_RAYS, T_H
 
 SHIPPED_MODEL = Path(__file__).resolve().parent / "models" / "behaviour.pt"
-LIKELIHOODS = ("gaussian", "cosine")
+LIKELIHOODS = ("speed_heading", "gaussian", "cosine")
 GRIDS = ("prior", "categories")
 
 
@@ -42,9 +42,9 @@ class EstimatorConfig:
     grid: str = param("prior", "representative personalities: 'prior' (k-means of the prior, M of them) or 'categories' (aggressive, normal, shy)")
     num_personalities: int = param(27, "M, the size of the 'prior' grid (27 = a 3x3x3-sized quantisation)")
     grid_seed: int = param(0, "seed of the 'prior' grid's k-means")
-    likelihood: str = param("gaussian", "'gaussian' (scores heading and speed) or 'cosine' (the paper's, heading only)")
-    sigma_mps: float = param(0.0, "gaussian likelihood scale (m/s); 0 = the value calibrated in the model file")
-    alpha: float = param(0.0, "cosine likelihood sharpness; 0 = the value calibrated in the model file")
+    likelihood: str = param("speed_heading", "'speed_heading' (speed and heading scored apart), 'gaussian' (on the velocity error) or 'cosine' (the paper's, heading only)")
+    sigma_mps: float = param(0.0, "scale of the speed term (speed_heading) or of the velocity error (gaussian), m/s; 0 = calibrated in the model file")
+    alpha: float = param(0.0, "sharpness of the heading term (speed_heading, cosine); 0 = calibrated in the model file")
     forgetting: float = param(0.0, "mix each belief toward uniform by this fraction before an update (0 = static personality)")
     forget_after_s: float = param(0.0, "drop a track unseen for this long (s); 0 = keep every belief forever")
     max_gap_s: float = param(1.5 * DT_S, "a track unseen longer than this restarts its history and is not scored (s)")
@@ -97,16 +97,18 @@ def make_grid(config: EstimatorConfig) -> tuple[np.ndarray, list[str]]:
     return personality.representative_grid(config.num_personalities, config.grid_seed), [""] * config.num_personalities
 
 
-def likelihood_scale(config: EstimatorConfig, metadata: dict[str, Any]) -> float:
-    """The configured sigma / alpha, or the model file's calibrated one when the config says 0."""
-    name = "sigma_mps" if config.likelihood == "gaussian" else "alpha"
-    value = getattr(config, name)
-    if value > 0:
-        return float(value)
-    calibrated = metadata.get("calibration", {}).get(name)
-    if not calibrated:
-        raise ConfigError(f"{name}: 0 asks for the model's calibrated value, but the model file has none; set it")
-    return float(calibrated)
+def likelihood_scales(config: EstimatorConfig, metadata: dict[str, Any]) -> dict[str, float]:
+    """The likelihood's scales: configured ones, or the model file's calibrated ones where the config says 0."""
+    names = {"gaussian": ("sigma_mps",), "cosine": ("alpha",), "speed_heading": ("sigma_speed_mps", "alpha")}
+    scales = {}
+    for name in names[config.likelihood]:
+        configured = config.alpha if name == "alpha" else config.sigma_mps
+        calibrated = metadata.get("calibration", {}).get(name)
+        if configured <= 0 and not calibrated:
+            raise ConfigError(f"{'alpha' if name == 'alpha' else 'sigma_mps'}: 0 asks for the model's calibrated "
+                              f"{name}, but the model file has none; set it")
+        scales[name] = float(configured if configured > 0 else calibrated)
+    return scales
 
 
 class PersonalityEstimator:
@@ -124,7 +126,7 @@ class PersonalityEstimator:
         self.config = config
         self.model = model.eval()
         self.metadata = metadata or {}
-        self.scale = likelihood_scale(config, self.metadata)
+        self.scales = likelihood_scales(config, self.metadata)
         if grid is None:
             grid, self.labels = make_grid(config)
         else:
@@ -194,9 +196,12 @@ class PersonalityEstimator:
             predicted = torch.as_tensor(np.stack([self._predicted[int(i)] for i in ids[rows]]))
             observed = torch.as_tensor(np.asarray(obs.velocities, dtype=float)[rows])
             if self.config.likelihood == "gaussian":
-                scores = gaussian_log_likelihood(observed, predicted, self.scale)
+                scores = gaussian_log_likelihood(observed, predicted, self.scales["sigma_mps"])
+            elif self.config.likelihood == "cosine":
+                scores = cosine_log_likelihood(observed, predicted, self.scales["alpha"])
             else:
-                scores = cosine_log_likelihood(observed, predicted, self.scale)
+                scores = speed_heading_log_likelihood(observed, predicted, self.scales["sigma_speed_mps"],
+                                                      self.scales["alpha"])
             log_likelihood[torch.as_tensor(rows)] = scores
         return rows, log_likelihood
 

@@ -50,7 +50,8 @@ class EstimatorNode(Node):
         self.proportions_pub = self.create_publisher(CrowdCategoryProportions, "personality/crowd_proportions", OUTPUT_QOS)
         grid_pub = self.create_publisher(PersonalityGrid, "personality/grid", LATCHED_QOS)
         description = (f"{config.grid} grid, M={self.estimator.num_personalities}, seed {config.grid_seed}; "
-                       f"likelihood {config.likelihood} at {self.estimator.scale:.4g}")
+                       f"likelihood {config.likelihood} at " +
+                       ", ".join(f"{k} {v:.4g}" for k, v in self.estimator.scales.items()))
         grid_pub.publish(conversions.grid_to_msg(self.estimator.grid, self.estimator.labels, description,
                                                  self.get_clock().now().to_msg()))
         self.create_subscription(Odometry, "robot/odom", self.on_odometry, INPUT_QOS)

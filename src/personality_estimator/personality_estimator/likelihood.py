@@ -61,6 +61,25 @@ def gaussian_log_likelihood(
     return -squared / (2.0 * sigma_mps**2)
 
 
+def speed_heading_log_likelihood(
+    observed: torch.Tensor | np.ndarray,
+    predicted: torch.Tensor | np.ndarray,
+    sigma_speed_mps: float,
+    alpha: float,
+) -> torch.Tensor:
+    """Speed and heading scored apart: -(|obs| - |pred_j|)^2 / (2 sigma^2) - alpha (1 - cos), (N, M).
+
+    Heading noise makes a velocity vector's error look like a slower prediction fits best
+    (the mean of rotated vectors is shorter), which biases the Gaussian toward slow
+    personalities; the speed term here is blind to heading, the heading term is the paper's.
+    """
+    observed_t, predicted_t = _check(observed, predicted)
+    if not sigma_speed_mps > 0:
+        raise EstimatorError(f"sigma_speed_mps must be > 0, got {sigma_speed_mps!r}")
+    speed_error = predicted_t.norm(dim=-1) - observed_t.norm(dim=-1).unsqueeze(1)
+    return -speed_error.square() / (2.0 * sigma_speed_mps**2) + cosine_log_likelihood(observed_t, predicted_t, alpha)
+
+
 def _check(
     observed: torch.Tensor | np.ndarray, predicted: torch.Tensor | np.ndarray
 ) -> tuple[torch.Tensor, torch.Tensor]:
