@@ -1,0 +1,159 @@
+"""The planner's cost terms, one small class each (Nav2-critic style): weight, enabled, __call__ -> (K,).
+
+    C_goal   = w_goal   * sum_t exp(alpha_goal * |p_R - g|^2)
+    C_coll   = w_coll   * sum_i sum_t c(|p_R - p_Hi|)
+    C_active = w_active * sum_i [H(b_{t+T_R}(phi_i)) - H(b_t(phi_i))]
+    C_walls  = w_walls  * (steps with the robot closer than `margin_m` to a wall)
+
+Settled constants (SI; paper units converted through personality_estimator.units, r = 0.3 m):
+
+| symbol      | paper                | here                                   | why |
+|-------------|----------------------|----------------------------------------|-----|
+| alpha_goal  | 0.003 / pu^2         | 0.833 / m^2 (paper_sq_to_m2)           | same leash: exp(7.5) at 3 m |
+| g           | next goal            | carrot on the waypoint loop, <= 2.5 m ahead | keeps exp(.) below exp(33) over the reach |
+| w_goal      | 0.0005               | 0.0005                                 | dimensionless |
+| alpha_coll  | 0.1 / pu^2           | 27.8 / m^2 (paper_sq_to_m2)            | shape of the rise |
+| d_safe      | 15 pu^2 (a squared distance) | 0.9 m = 3 r (METHOD.md)        | ~0 beyond it |
+| contact     | -                    | 0.6 m = 2 r                            | maximum there |
+| w_coll      | 0.04                 | 10                                     | one predicted contact outweighs any information gain |
+| w_active    | 1.0                  | 1.0 (0 inactive, adapted in comfort)   | nats |
+| w_walls     | -                    | 10 per step                            | the robot is not otherwise kept inside the map |
+
+Collision kernel: c(d) = (exp(-alpha_coll * min(D, x^2)) - exp(-alpha_coll * D)) / (1 - exp(-alpha_coll * D))
+with x = max(0, d - contact) the clearance beyond contact and D = (d_safe - contact)^2: the
+paper's form measured from contact, so it is 1 at (and inside) contact and falls to exactly
+0 at d_safe. The shift and scale are constant per (human, step), so they do not change
+which candidate wins; the printed constants, taken literally, saturate inside the body.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, Protocol
+
+import numpy as np
+import torch
+from personality_estimator import belief
+
+from .errors import PlannerError
+
+
+@dataclass(frozen=True)
+class CostInputs:
+    """What the cost terms score (map frame m; shapes K candidates, T steps, N humans, M personalities)."""
+
+    robot_paths: torch.Tensor            # (K, T+1, 2), row 0 = now
+    crowd_paths: torch.Tensor            # (K, T+1, N, 2)
+    log_beliefs: torch.Tensor            # (N, M) beliefs now
+    tentative_log_beliefs: torch.Tensor  # (K, N, M) b_{t+T_R} along each candidate
+    goal: torch.Tensor                   # (2,) the carrot g
+
+
+class CostTerm(Protocol):
+    name: str
+    weight: float
+    enabled: bool
+
+    def __call__(self, inputs: CostInputs) -> torch.Tensor:
+        """Weighted cost (K,) float64."""
+        ...
+
+
+def _check_weight(name: str, weight: float) -> None:
+    if not (math.isfinite(weight) and weight >= 0):
+        raise PlannerError(f"{name}: weight must be finite and >= 0, got {weight}")
+
+
+@dataclass(frozen=True)
+class GoalCost:
+    """C_goal: exponential pull toward the carrot g over steps 1..T."""
+
+    weight: float
+    alpha_per_m2: float
+    enabled: bool = True
+    name: str = "goal"
+
+    def __post_init__(self) -> None:
+        _check_weight("w_goal", self.weight)
+        if not self.alpha_per_m2 > 0:
+            raise PlannerError(f"alpha_goal_per_m2: must be > 0, got {self.alpha_per_m2}")
+
+    def __call__(self, inputs: CostInputs) -> torch.Tensor:
+        paths = inputs.robot_paths.double()
+        distance_sq = (paths[:, 1:] - inputs.goal.double()).square().sum(-1)
+        return self.weight * torch.exp(self.alpha_per_m2 * distance_sq).sum(dim=1)
+
+
+@dataclass(frozen=True)
+class CollisionCost:
+    """C_coll: 0 beyond safe_distance_m, rising to 1 per (human, step) at contact_distance_m."""
+
+    weight: float
+    alpha_per_m2: float
+    safe_distance_m: float
+    contact_distance_m: float
+    enabled: bool = True
+    name: str = "collision"
+
+    def __post_init__(self) -> None:
+        _check_weight("w_coll", self.weight)
+        if not (self.alpha_per_m2 > 0 and self.safe_distance_m > self.contact_distance_m > 0):
+            raise PlannerError(f"need alpha_coll_per_m2 > 0 and safe_distance_m > contact_distance_m > 0, got "
+                               f"{self.alpha_per_m2}, {self.safe_distance_m}, {self.contact_distance_m}")
+
+    def kernel(self, distance_m: torch.Tensor) -> torch.Tensor:
+        """c(d) in [0, 1] for centre distances d (any shape)."""
+        window_sq = (self.safe_distance_m - self.contact_distance_m) ** 2
+        clearance = (distance_m - self.contact_distance_m).clamp(min=0.0)
+        floor = math.exp(-self.alpha_per_m2 * window_sq)
+        raw = torch.exp(-self.alpha_per_m2 * clearance.square().clamp(max=window_sq))
+        return ((raw - floor) / (1.0 - floor)).clamp(min=0.0)
+
+    def __call__(self, inputs: CostInputs) -> torch.Tensor:
+        robot = inputs.robot_paths.double()[:, 1:, None]                    # (K, T, 1, 2)
+        crowd = inputs.crowd_paths.double()[:, 1:]                           # (K, T, N, 2)
+        if crowd.shape[2] == 0:
+            return torch.zeros(robot.shape[0], dtype=torch.float64)
+        return self.weight * self.kernel((robot - crowd).norm(dim=-1)).sum(dim=(1, 2))
+
+
+@dataclass(frozen=True)
+class InformationGainCost:
+    """C_active: the summed entropy change of every observed human's belief (negative = information gained)."""
+
+    weight: float
+    enabled: bool = True
+    name: str = "active"
+
+    def __post_init__(self) -> None:
+        _check_weight("w_active", self.weight)
+
+    def __call__(self, inputs: CostInputs) -> torch.Tensor:
+        now = belief.entropy(inputs.log_beliefs.double())                   # (N,)
+        later = belief.entropy(inputs.tentative_log_beliefs.double())       # (K, N)
+        return self.weight * (later - now).sum(dim=-1)
+
+
+@dataclass(frozen=True)
+class WallCost:
+    """C_walls: count of steps 1..T at which the robot is not in free space with `margin_m` clearance."""
+
+    weight: float
+    margin_m: float
+    free_space: Callable[[np.ndarray, float], np.ndarray]   # (P, 2) points, margin -> (P,) bool
+    enabled: bool = True
+    name: str = "walls"
+
+    def __post_init__(self) -> None:
+        _check_weight("w_walls", self.weight)
+
+    def __call__(self, inputs: CostInputs) -> torch.Tensor:
+        points = inputs.robot_paths[:, 1:].detach().double().cpu().numpy()
+        free = self.free_space(points.reshape(-1, 2), self.margin_m).reshape(points.shape[:2])
+        return self.weight * torch.as_tensor((~free).sum(axis=1), dtype=torch.float64)
+
+
+def evaluate_terms(terms: list[CostTerm], inputs: CostInputs) -> dict[str, torch.Tensor]:
+    """Weighted cost (K,) of each enabled term, by name."""
+    return {term.name: term(inputs) for term in terms if term.enabled}

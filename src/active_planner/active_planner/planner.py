@@ -1,0 +1,317 @@
+"""The active information-gathering planner (sampling MPC over Bezier curves), ROS-free.
+
+One step (`ActivePlanner.plan`): sample K curves from the robot's state toward a carrot on
+the waypoint loop, predict the crowd and its tentative beliefs along each (`rollout`),
+score them (`costs`), take the lowest-cost curve (or the MPPI average), pass its first
+action through NN_f with the robot's own rays, and return everything as a `PlanResult`.
+Modes: active (w_active), inactive (w_active = 0, the same code path) and comfort
+(w_active adapted by `comfort.ComfortSchedule`).
+
+Explicit state between steps, as in MPC: the previous curve (warm start), the waypoint
+index, the comfort m_r, the track histories and the seeded torch.Generator.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import torch
+from personality_estimator.config import param
+from personality_estimator.estimator import TrackHistories
+from personality_estimator.scenarios import Scenario
+from personality_estimator.units import (BODY_RADIUS_M, COLLISION_DISTANCE_M, D_SAFE_M, DT_S, T_R,
+                                         paper_sq_to_m2)
+
+from .bezier import BRAKE_ROW, BezierSampler
+from .comfort import ComfortConfig, ComfortSchedule
+from .costs import CollisionCost, CostInputs, CostTerm, GoalCost, InformationGainCost, WallCost, evaluate_terms
+from .errors import PlannerError
+from .patrol import WaypointLoop
+from .rollout import CrowdModel, CrowdPrediction, CrowdWorld
+
+MODES = ("active", "inactive", "comfort")
+SELECTIONS = ("argmin", "mppi")
+PER_PAPER_AREA = 1.0 / paper_sq_to_m2(1.0)   # 1 / pu^2 in 1 / m^2: converts the paper's alphas
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Sampling, selection and mode (field names double as planner-node ROS parameters)."""
+
+    mode: str = param("active", "active (w_active), inactive (w_active = 0) or comfort (w_active adapted near the user)")
+    num_samples: int = param(64, "K, candidate curves per step (3 of them fixed: warm start, straight, brake)")
+    horizon_steps: int = param(T_R, "T_R, planning horizon in steps of dt")
+    bezier_degree: int = param(3, "degree n of the candidate Bezier curves")
+    sample_spread: float = param(0.5, "std of the sampled control points about the straight line, as a fraction of the reach")
+    max_speed_mps: float = param(1.5, "robot speed limit of every candidate step and of the command (m/s)")
+    seed: int = param(0, "seed of the candidate sampler")
+    selection: str = param("argmin", "argmin (the lowest-cost curve, the paper's) or mppi (exp(-C/temperature)-weighted average)")
+    temperature: float = param(0.1, "MPPI temperature lambda (cost units)")
+    final_filter: bool = param(True, "pass the first action through NN_f with the robot's rays (the paper's last step)")
+    carrot_lookahead_m: float = param(2.5, "the goal g is the point this far ahead along the waypoint loop (m)")
+    waypoint_tolerance_m: float = param(0.8, "a waypoint counts as passed within this distance (m)")
+    yaw_gain: float = param(2.0, "yaw rate (rad/s) per radian between the robot's yaw and its direction of motion")
+    max_yaw_rate_rps: float = param(2.0, "yaw-rate limit (rad/s)")
+    max_gap_s: float = param(1.5 * DT_S, "a track unseen longer than this restarts its history (s)")
+
+    def validate(self) -> None:
+        if self.mode not in MODES:
+            raise PlannerError(f"mode: {self.mode!r} is not one of {', '.join(MODES)}")
+        if self.selection not in SELECTIONS:
+            raise PlannerError(f"selection: {self.selection!r} is not one of {', '.join(SELECTIONS)}")
+        for name in ("sample_spread", "max_speed_mps", "temperature", "carrot_lookahead_m", "waypoint_tolerance_m",
+                     "yaw_gain", "max_yaw_rate_rps", "max_gap_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise PlannerError(f"{name}: must be finite and > 0, got {value}")
+
+
+@dataclass(frozen=True)
+class CostConfig:
+    """Cost weights and constants (see the table in `costs`)."""
+
+    w_goal: float = param(0.0005, "weight of C_goal (the paper's)")
+    alpha_goal_per_m2: float = param(0.003 * PER_PAPER_AREA, "alpha_goal (1/m^2): the paper's 0.003 / pu^2")
+    w_coll: float = param(10.0, "weight of C_coll, per (human, step) at contact")
+    alpha_coll_per_m2: float = param(0.1 * PER_PAPER_AREA, "alpha_coll (1/m^2): the paper's 0.1 / pu^2")
+    safe_distance_m: float = param(D_SAFE_M, "d_safe: C_coll is 0 beyond this centre distance (m)")
+    contact_distance_m: float = param(COLLISION_DISTANCE_M, "C_coll is at its maximum from this centre distance in (m)")
+    w_active: float = param(1.0, "weight of C_active in active mode (per nat); its base in comfort mode")
+    w_walls: float = param(10.0, "cost per step the robot spends closer than wall_margin_m to a wall")
+    wall_margin_m: float = param(BODY_RADIUS_M, "wall clearance of the robot's centre (m)")
+
+    def terms(self, scenario: Scenario) -> list[CostTerm]:
+        return [
+            GoalCost(self.w_goal, self.alpha_goal_per_m2),
+            CollisionCost(self.w_coll, self.alpha_coll_per_m2, self.safe_distance_m, self.contact_distance_m),
+            InformationGainCost(self.w_active),
+            WallCost(self.w_walls, self.wall_margin_m, scenario.contains),
+        ]
+
+
+@dataclass(frozen=True)
+class PlannerObservation:
+    """One instant as the planner's inputs give it (map frame, SI)."""
+
+    stamp_s: float
+    robot_position: np.ndarray   # (2,) m
+    robot_velocity: np.ndarray   # (2,) m/s
+    robot_yaw: float             # rad
+    ids: np.ndarray              # (N,) track ids
+    positions: np.ndarray        # (N, 2) m
+    velocities: np.ndarray       # (N, 2) m/s
+    log_beliefs: np.ndarray      # (N, M) natural-log beliefs, row for row with ids
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """Everything one planning step decided (the node publishes it)."""
+
+    stamp_s: float
+    command_mps: np.ndarray            # (2,) map-frame velocity to command (after NN_f and the guards)
+    first_action_mps: np.ndarray       # (2,) the chosen curve's first step
+    best_index: int                    # argmin row (-1 for the MPPI average)
+    best_control_points: np.ndarray    # (n+1, 2)
+    best_path: np.ndarray              # (T+1, 2)
+    goal: np.ndarray                   # (2,) the carrot
+    costs: dict[str, float]            # the chosen curve's weighted cost per term
+    total_cost: float
+    candidate_paths: np.ndarray        # (K, T+1, 2)
+    candidate_costs: np.ndarray        # (K,) totals
+    w_active: float
+    num_humans: int
+    num_affected: int                  # humans predicted in at least one candidate's own world
+    steps_done: int                    # rollout steps (T unless over budget)
+    over_budget: bool
+    timings_s: dict[str, float] = field(default_factory=dict)
+
+
+class LoopCarrot:
+    """The global planner: the waypoint loop, and a carrot at a bounded look-ahead along it."""
+
+    def __init__(self, waypoints: np.ndarray, lookahead_m: float, tolerance_m: float) -> None:
+        self.loop = WaypointLoop(waypoints, tolerance_m)
+        self.lookahead_m = lookahead_m
+
+    def carrot(self, position: np.ndarray) -> np.ndarray:
+        """The goal g (2,) for a robot at `position`; advances the loop past reached waypoints."""
+        loop, points = self.loop, self.loop.waypoints
+        for _ in range(len(points)):           # pass every waypoint already behind the robot
+            start, end = points[loop.index - 1], points[loop.index]
+            segment = end - start
+            along = float(np.dot(position - start, segment) / max(np.dot(segment, segment), 1e-12))
+            if along < 1.0 and np.linalg.norm(end - position) >= loop.tolerance_m:
+                break
+            loop.index = (loop.index + 1) % len(points)
+        start, end = points[loop.index - 1], points[loop.index]
+        segment = end - start
+        along = float(np.clip(np.dot(position - start, segment) / max(np.dot(segment, segment), 1e-12), 0.0, 1.0))
+        target, left, index = start + along * segment, self.lookahead_m, loop.index
+        for _ in range(len(points)):            # walk the look-ahead along the loop
+            step = points[index] - target
+            length = float(np.linalg.norm(step))
+            if length >= left:
+                target = target + step * (left / length)
+                break
+            target, left, index = points[index], left - length, (index + 1) % len(points)
+        offset = target - position               # bounded: never farther than the look-ahead
+        distance = float(np.linalg.norm(offset))
+        return position + offset * min(1.0, self.lookahead_m / distance) if distance > 1e-9 else target
+
+
+def body_command(velocity: np.ndarray, yaw: float, config: PlannerConfig) -> tuple[np.ndarray, float]:
+    """Body-frame linear velocity (2,) and a yaw rate that turns the robot toward its motion."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    body = np.array([c * velocity[0] + s * velocity[1], -s * velocity[0] + c * velocity[1]])
+    if np.linalg.norm(velocity) < 0.05:
+        return body, 0.0
+    error = math.atan2(velocity[1], velocity[0]) - yaw
+    error = math.atan2(math.sin(error), math.cos(error))
+    return body, float(np.clip(config.yaw_gain * error, -config.max_yaw_rate_rps, config.max_yaw_rate_rps))
+
+
+class ActivePlanner:
+    """Sampling MPC with predicted tentative beliefs (shapes: K candidates, T steps, N humans, M personalities)."""
+
+    def __init__(self, config: PlannerConfig, costs: CostConfig, comfort: ComfortConfig, scenario: Scenario,
+                 crowd: CrowdModel) -> None:
+        config.validate()
+        self.config = config
+        self.cost_config = costs
+        self.terms = costs.terms(scenario)
+        self.crowd = crowd
+        self.scenario = scenario
+        self.sampler = BezierSampler(config.num_samples, config.horizon_steps, DT_S, config.bezier_degree,
+                                     config.max_speed_mps, config.sample_spread)
+        self.comfort = ComfortSchedule(comfort)
+        self.generator = torch.Generator().manual_seed(config.seed)
+        self.carrots = LoopCarrot(scenario.waypoints, config.carrot_lookahead_m, config.waypoint_tolerance_m)
+        self.histories = TrackHistories(config.max_gap_s)
+        self.previous: torch.Tensor | None = None      # last chosen control points (warm start)
+        self._stamp = -math.inf
+
+    def reset(self) -> None:
+        """Forget the warm start, the tracks and the comfort state (a new run)."""
+        self.previous, self._stamp = None, -math.inf
+        self.histories = TrackHistories(self.config.max_gap_s)
+        self.comfort.reset()
+
+    # ---- one step --------------------------------------------------------------------------
+    def plan(self, obs: PlannerObservation, deadline: float | None = None) -> PlanResult:
+        """Plan one step; past `deadline` (time.perf_counter) the rollout stops and the best so far is used.
+
+        Raises PlannerError (and changes nothing) on a malformed observation.
+        """
+        start = time.perf_counter()
+        ids = self._check(obs)
+        self.histories.update(obs.stamp_s, ids, np.asarray(obs.positions, dtype=float), np.asarray(obs.robot_position, dtype=float))
+        self._stamp = obs.stamp_s
+        hist, velocities = self.histories.arrays(ids, np.asarray(obs.velocities, dtype=float).reshape(-1, 2),
+                                                 np.asarray(obs.robot_velocity, dtype=float))
+        world = CrowdWorld(torch.as_tensor(hist, dtype=torch.float32), torch.as_tensor(velocities, dtype=torch.float32),
+                           torch.as_tensor(np.asarray(obs.log_beliefs, dtype=np.float64)))
+        position = np.asarray(obs.robot_position, dtype=float)
+        goal = self.carrots.carrot(position)
+        w_active = self._w_active(obs, ids, position)
+        timings = {"prepare": time.perf_counter() - start}
+
+        mark = time.perf_counter()
+        candidates = self.sampler.sample(torch.as_tensor(position), torch.as_tensor(obs.robot_velocity, dtype=torch.float64),
+                                         torch.as_tensor(goal), self.previous, self.generator)
+        timings["sample"] = time.perf_counter() - mark
+        costs, prediction = self.score(world, candidates.paths, goal, w_active, deadline, timings)
+
+        mark = time.perf_counter()
+        total = torch.nan_to_num(sum(costs.values()), nan=torch.inf)           # type: ignore[arg-type]
+        if not bool(torch.isfinite(total).any()):
+            total = torch.zeros_like(total)
+            total[BRAKE_ROW] = -1.0                # nothing scores: brake
+        if self.config.selection == "argmin":
+            best = int(torch.argmin(total))
+            weights = torch.zeros_like(total)
+            weights[best] = 1.0
+        else:
+            best = -1
+            weights = torch.softmax(-(total - total.min()) / self.config.temperature, dim=0)
+            weights = torch.nan_to_num(weights)
+        control_points = (weights[:, None, None] * candidates.control_points).sum(0)
+        path = self.sampler.evaluate(control_points[None])[0]
+        first_action = (path[1] - path[0]) / DT_S
+        chosen = {name: float((weights * torch.nan_to_num(c, posinf=0.0)).sum()) for name, c in costs.items()}
+        command = self._command(world, first_action, prediction)
+        self.previous = control_points
+        timings["select"] = time.perf_counter() - mark
+        timings["total"] = time.perf_counter() - start
+        return PlanResult(
+            stamp_s=obs.stamp_s, command_mps=command, first_action_mps=first_action.numpy(), best_index=best,
+            best_control_points=control_points.numpy(), best_path=path.numpy(), goal=goal, costs=chosen,
+            total_cost=sum(chosen.values()), candidate_paths=candidates.paths.numpy(), candidate_costs=total.numpy(),
+            w_active=w_active, num_humans=len(ids), num_affected=int(prediction.affected.any(dim=0).sum()),
+            steps_done=prediction.steps_done, over_budget=prediction.steps_done < self.config.horizon_steps,
+            timings_s=timings)
+
+    def score(self, world: CrowdWorld, robot_paths: torch.Tensor, goal: np.ndarray, w_active: float,
+              deadline: float | None = None, timings: dict[str, float] | None = None,
+              ) -> tuple[dict[str, torch.Tensor], CrowdPrediction]:
+        """Weighted cost (K,) per term of robot paths (K, T+1, 2), and the crowd prediction behind them."""
+        timings = {} if timings is None else timings
+        mark = time.perf_counter()
+        prediction = self.crowd.predict(world, robot_paths, deadline)
+        timings["rollout"] = time.perf_counter() - mark
+        timings.update({f"rollout.{k}": v for k, v in prediction.timings_s.items()})
+        mark = time.perf_counter()
+        inputs = CostInputs(robot_paths, prediction.paths, world.log_beliefs, prediction.tentative_log_beliefs,
+                            torch.as_tensor(goal, dtype=torch.float64))
+        terms = [replace(t, weight=w_active) if isinstance(t, InformationGainCost) else t for t in self.terms]
+        costs = evaluate_terms(terms, inputs)
+        timings["costs"] = time.perf_counter() - mark
+        return costs, prediction
+
+    # ---- pieces ----------------------------------------------------------------------------
+    def _check(self, obs: PlannerObservation) -> np.ndarray:
+        ids = np.asarray(obs.ids)
+        n = len(ids)
+        if ids.ndim != 1 or (n and not np.issubdtype(ids.dtype, np.integer)) or len(np.unique(ids)) != n:
+            raise PlannerError(f"ids must be unique integers (N,), got {ids.dtype} {ids.shape}")
+        for name, shape in (("robot_position", (2,)), ("robot_velocity", (2,)), ("positions", (n, 2)), ("velocities", (n, 2))):
+            value = np.asarray(getattr(obs, name), dtype=float)
+            if value.shape != shape:
+                raise PlannerError(f"{name}: need shape {shape}, got {value.shape}")
+            if not np.all(np.isfinite(value)):
+                raise PlannerError(f"{name}: holds NaN or inf")
+        log_beliefs = np.asarray(obs.log_beliefs, dtype=float)
+        if log_beliefs.ndim != 2 or log_beliefs.shape[0] != n or np.isnan(log_beliefs).any():
+            raise PlannerError(f"log_beliefs: need (N={n}, M) without NaN, got {log_beliefs.shape}")
+        if not (math.isfinite(obs.stamp_s) and math.isfinite(obs.robot_yaw)) or obs.stamp_s <= self._stamp:
+            raise PlannerError(f"stamp {obs.stamp_s} must be finite and after the previous plan at {self._stamp}")
+        return ids.astype(np.int64)
+
+    def _w_active(self, obs: PlannerObservation, ids: np.ndarray, position: np.ndarray) -> float:
+        base = self.cost_config.w_active
+        if self.config.mode == "inactive":
+            return 0.0
+        if self.config.mode == "active":
+            return base
+        rows = np.flatnonzero(ids == self.comfort.config.user_track_id)
+        distance = float(np.linalg.norm(np.asarray(obs.positions)[rows[0]] - position)) if len(rows) else None
+        return self.comfort.update(distance, base)
+
+    def _command(self, world: CrowdWorld, first_action: torch.Tensor, prediction: CrowdPrediction) -> np.ndarray:
+        """NN_f on the first action, then the guards: finite, within the speed limit, no closer to anyone."""
+        planned = first_action.double()
+        command = self.crowd.final_action(world, planned) if self.config.final_filter else planned
+        command = torch.nan_to_num(command.double(), nan=0.0, posinf=0.0, neginf=0.0)
+        speed = float(command.norm())
+        if speed > self.config.max_speed_mps:
+            command = command * (self.config.max_speed_mps / speed)
+        if world.num_humans and self.config.final_filter:
+            # NN_f may not make the step less safe than the checked plan: compare clearances at t+1.
+            humans = prediction.paths[0, 1].double()
+            robot = world.hist[-1, -1].double()
+            clearance = lambda v: float((robot + v * DT_S - humans).norm(dim=-1).min())  # noqa: E731
+            if clearance(command) < self.cost_config.safe_distance_m and clearance(command) < clearance(planned):
+                command = planned
+        return command.numpy()

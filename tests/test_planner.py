@@ -1,0 +1,439 @@
+"""The planner core: batched inputs and rollout against plain references, the stranger case,
+guards (no NaN, speed limit, empty crowd, deadline), determinism, the carrot, and safety."""
+
+import math
+import os
+import time
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+from active_planner.comfort import ComfortConfig
+from active_planner.crowd_features import FeatureBuilder, WallSet
+from active_planner.errors import PlannerError
+from active_planner.model_ops import JACOBIAN_STEP, ModelOps
+from active_planner.planner import (ActivePlanner, CostConfig, LoopCarrot, PlannerConfig, PlannerObservation,
+                                    body_command)
+from active_planner.rollout import ConstantVelocityCrowd, CrowdWorld, LearnedCrowd, RolloutConfig, make_learned_crowd
+from personality_estimator import personality
+from personality_estimator.belief import entropy, expected_personality, uniform, update
+from personality_estimator.errors import ModelLoadError
+from personality_estimator.estimator import SHIPPED_MODEL, observed_features
+from personality_estimator.features import to_world
+from personality_estimator.likelihood import (cosine_log_likelihood, gaussian_log_likelihood,
+                                              speed_heading_log_likelihood)
+from personality_estimator.model import BehaviourModel, ModelConfig, load_model
+from personality_estimator.scenarios import make_scenario
+from personality_estimator.units import D_H_M, DT_S, T_H
+
+GAUSSIAN = dict(likelihood="gaussian", sigma_mps=0.2)
+EXACT = RolloutConfig(reach_radius_m=math.inf, code_reuse_tolerance_mps=0.0, belief_stride=1, **GAUSSIAN)
+TINY = ModelConfig(state_hidden=8, ray_channels=2, ray_code_size=8, neighbour_hidden=8, latent_size=8, head_hidden=8,
+                   filter_hidden=8)
+
+
+def seeded_model(config: ModelConfig = ModelConfig(), seed: int = 0) -> BehaviourModel:
+    torch.manual_seed(seed)
+    return BehaviourModel(config).eval()
+
+
+def shipped_model():
+    try:
+        return load_model(SHIPPED_MODEL)
+    except ModelLoadError:
+        return None
+
+
+def grid27() -> torch.Tensor:
+    return torch.as_tensor(personality.representative_grid(27, 0))
+
+
+def straight_world(positions, velocities, robot, robot_velocity, log_beliefs) -> CrowdWorld:
+    """Everyone walked straight at their current velocity over the last T_H steps."""
+    positions = np.vstack([np.asarray(positions, float).reshape(-1, 2), robot])
+    velocities = np.vstack([np.asarray(velocities, float).reshape(-1, 2), robot_velocity])
+    back = (np.arange(T_H + 1) - T_H)[:, None, None] * DT_S
+    hist = positions[None] + back * velocities[None]
+    return CrowdWorld(torch.as_tensor(hist, dtype=torch.float32), torch.as_tensor(velocities, dtype=torch.float32),
+                      torch.as_tensor(log_beliefs, dtype=torch.float64))
+
+
+def line_paths(start, ends, steps: int = 10) -> torch.Tensor:
+    fraction = torch.linspace(0.0, 1.0, steps + 1, dtype=torch.float64)[None, :, None]
+    start = torch.as_tensor(start, dtype=torch.float64)
+    return start + fraction * (torch.as_tensor(ends, dtype=torch.float64)[:, None] - start)
+
+
+# ---- model inputs and model pieces -----------------------------------------------------------
+@pytest.mark.parametrize("scenario", ["room", "ring"])
+def test_batched_inputs_match_the_estimators(scenario) -> None:
+    rng = np.random.default_rng(3)
+    scene = make_scenario(scenario)
+    n = 40
+    centre = scene.waypoints[0]
+    positions = centre + rng.normal(0.0, 2.5, (n + 1, 2))      # dense: contacts, overlaps and walls in range
+    positions[:5] = scene.waypoints[1] + rng.normal(0.0, 0.4, (5, 2))
+    velocities = rng.normal(0.0, 1.0, (n + 1, 2))
+    velocities[:3] = 0.01                                      # nearly standing: the heading decides the facing
+    hist = positions[None] + ((np.arange(T_H + 1) - T_H)[:, None, None] * DT_S) * velocities[None]
+    hist[:2, 7] = hist[2, 7]                                    # a short track (padded)
+    reference = observed_features(hist, velocities, n, scene.walls)
+    builder = FeatureBuilder(WallSet.from_polygons(scene.polygons))
+    out = builder.build(torch.as_tensor(hist, dtype=torch.float32)[None], 0, torch.as_tensor(velocities[:n], dtype=torch.float32),
+                        torch.zeros(n, dtype=torch.long), torch.arange(n))
+    for name in ("state", "rays", "neighbours", "neighbour_mask"):
+        np.testing.assert_allclose(getattr(out, name).numpy(), getattr(reference, name), atol=2e-5, err_msg=name)
+    facing = out.facing.numpy()
+    np.testing.assert_allclose(np.arctan2(facing[:, 1], facing[:, 0]), reference.facing_yaw, atol=1e-5)
+    assert len(builder.walls) < len(scene.walls.segments)      # buried edges dropped
+
+
+def test_model_ops_reproduce_the_model() -> None:
+    model = seeded_model()
+    ops = ModelOps(model, grid27())
+    assert ops.split_encoder
+    # the Jacobian in phi: forward differences of the model's own final velocity
+    generator = torch.Generator().manual_seed(5)
+    state, rays, neighbours, mask = ops._random_inputs(generator)
+    encoding = model.encode(state, rays, neighbours, mask)
+    phi = torch.randn(len(state), 3, generator=generator) * 0.3
+    phi_term = model.head_phi(phi * model.config.phi_scale)
+    jacobian = ops.jacobian(ops.heads(encoding, phi_term), phi_term)
+    final = lambda p: model.final(encoding.ray_code, model.intermediate(encoding.latent, p))  # noqa: E731
+    reference = torch.stack([(final(phi + JACOBIAN_STEP * e) - final(phi)) / JACOBIAN_STEP for e in torch.eye(3)], dim=-1)
+    torch.testing.assert_close(jacobian, reference, atol=2e-3, rtol=0.0)
+
+
+# ---- the rollout -----------------------------------------------------------------------------
+def naive_rollout(model, grid, world, robot_paths, score, walls):
+    """Every candidate on its own, every human with the estimator's own inputs, one update per step."""
+    n = world.num_humans
+    phi_hat = expected_personality(world.log_beliefs, grid).float()
+    paths, beliefs = [], []
+    for robot in robot_paths.numpy():
+        hist, velocities = world.hist.double().numpy().copy(), world.velocities.double().numpy().copy()
+        log_b, path = world.log_beliefs.clone(), [hist[-1, :n].copy()]
+        for t in range(len(robot) - 1):
+            features = observed_features(hist, velocities, n, walls)
+            with torch.inference_mode():
+                _, mu = model(features, phi_hat)
+                _, mu_all = model.predict_all(features, grid.float())
+            log_b = update(log_b, score(mu, mu_all))
+            mu = mu * torch.clamp(2.75 / mu.norm(dim=-1, keepdim=True), max=1.0)
+            v = to_world(mu.double().numpy(), features.facing_yaw.astype(float))
+            now = hist[-1].copy()
+            now[:n] += v * DT_S
+            now[n] = robot[t + 1]
+            velocities = np.vstack([v, (robot[t + 1] - robot[t]) / DT_S])
+            hist = np.concatenate([hist[1:], now[None]])
+            path.append(now[:n])
+        paths.append(np.stack(path))
+        beliefs.append(log_b)
+    return torch.as_tensor(np.stack(paths)), torch.stack(beliefs)
+
+
+def small_world(log_beliefs=None):
+    positions = [[2.0, 0.5], [-1.0, 2.0], [0.5, -3.0], [14.0, 14.0]]    # the last one far from everything
+    velocities = [[-1.0, 0.0], [0.3, -1.1], [0.0, 1.3], [0.5, 0.5]]
+    log_beliefs = uniform(4, 27) if log_beliefs is None else log_beliefs
+    return straight_world(positions, velocities, [0.0, 0.0], [0.8, 0.0], log_beliefs)
+
+
+def candidate_paths() -> torch.Tensor:
+    return line_paths([0.0, 0.0], [[3.5, 0.0], [2.0, 2.5], [0.0, -3.0], [-1.0, 0.0]])
+
+
+LIKELIHOOD_CASES = {
+    "gaussian": (dict(likelihood="gaussian", sigma_mps=0.2), lambda o, p: gaussian_log_likelihood(o, p, 0.2)),
+    "cosine": (dict(likelihood="cosine", alpha=20.0), lambda o, p: cosine_log_likelihood(o, p, 20.0)),
+    "speed_heading": (dict(likelihood="speed_heading", sigma_mps=0.2, alpha=20.0),
+                      lambda o, p: speed_heading_log_likelihood(o, p, 0.2, 20.0)),
+}
+
+
+@pytest.mark.parametrize("likelihood", sorted(LIKELIHOOD_CASES))
+def test_exact_rollout_matches_a_naive_reference(likelihood) -> None:
+    settings, score = LIKELIHOOD_CASES[likelihood]
+    model, grid = seeded_model(TINY), grid27()
+    scene = make_scenario("room")
+    crowd = make_learned_crowd(model, {}, grid, scene, replace(EXACT, **settings))
+    log_beliefs = torch.log(torch.distributions.Dirichlet(torch.ones(27, dtype=torch.float64)).sample((4,)))
+    world, paths = small_world(log_beliefs), candidate_paths()
+    prediction = crowd.predict(world, paths)
+    ref_paths, ref_beliefs = naive_rollout(model, grid, world, paths, score, scene.walls)
+    torch.testing.assert_close(prediction.paths.double(), ref_paths, atol=2e-4, rtol=0.0)
+    torch.testing.assert_close(entropy(prediction.tentative_log_beliefs), entropy(ref_beliefs), atol=1e-4, rtol=0.0)
+    assert bool(prediction.affected.all())
+
+
+def test_the_gate_is_exact_for_humans_out_of_reach() -> None:
+    model, grid = seeded_model(TINY), grid27()
+    scene = make_scenario("room")
+    world, paths = small_world(), candidate_paths()
+    exact = make_learned_crowd(model, {}, grid, scene, EXACT).predict(world, paths)
+    gated = make_learned_crowd(model, {}, grid, scene, RolloutConfig(code_reuse_tolerance_mps=0.0, **GAUSSIAN)).predict(
+        world, paths)
+    assert not bool(gated.affected[:, 3].any())                 # 20 m away: predicted once, robot-free
+    torch.testing.assert_close(gated.paths, exact.paths, atol=1e-4, rtol=0.0)
+    torch.testing.assert_close(entropy(gated.tentative_log_beliefs), entropy(exact.tentative_log_beliefs), atol=1e-6,
+                               rtol=0.0)
+
+
+def test_default_approximations_stay_within_the_reported_tolerance() -> None:
+    """Defaults against the exact rollout on a crowded snapshot (tolerances from the benchmark's study)."""
+    from scipy.stats import spearmanr
+
+    rng = np.random.default_rng(11)
+    n = 12
+    positions = rng.uniform(-5.0, 5.0, (n, 2))
+    velocities = rng.normal(0.0, 0.9, (n, 2))
+    world = straight_world(positions, velocities, [0.0, 0.0], [0.5, 0.3], uniform(n, 27))
+    scene = make_scenario("room")
+    model, grid = seeded_model(), grid27()
+    sampler_planner = ActivePlanner(PlannerConfig(), CostConfig(), ComfortConfig(), scene, ConstantVelocityCrowd())
+    paths = sampler_planner.sampler.sample(torch.zeros(2), torch.tensor([0.5, 0.3]), torch.tensor([2.5, 0.0]), None,
+                                           torch.Generator().manual_seed(0)).paths
+    results = {}
+    for name, config in (("exact", EXACT), ("default", RolloutConfig(**GAUSSIAN))):
+        planner = ActivePlanner(PlannerConfig(), CostConfig(), ComfortConfig(), scene,
+                                make_learned_crowd(model, {}, grid, scene, config))
+        results[name] = planner.score(world, paths, np.array([2.5, 0.0]), 1.0)
+    (exact, exact_prediction), (approx, approx_prediction) = results["exact"], results["default"]
+    total = lambda costs: sum(costs.values()).numpy()  # noqa: E731
+    assert spearmanr(total(exact), total(approx)).statistic > 0.97
+    entropy_error = (entropy(approx_prediction.tentative_log_beliefs) - entropy(exact_prediction.tentative_log_beliefs)).abs()
+    assert float(entropy_error.mean()) < 0.02
+    assert float((approx_prediction.paths - exact_prediction.paths).norm(dim=-1).max()) < 0.5
+
+
+def test_deadline_cuts_the_rollout_and_still_commands() -> None:
+    scene = make_scenario("room")
+    planner = ActivePlanner(PlannerConfig(num_samples=16), CostConfig(), ComfortConfig(), scene,
+                            make_learned_crowd(seeded_model(TINY), {}, grid27(), scene, RolloutConfig(**GAUSSIAN)))
+    robot = scene.waypoints[0]
+    obs = PlannerObservation(0.0, robot, np.zeros(2), 0.0, np.arange(2), robot + np.array([[2.0, 0.0], [0.0, 2.0]]),
+                             np.array([[-1.0, 0.0], [0.0, -1.0]]), uniform(2, 27).numpy())
+    result = planner.plan(obs, deadline=time.perf_counter() - 1.0)
+    assert result.over_budget and result.steps_done == 1
+    assert np.all(np.isfinite(result.command_mps)) and np.linalg.norm(result.command_mps) <= 1.5 + 1e-9
+
+
+# ---- the stranger case -----------------------------------------------------------------------
+def revealing_model(gain_mps: float = 0.5, speed_mps: float = 1.0) -> BehaviourModel:
+    """A hand-set model: everyone walks straight on at `speed_mps`, and with anyone within d_H
+    adds gain * max(0, 1 + P / 2): a person shows its P only when someone is near."""
+    config = ModelConfig(state_hidden=4, ray_channels=1, ray_code_size=2, neighbour_hidden=2, latent_size=2,
+                         head_hidden=2, filter_hidden=2)
+    model = BehaviourModel(config).eval()
+    with torch.no_grad():
+        for p in model.parameters():
+            p.zero_()
+        count_feature = config.state_hidden + config.ray_code_size + 2 * config.neighbour_hidden
+        model.fuse[0].weight[0, count_feature] = 1.0             # latent0 = neighbours / 8
+        model.head_latent.weight[0, 0] = 16.0                    # 1 with a neighbour, ...
+        model.head_latent.bias[0] = -1.0                         # ... -1 without
+        model.head_phi.weight[0, 0] = 0.25                       # + P / 2 (phi is scaled by 2)
+        model.head_rest[1].weight[0, 0] = 1.0
+        model.head_rest[3].weight[0, 0] = gain_mps
+        model.head_rest[3].bias[0] = speed_mps
+    return model
+
+
+def stranger_world(grid: torch.Tensor, spread_m: float) -> CrowdWorld:
+    """Robot at (0, 6) heading down; a familiar person on the left, a stranger on the right."""
+    familiar = torch.full((27,), math.log(0.03 / 26), dtype=torch.float64)
+    familiar[int(torch.argmin((grid - grid.mean(0)).norm(dim=1)))] = math.log(0.97)
+    log_beliefs = torch.stack([familiar, uniform(1, 27)[0]])
+    return straight_world([[-spread_m, 0.0], [spread_m, 0.0]], [[0.0, 1.0], [0.0, 1.0]], [0.0, 6.0], [0.0, -1.0],
+                          log_beliefs)
+
+
+@pytest.mark.parametrize("which", ["constructed", "shipped"])
+def test_information_term_prefers_passing_the_stranger(which) -> None:
+    grid = grid27()
+    assert float(grid[:, 0].abs().max()) < 2.0                  # the constructed model's gate needs |P| < 2
+    if which == "shipped":
+        loaded = shipped_model()
+        if loaded is None:
+            pytest.skip("no loadable shipped model")
+        model, metadata = loaded
+        config = RolloutConfig()
+    else:
+        model, metadata, config = revealing_model(gain_mps=1.0), {}, RolloutConfig(likelihood="gaussian", sigma_mps=0.1)
+    scene = make_scenario("room")
+    planner = ActivePlanner(PlannerConfig(), CostConfig(), ComfortConfig(), scene,
+                            make_learned_crowd(model, metadata, grid, scene, config))
+    world = stranger_world(grid, spread_m=6.5)                  # 13 m apart: not each other's neighbours
+    left, right = line_paths([0.0, 6.0], [[-2.5, 3.5], [2.5, 3.5]])
+    costs, _ = planner.score(world, torch.stack([left, right]), np.array([0.0, 3.5]), 1.0)
+    assert costs["active"][1] < costs["active"][0]              # the stranger's side gains more information
+    if which == "constructed":
+        # among sampled candidates (goal straight ahead, between them) the best turns to the stranger
+        paths = planner.sampler.sample(torch.tensor([0.0, 6.0]), torch.tensor([0.0, -1.0]), torch.tensor([0.0, 3.5]),
+                                       None, torch.Generator().manual_seed(0)).paths
+        costs, _ = planner.score(world, paths, np.array([0.0, 3.5]), 1.0)
+        best = int(torch.argmin(sum(costs.values())))
+        assert float(paths[best, -1, 0]) > 0.5
+        assert float(costs["active"][best]) < -0.5
+
+
+# ---- guards ----------------------------------------------------------------------------------
+def fuzz_observations(rng: np.random.Generator, robot: np.ndarray, count: int):
+    for step in range(count):
+        n = int(rng.integers(0, 6))
+        positions = robot + rng.normal(0.0, 1.5, (n, 2))
+        if n:
+            positions[0] = robot                                  # someone on top of the robot
+        velocities = rng.normal(0.0, 1.0, (n, 2)) * rng.choice([0.0, 1.0, 10.0])
+        yield PlannerObservation(step * DT_S, robot, rng.normal(0.0, 2.0, 2), float(rng.uniform(-3, 3)),
+                                 np.arange(n), positions, velocities, np.log(rng.dirichlet(np.ones(27), n)).reshape(n, 27))
+
+
+@pytest.mark.parametrize("selection", ["argmin", "mppi"])
+def test_plan_never_commands_nan_or_over_the_limit(selection) -> None:
+    scene = make_scenario("room")
+    crowd = make_learned_crowd(seeded_model(TINY), {}, grid27(), scene, RolloutConfig(**GAUSSIAN))
+    planner = ActivePlanner(PlannerConfig(num_samples=16, selection=selection), CostConfig(), ComfortConfig(), scene,
+                            crowd)
+    rng = np.random.default_rng(0)
+    for robot in (scene.waypoints[0], np.array([17.9, 0.0])):        # in the open, and against a wall
+        planner.reset()
+        for obs in fuzz_observations(rng, robot, 6):
+            result = planner.plan(obs)
+            assert np.all(np.isfinite(result.command_mps)) and np.linalg.norm(result.command_mps) <= 1.5 + 1e-9
+            assert np.isfinite(result.total_cost) and (result.best_index == -1) == (selection == "mppi")
+            linear, yaw_rate = body_command(result.command_mps, obs.robot_yaw, planner.config)
+            assert np.isclose(np.linalg.norm(linear), np.linalg.norm(result.command_mps)) and abs(yaw_rate) <= 2.0
+
+
+@pytest.mark.parametrize("change,match", [
+    (dict(positions=np.array([[np.nan, 0.0]])), "positions"),
+    (dict(ids=np.array([1, 1]), positions=np.zeros((2, 2)), velocities=np.zeros((2, 2)), log_beliefs=np.zeros((2, 1))), "ids"),
+    (dict(robot_velocity=np.array([np.inf, 0.0])), "robot_velocity"),
+    (dict(log_beliefs=np.zeros((2, 1))), "log_beliefs"),
+])
+def test_bad_observations_are_refused(change, match) -> None:
+    planner = ActivePlanner(PlannerConfig(num_samples=8), CostConfig(), ComfortConfig(), make_scenario("room"),
+                            ConstantVelocityCrowd())
+    good = dict(stamp_s=0.0, robot_position=np.zeros(2), robot_velocity=np.zeros(2), robot_yaw=0.0, ids=np.array([3]),
+                positions=np.ones((1, 2)), velocities=np.zeros((1, 2)), log_beliefs=np.zeros((1, 1)))
+    with pytest.raises(PlannerError, match=match):
+        planner.plan(PlannerObservation(**{**good, **change}))
+    planner.plan(PlannerObservation(**good))
+    with pytest.raises(PlannerError, match="stamp"):
+        planner.plan(PlannerObservation(**good))                 # the same stamp again
+
+
+@pytest.mark.parametrize("which", ["tiny", "shipped"])
+def test_nobody_in_view_still_moves_to_the_carrot(which) -> None:
+    scene = make_scenario("ring")
+    if which == "shipped":
+        loaded = shipped_model()
+        if loaded is None:
+            pytest.skip("no loadable shipped model")
+        crowd = make_learned_crowd(*loaded, grid27(), scene, RolloutConfig())
+    else:       # an untrained NN_f would only add noise: plan without it
+        crowd = make_learned_crowd(seeded_model(TINY), {}, grid27(), scene, RolloutConfig(**GAUSSIAN))
+    planner = ActivePlanner(PlannerConfig(final_filter=which == "shipped"), CostConfig(), ComfortConfig(), scene, crowd)
+    robot, velocity = scene.waypoints[0].astype(float), np.zeros(2)
+    for step in range(8):
+        obs = PlannerObservation(step * DT_S, robot, velocity, 0.0, np.zeros(0, dtype=int), np.zeros((0, 2)),
+                                 np.zeros((0, 2)), np.zeros((0, 27)))
+        result = planner.plan(obs)
+        heading = (result.goal - robot) / np.linalg.norm(result.goal - robot)
+        assert np.dot(result.command_mps, heading) > 0.9 * np.linalg.norm(result.command_mps)
+        robot, velocity = robot + result.command_mps * DT_S, result.command_mps
+    assert np.linalg.norm(velocity) > 1.0 and result.num_humans == 0
+
+
+def test_same_seed_same_plan() -> None:
+    scene = make_scenario("room")
+    obs = PlannerObservation(0.0, scene.waypoints[0], np.array([0.5, 0.0]), 0.0, np.arange(2),
+                             scene.waypoints[0] + np.array([[2.0, 1.0], [3.0, -1.0]]), np.array([[-1.0, 0.0], [0.0, 1.0]]),
+                             uniform(2, 27).numpy())
+    results = []
+    for _ in range(2):
+        crowd = make_learned_crowd(seeded_model(TINY), {}, grid27(), scene, RolloutConfig(**GAUSSIAN))
+        results.append(ActivePlanner(PlannerConfig(num_samples=16), CostConfig(), ComfortConfig(), scene, crowd).plan(obs))
+    np.testing.assert_array_equal(results[0].command_mps, results[1].command_mps)
+    np.testing.assert_array_equal(results[0].candidate_costs, results[1].candidate_costs)
+
+
+def test_the_chosen_curve_keeps_clear_of_a_person_in_the_way() -> None:
+    """Someone stands on the straight line to the carrot: the plan goes round, outside d_safe."""
+    scene = make_scenario("room")
+    robot = scene.waypoints[0] + np.array([0.0, 0.5])
+    carrots = LoopCarrot(scene.waypoints, 2.5, 0.8)
+    goal = carrots.carrot(robot)
+    person = robot + 0.6 * (goal - robot)
+    obs = PlannerObservation(0.0, robot, np.zeros(2), 0.0, np.arange(1), person[None], np.zeros((1, 2)), np.zeros((1, 1)))
+    planner = ActivePlanner(PlannerConfig(), CostConfig(), ComfortConfig(), scene, ConstantVelocityCrowd())
+    result = planner.plan(obs)
+    assert np.linalg.norm(result.best_path - person, axis=1).min() > 0.9
+    assert np.linalg.norm(result.command_mps) > 0.2             # it still goes (from rest: C1 start)
+
+
+def test_carrot_is_on_the_loop_and_never_farther_than_the_look_ahead() -> None:
+    square = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]])
+    carrots = LoopCarrot(square, lookahead_m=2.5, tolerance_m=0.8)
+    np.testing.assert_allclose(carrots.carrot(np.array([0.0, 0.0])), [2.5, 0.0])      # first waypoint passed
+    np.testing.assert_allclose(carrots.carrot(np.array([9.0, 0.0])), [10.0, 1.5])     # around the corner
+    assert carrots.loop.index == 1
+    carrots.carrot(np.array([9.5, 0.0]))                                                # within tolerance: passed
+    assert carrots.loop.index == 2
+    far = carrots.carrot(np.array([5.0, 5.0]))                                        # off the loop
+    assert np.linalg.norm(far - [5.0, 5.0]) <= 2.5 + 1e-9
+
+
+# ---- safety ----------------------------------------------------------------------------------
+SAFETY_STEPS = int(os.environ.get("PLANNER_SAFETY_STEPS", "250"))
+SAFETY_SAMPLES = int(os.environ.get("PLANNER_SAFETY_SAMPLES", "32"))
+
+
+def closed_loop_contacts(scenario: str, mode: str, steps: int, num_samples: int, seed: int = 0) -> tuple[float, int]:
+    """Smallest robot-human centre distance and the number of contacts (<= 2 r) of an in-process run:
+    ORCA humans, the estimator and the planner (the shipped model when it loads, else constant velocity)."""
+    from crowd_sim_node.simulation import SimConfig, Simulation
+    from personality_estimator.estimator import EstimatorConfig, Observation, PersonalityEstimator
+
+    torch.set_num_threads(1)
+    sim = Simulation(SimConfig(scenario=scenario, num_humans=30, seed=seed))
+    loaded = shipped_model()
+    scene = make_scenario(scenario)
+    if loaded is not None:
+        model, metadata = loaded
+        estimator = PersonalityEstimator(EstimatorConfig(scenario=scenario), model=model, metadata=metadata)
+        crowd = make_learned_crowd(model, metadata, torch.as_tensor(estimator.grid), scene, RolloutConfig())
+    else:
+        estimator = PersonalityEstimator(EstimatorConfig(scenario=scenario, **GAUSSIAN), model=seeded_model(TINY),
+                                         metadata={})
+        crowd = ConstantVelocityCrowd()
+    planner = ActivePlanner(PlannerConfig(mode=mode, num_samples=num_samples, final_filter=loaded is not None,
+                                          seed=seed), CostConfig(), ComfortConfig(), scene, crowd)
+    closest, contacts = math.inf, 0
+    for _ in range(steps):
+        ids = sim.visible_humans()
+        obs = Observation(sim.time_s, ids, sim.positions[ids].copy(), sim.velocities[ids].copy(),
+                          sim.robot_position.copy(), sim.velocities[-1].copy())
+        report = estimator.update(obs)
+        log_beliefs = np.log(np.maximum(report.probabilities, 1e-300))
+        if isinstance(crowd, ConstantVelocityCrowd):
+            log_beliefs = np.zeros((len(ids), 1))
+        result = planner.plan(PlannerObservation(sim.time_s, sim.robot_position.copy(), sim.velocities[-1].copy(),
+                                                 sim.robot_yaw, ids, obs.positions, obs.velocities, log_beliefs))
+        sim.step(*body_command(result.command_mps, sim.robot_yaw, planner.config))
+        distance = np.linalg.norm(sim.positions[:-1] - sim.robot_position, axis=1)
+        closest = min(closest, float(distance.min()))
+        contacts += int((distance <= 0.6).sum())
+    return closest, contacts
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["room", "ring"])
+@pytest.mark.parametrize("mode", ["active", "inactive"])
+def test_no_robot_human_contact_in_closed_loop(scenario, mode) -> None:
+    """PLANNER_SAFETY_STEPS (default 250; the report's run uses 5000) steps at N = 30."""
+    closest, contacts = closed_loop_contacts(scenario, mode, SAFETY_STEPS, SAFETY_SAMPLES)
+    assert contacts == 0, f"closest approach {closest:.3f} m"
+    assert closest > 0.6
