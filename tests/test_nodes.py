@@ -117,21 +117,22 @@ def test_estimator_node_skips_bad_messages_and_keeps_estimating(ros):
                           estimator.count_publishers("personality/beliefs") > 0)
         sequence = [
             _tracks(0.25, [1, 2], [(0.0, 0.0), (2.0, 0.0)]),
-            _tracks(0.50, [1, 2], [(0.2, 0.0), (math.nan, 0.0)]),      # NaN: skipped
-            _tracks(0.75, [1, 1], [(0.4, 0.0), (2.4, 0.0)]),           # duplicate id: skipped
-            _tracks(0.60, [1, 2], [(0.4, 0.0), (2.4, 0.0)]),           # time going backwards: skipped
-            _tracks(1.00, [1, 2], [(0.6, 0.0), (2.6, 0.0)]),
-            _tracks(1.25, [], []),                                     # empty: fine
+            _tracks(0.50, [1, 2], [(0.2, 0.0), (2.2, 0.0)]),
+            _tracks(0.40, [1, 2], [(0.3, 0.0), (2.3, 0.0)]),           # time going backwards: skipped
+            _tracks(0.75, [1, 2], [(0.4, 0.0), (math.nan, 0.0)]),      # NaN: skipped
+            _tracks(1.00, [1, 1], [(0.6, 0.0), (2.6, 0.0)]),           # duplicate id: skipped
+            _tracks(1.25, [1, 2], [(0.8, 0.0), (2.8, 0.0)]),
+            _tracks(1.50, [], []),                                     # empty: fine
         ]
-        wrong_frame = _tracks(1.5, [1], [(0.8, 0.0)])
+        wrong_frame = _tracks(1.75, [1], [(1.0, 0.0)])
         wrong_frame.header.frame_id = "odom"                           # wrong frame: skipped
         for msg in sequence + [wrong_frame]:
             tracks.publish(msg)
-        assert spin_until(executor, lambda: len(beliefs) >= 3)
+        assert spin_until(executor, lambda: len(beliefs) >= 4)
         spin_until(executor, lambda: False, timeout_s=1.0)
         stamps = [b.header.stamp.sec + b.header.stamp.nanosec * 1e-9 for b in beliefs]
-        assert stamps == [0.25, 1.0, 1.25]
-        for belief in beliefs[1].beliefs:
+        assert stamps == [0.25, 0.5, 1.25, 1.5]
+        for belief in beliefs[2].beliefs:
             assert abs(sum(belief.probabilities) - 1.0) < 1e-5 and math.isfinite(belief.entropy_nats)
     finally:
         executor.shutdown()
