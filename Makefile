@@ -23,7 +23,7 @@ test: setup
 	  exit "$${rc:-0}"; }
 
 run: setup
-	@$(IN_ENV) python -m crowd_sim_node.orchestrate --config config/default.yaml $(ARGS)
+	@$(IN_ENV) python -m crowd_sim_node.main_job $(ARGS)
 
 bench: setup
 	@$(IN_ENV) shopt -s nullglob; benches=(benchmarks/bench_*.py); \

@@ -1,4 +1,6 @@
-# One run of the project's graph: `python -m crowd_sim_node.orchestrate` (make run).
+# One run of the whole loop: `python -m crowd_sim_node.orchestrate` runs it once;
+# `make run` (python -m crowd_sim_node.main_job) runs it in active and inactive mode on one seed.
+# config/patrol.yaml is the same graph with ORCA humans and the plain patrol controller.
 #
 # run:            how the run is started; the command line overrides it (--steps, --seed,
 #                 --name, --scenario, --humans, --set run.KEY=VALUE).
@@ -24,7 +26,7 @@ run:
     - {name: recorder, module: crowd_sim_node.recorder_node}
     - {name: sim_node, module: crowd_sim_node.sim_node}
     - {name: estimator_node, module: personality_estimator.estimator_node}
-    - {name: patrol_node, module: active_planner.patrol_node}
+    - {name: planner_node, module: active_planner.planner_node}
   record:                 # topic:type; the run starts once each has a publisher
     - /clock:rosgraph_msgs/msg/Clock
     - robot/odom:nav_msgs/msg/Odometry
@@ -47,6 +49,8 @@ sim_node:
     clock_mode: lockstep
     lockstep_timeout_s: 1.0
     lockstep_wait_for_estimator: true   # every step's beliefs are in the bag before the world moves on
+    motion_model: learned               # the paper's main experiments: humans move by the learned model...
+    heading_noise_rad: 0.5235987755982988  # ...with N(0, (pi/6)^2) noise on their heading
 
 estimator_node:
   ros__parameters:
@@ -57,6 +61,8 @@ estimator_node:
     likelihood: speed_heading  # speed_heading (default), gaussian (velocity error) or cosine (the paper's)
     crowd_level: false    # true: only category proportions leave the node
 
-patrol_node:
+planner_node:
   ros__parameters:
+    use_sim_time: true
     scenario: room        # set from run.scenario
+    mode: active          # active, inactive (w_active = 0) or comfort; make run runs active and inactive

@@ -35,7 +35,7 @@ RUN_TIMEOUT_S = 500
 def _start(out_dir: Path, name: str, seed: int, steps: int) -> subprocess.Popen[str]:
     return subprocess.Popen(
         [sys.executable, '-m', 'crowd_sim_node.orchestrate',
-         '--config', str(REPO / 'config' / 'default.yaml'), '--out-dir', str(out_dir),
+         '--config', str(REPO / 'config' / 'patrol.yaml'), '--out-dir', str(out_dir),
          '--name', name, '--seed', str(seed), '--steps', str(steps), '--humans', str(HUMANS),
          '--scenario', 'room'],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,

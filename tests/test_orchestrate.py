@@ -18,7 +18,7 @@ from crowd_sim_node.orchestrate import NodeDied, OrchestrationError
 
 REPO = Path(__file__).resolve().parents[1]
 TESTS = Path(__file__).resolve().parent
-DEFAULT = orch.load_config(REPO / 'config' / 'default.yaml')
+DEFAULT = orch.load_config(REPO / 'config' / 'patrol.yaml')
 
 
 def _config(**run: object) -> dict:
@@ -28,6 +28,14 @@ def _config(**run: object) -> dict:
 
 
 # ---- config -------------------------------------------------------------------------------
+
+def test_main_config_runs_the_planner_on_learned_model_humans() -> None:
+    config = orch.parse_config(orch.load_config(REPO / 'config' / 'default.yaml'))
+    assert [n.name for n in config.nodes] == ['recorder', 'sim_node', 'estimator_node', 'planner_node']
+    params = orch.node_parameters(config, Path('/tmp/bag'))
+    assert params['sim_node']['motion_model'] == 'learned'
+    assert abs(params['sim_node']['heading_noise_rad'] - 3.141592653589793 / 6) < 1e-9
+
 
 def test_default_config_is_valid() -> None:
     config = orch.parse_config(DEFAULT)
