@@ -241,24 +241,31 @@ class TrackHistories:
     def __init__(self, max_gap_s: float, forget_after_s: float = 0.0) -> None:
         self.max_gap_s = max_gap_s
         self.forget_after_s = forget_after_s
-        self._tracks: dict[int, list[np.ndarray]] = {}
+        self._tracks: dict[int, np.ndarray] = {}    # id -> (T_H+1, 2), oldest first, padded at the front
         self._last_seen: dict[int, float] = {}
-        self._robot: list[np.ndarray] = []
+        self._robot: np.ndarray | None = None
         self._stamp = -math.inf
+
+    @staticmethod
+    def _append(track: np.ndarray | None, position: np.ndarray) -> np.ndarray:
+        """A track shifted by one with `position` last; a new one stands still at `position`."""
+        if track is None:
+            return np.repeat(np.asarray(position, dtype=float)[None], T_H + 1, axis=0)
+        return np.concatenate([track[1:], np.asarray(position, dtype=float)[None]])
 
     def update(self, stamp_s: float, ids: np.ndarray, positions: np.ndarray, robot_position: np.ndarray | None) -> None:
         """Append one instant: positions (N, 2) of `ids` (N,) and the robot's (2,) or None."""
         for key, position in zip(np.asarray(ids).tolist(), positions):
             track = self._tracks.get(key)
-            if track is None or stamp_s - self._last_seen[key] > self.max_gap_s:
-                track = []
-            track.append(np.asarray(position, dtype=float))
-            self._tracks[key] = track[-(T_H + 1):]
+            if track is not None and stamp_s - self._last_seen[key] > self.max_gap_s:
+                track = None  # back after a gap: its old path says nothing now
+            self._tracks[key] = self._append(track, position)
             self._last_seen[key] = stamp_s
-        if robot_position is None or stamp_s - self._stamp > self.max_gap_s:
-            self._robot = []
-        if robot_position is not None:
-            self._robot = (self._robot + [np.asarray(robot_position, dtype=float)])[-(T_H + 1):]
+        if robot_position is None:
+            self._robot = None
+        else:
+            fresh = self._robot is None or stamp_s - self._stamp > self.max_gap_s
+            self._robot = self._append(None if fresh else self._robot, robot_position)
         self._stamp = stamp_s
         if self.forget_after_s > 0:
             for key in [k for k, t in self._last_seen.items() if stamp_s - t > self.forget_after_s]:
@@ -271,11 +278,10 @@ class TrackHistories:
         Short tracks are padded with their first position (standing still before).
         """
         tracks = [self._tracks[int(i)] for i in ids]
-        if robot_velocity is not None and self._robot:
+        if robot_velocity is not None and self._robot is not None:
             tracks.append(self._robot)
             velocities = np.concatenate([velocities, [np.asarray(robot_velocity, dtype=float)]])
-        hist = np.stack([np.stack([t[0]] * (T_H + 1 - len(t)) + t) for t in tracks], axis=1)
-        return hist, velocities
+        return np.stack(tracks, axis=1), velocities
 
 
 def observed_features(hist: np.ndarray, velocities: np.ndarray, num_subjects: int, walls: Walls) -> Features:

@@ -72,8 +72,25 @@ def cast_rays(
 def _cast(origins, cos, sin, segments, centres, radii, max_range, own):  # type: ignore[no-untyped-def]
     num_agents, num_rays = cos.shape
     out = np.full((num_agents, num_rays), max_range)
+    near = np.empty(centres.shape[0], dtype=np.int64)
     for a in range(num_agents):
         ox, oy = origins[a, 0], origins[a, 1]
+        # Only discs that reach into the sensing range can stop a ray.
+        count = 0
+        inside = False
+        for d in range(centres.shape[0]):
+            if d == own[a]:
+                continue
+            rx, ry = centres[d, 0] - ox, centres[d, 1] - oy
+            dist_sq = rx * rx + ry * ry
+            if dist_sq <= radii[d] * radii[d]:
+                inside = True
+            if dist_sq <= (max_range + radii[d]) ** 2:
+                near[count] = d
+                count += 1
+        if inside:
+            out[a, :] = 0.0
+            continue
         for r in range(num_rays):
             dx, dy = cos[a, r], sin[a, r]
             best = max_range
@@ -88,17 +105,11 @@ def _cast(origins, cos, sin, segments, centres, radii, max_range, own):  # type:
                 u = (qx * dy - qy * dx) / denom   # along the wall
                 if t >= 0.0 and 0.0 <= u <= 1.0 and t < best:
                     best = t
-            for d in range(centres.shape[0]):
-                if d == own[a]:
-                    continue
+            for k in range(count):
+                d = near[k]
                 rx, ry = centres[d, 0] - ox, centres[d, 1] - oy
-                dist_sq = rx * rx + ry * ry
-                radius_sq = radii[d] * radii[d]
-                if dist_sq <= radius_sq:
-                    best = 0.0
-                    break
                 along = dx * rx + dy * ry
-                disc = along * along - dist_sq + radius_sq
+                disc = along * along - (rx * rx + ry * ry) + radii[d] * radii[d]
                 if along > 0.0 and disc >= 0.0:
                     t = along - np.sqrt(disc)
                     if t < best:
