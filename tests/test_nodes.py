@@ -138,3 +138,14 @@ def test_estimator_node_skips_bad_messages_and_keeps_estimating(ros):
         executor.shutdown()
         estimator.destroy_node()
         peer.destroy_node()
+
+
+def test_crowd_level_mode_publishes_no_per_person_belief(ros):
+    estimator = make(ros, EstimatorNode, crowd_level=True)
+    try:
+        topics = {name for name, _ in estimator.get_publisher_names_and_types_by_node("estimator_node", "/")}
+        assert "/personality/crowd_proportions" in topics
+        assert "/personality/beliefs" not in topics
+        assert estimator.estimator.labels == ["aggressive", "normal", "shy"]  # inference over the categories only
+    finally:
+        estimator.destroy_node()
