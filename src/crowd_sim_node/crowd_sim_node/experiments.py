@@ -179,7 +179,9 @@ def plan_runs(preset: Preset) -> list[RunSpec]:
 def run_config(spec: RunSpec, controller: Controller, preset: Preset, sets: Sequence[str] = ()) -> dict[str, Any]:
     """The orchestrator config of one run (``sets``: NODE.PARAM=VALUE overrides)."""
     record = [t for t in RECORD if not (spec.crowd_level and t.startswith('personality/beliefs:'))]
-    control: dict[str, Any] = {'scenario': spec.scenario}
+    # Sim time everywhere: the estimator stamps its grid with its clock, and the recorder logs
+    # unstamped messages at the latest stamp it saw, so a wall-clock stamp would skew the bag.
+    control: dict[str, Any] = {'use_sim_time': True, 'scenario': spec.scenario}
     if controller.takes_mode:
         control.update(seed=spec.seed, mode=spec.mode)
     raw = {
@@ -197,7 +199,8 @@ def run_config(spec: RunSpec, controller: Controller, preset: Preset, sets: Sequ
             'clock_mode': 'lockstep', 'lockstep_timeout_s': preset.lockstep_timeout_s,
             'lockstep_wait_for_estimator': True, 'crowd': spec.crowd, 'motion_model': spec.motion_model,
             'heading_noise_rad': spec.heading_noise_rad}},
-        ESTIMATOR: {orchestrate.PARAMS_KEY: {'scenario': spec.scenario, 'crowd_level': spec.crowd_level}},
+        ESTIMATOR: {orchestrate.PARAMS_KEY: {'use_sim_time': True, 'scenario': spec.scenario,
+                                             'crowd_level': spec.crowd_level}},
         controller.name: {orchestrate.PARAMS_KEY: control},
     }
     try:
