@@ -15,7 +15,7 @@ from active_planner.errors import PlannerError
 from active_planner.model_ops import JACOBIAN_STEP, ModelOps
 from active_planner.planner import (ActivePlanner, CostConfig, LoopCarrot, PlannerConfig, PlannerObservation,
                                     body_command)
-from active_planner.rollout import ConstantVelocityCrowd, CrowdWorld, LearnedCrowd, RolloutConfig, make_learned_crowd
+from active_planner.rollout import ConstantVelocityCrowd, CrowdWorld, RolloutConfig, make_learned_crowd
 from personality_estimator import personality
 from personality_estimator.belief import entropy, expected_personality, uniform, update
 from personality_estimator.errors import ModelLoadError
@@ -25,7 +25,7 @@ from personality_estimator.likelihood import (cosine_log_likelihood, gaussian_lo
                                               speed_heading_log_likelihood)
 from personality_estimator.model import BehaviourModel, ModelConfig, load_model
 from personality_estimator.scenarios import make_scenario
-from personality_estimator.units import D_H_M, DT_S, T_H
+from personality_estimator.units import DT_S, T_H
 
 GAUSSIAN = dict(likelihood="gaussian", sigma_mps=0.2)
 EXACT = RolloutConfig(reach_radius_m=math.inf, code_reuse_tolerance_mps=0.0, belief_stride=1, **GAUSSIAN)

@@ -61,7 +61,7 @@ class RolloutConfig:
     """How the learned crowd model is rolled out (field names double as planner-node ROS parameters)."""
 
     reach_radius_m: float = param(D_H_M + BODY_RADIUS_M, "a human stays on the robot-free prediction in a candidate until its robot comes this close (m); d_H + r is exact to first order, inf = exact")
-    code_reuse_tolerance_mps: float = param(0.2, "reuse a robot-free human-human pair code in a candidate while both people's predicted velocities stay this close to their robot-free ones (m/s); 0 = exact")
+    code_reuse_tolerance_mps: float = param(0.0, "reuse a robot-free human-human pair code in a candidate while both people's predicted velocities stay this close to their robot-free ones (m/s); 0 = exact")
     belief_scoring: str = param("exact", "tentative beliefs: 'exact' (all M personalities through the head) or 'linear' (d mu / d phi, 3 passes, Gaussian in phi)")
     belief_stride: int = param(1, "score the tentative beliefs every this many rollout steps (1 = every step)")
     max_human_speed_mps: float = param(2.75, "predicted human speeds are capped here (the study's fastest ORCA agent, m/s)")
