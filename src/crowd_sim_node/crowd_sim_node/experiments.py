@@ -179,9 +179,11 @@ def plan_runs(preset: Preset) -> list[RunSpec]:
 def run_config(spec: RunSpec, controller: Controller, preset: Preset, sets: Sequence[str] = ()) -> dict[str, Any]:
     """The orchestrator config of one run (``sets``: NODE.PARAM=VALUE overrides)."""
     record = [t for t in RECORD if not (spec.crowd_level and t.startswith('personality/beliefs:'))]
-    # Sim time everywhere: the estimator stamps its grid with its clock, and the recorder logs
-    # unstamped messages at the latest stamp it saw, so a wall-clock stamp would skew the bag.
-    control: dict[str, Any] = {'use_sim_time': True, 'scenario': spec.scenario}
+    # The estimator runs on sim time: it stamps its grid with its clock, and the recorder logs
+    # unstamped messages at the latest stamp seen, so a wall-clock stamp would skew the bag. The
+    # controller stays on wall time: its input-wait timer must tick while lock-step holds the
+    # sim clock still (it stamps its outputs with the odometry's stamp).
+    control: dict[str, Any] = {'scenario': spec.scenario}
     if controller.takes_mode:
         control.update(seed=spec.seed, mode=spec.mode)
     raw = {
