@@ -63,6 +63,6 @@ estimator_node:
 
 planner_node:
   ros__parameters:
-    use_sim_time: true
+    # wall time (not use_sim_time): its wait for the step's beliefs must tick while lock-step holds the sim clock
     scenario: room        # set from run.scenario
     mode: active          # active, inactive (w_active = 0) or comfort; make run runs active and inactive
