@@ -174,10 +174,11 @@ def test_reductions_pair_seeds_and_tables_follow_the_paper_layout() -> None:
     evaluations = _fake_evaluations(specs, {'active': 0.5, 'inactive': 2.0})
     reductions = experiments.reductions(specs, evaluations, 'pe')
     assert set(reductions) == {('ring', 1), ('ring', 5)}
-    assert reductions[('ring', 1)] == pytest.approx([0.75, 0.75, 0.75])  # seed by seed
+    assert reductions[('ring', 1)][0] == pytest.approx(0.75) and reductions[('ring', 1)][3] == 3
     table = experiments.reduction_table(specs, evaluations)
-    assert '| ring | 1 | 75.0% [75.0, 75.0] (n=3) | 0.0% [0.0, 0.0] (n=3) |' in table
-    assert table[-2].startswith('| all | all | 75.0%')
+    # differences 1.5, 3, 4.5 (mean 3, sd 1.5) over the inactive mean 4: 75% +- t(0.975, 2) 1.5 / sqrt(3) / 4
+    assert '| ring | 1 | 75.0% [-18.2, 168.2] (n=3) | 0.0% [0.0, 0.0] (n=3) |' in table
+    assert table[-2] == '| mean over cells | | 75.0% [75.0, 75.0] (n=2) | 0.0% [0.0, 0.0] (n=2) |'
     grid = experiments.grid_tables(specs, evaluations)
     assert grid[2] == ('| N | PE active | PE inactive | BE active | BE inactive | #Itr active | #Itr inactive | '
                        'collisions active | collisions inactive |')
@@ -220,13 +221,14 @@ def test_results_markdown_has_the_paper_tables_and_small_plots(tmp_path: Path) -
     evaluations = {s.name: crowd_level if s.crowd_level else per_person for s in specs}
     outcomes = [experiments.Outcome(s, Status.COMPLETE, 'complete', True, 2.0) for s in specs]
     context = experiments.Context(TINY, PATROL, 2, 'python -m crowd_sim_node.experiments --preset tiny', 60.0,
-                                  {s.name: 2.0 for s in specs}, outcomes, None)
+                                  {s.name: 2.0 for s in specs}, outcomes, None, 180.0)
     md = experiments.write_results(context, specs, evaluations, tmp_path / 'RESULTS.md', tmp_path / 'results')
     text = md.read_text()
     assert 'patrol controller drives the robot in both modes' in text
-    assert '### ring' in text and '| all | all |' in text and '| tiny | ' in text
+    assert '### ring' in text and '| mean over cells |' in text
+    assert f'| tiny | {len(specs)} | 4 | [1, 5] | 3.0 min (measured: one invocation running every run' in text
     # the same bag stands for every seed and both modes
-    assert '| 1 | 0.042 ± 0.000 | 0.042 ± 0.000 | 0.347 ± 0.000 | 0.347 ± 0.000 | 9 ± 0 | 9 ± 0 | 2 ± 0 | 2 ± 0 |' in text
+    assert '| 1 | 0.042 ± 0.000 | 0.042 ± 0.000 | 0.347 ± 0.000 | 0.347 ± 0.000 | 9 ± 0 | 9 ± 0 | 2.0 ± 0.0 | 2.0 ± 0.0 |' in text
     images = [line.split('](')[1].rstrip(')') for line in text.splitlines() if line.startswith('![')]
     assert {'results/pe_be_ring.png', 'results/proportions_privacy.png', 'results/pen_scatter_categories.png',
             'results/belief_true.png', 'results/pe_be_noise.png'} <= set(images)

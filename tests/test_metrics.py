@@ -78,10 +78,17 @@ def test_time_percentiles() -> None:
     assert all(math.isnan(v) for v in metrics.time_percentiles(np.array([])))
 
 
-def test_seed_reductions_pair_by_index() -> None:
-    out = metrics.seed_reductions(np.array([1.0, 2.0, 3.0, np.nan]), np.array([2.0, 0.0, 4.0, 1.0]))
-    assert out[0] == pytest.approx(0.5) and math.isnan(out[1]) and out[2] == pytest.approx(0.25)
-    assert math.isnan(out[3])
+def test_paired_reduction_is_a_ratio_of_means_with_a_t_interval() -> None:
+    active, inactive = np.array([1.0, 2.0, 3.0, np.nan]), np.array([2.0, 4.0, 3.0, 1.0])
+    reduction, low, high, n = metrics.paired_reduction(active, inactive)
+    assert n == 3 and reduction == pytest.approx(1.0 / 3.0)  # mean difference 1 over mean 3
+    half = 4.302652729911275 * 1.0 / math.sqrt(3) / 3.0  # differences 1, 2, 0: sd 1
+    assert (low, high) == (pytest.approx(1 / 3 - half), pytest.approx(1 / 3 + half))
+    # a near-zero inactive seed cannot blow the reduction up (the mean of ratios is -49.25)
+    assert metrics.paired_reduction(np.array([1.0, 1.0]), np.array([0.01, 2.0]))[0] == pytest.approx(0.005 / 1.005)
+    assert math.isnan(metrics.paired_reduction(np.array([1.0]), np.array([0.0]))[0])
+    one = metrics.paired_reduction(np.array([1.0]), np.array([2.0]))
+    assert one[0] == pytest.approx(0.5) and one[3] == 1 and math.isnan(one[1])
 
 
 def test_mean_ci_is_a_student_t_interval() -> None:

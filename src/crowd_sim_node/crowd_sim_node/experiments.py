@@ -297,6 +297,7 @@ class Workspace:
         self.replaced = self.root / 'replaced'
         self.evaluations = self.root / 'eval'
         self.timings = self.root / 'timings.json'
+        self.wall = self.root / 'wall.json'  # the last invocation that ran every run of the preset
 
     def run_dir(self, spec: RunSpec) -> Path:
         return self.runs / spec.name
@@ -399,13 +400,14 @@ def _mean_sd(values: np.ndarray, digits: int) -> str:
     return f'{finite.mean():.{digits}f} ± {finite.std(ddof=1):.{digits}f}'
 
 
-def _pct_ci(values: np.ndarray) -> str:
-    mean, low, high, n = metrics.mean_ci(values)
-    if n == 0:
+def _pct_ci(reduction: tuple[float, float, float, int]) -> str:
+    """A (value, low, high, n) reduction as a percentage with its interval."""
+    value, low, high, n = reduction
+    if n == 0 or not np.isfinite(value):
         return '-'
     if n < 2:
-        return f'{100 * mean:.1f}% (n=1)'
-    return f'{100 * mean:.1f}% [{100 * low:.1f}, {100 * high:.1f}] (n={n})'
+        return f'{100 * value:.1f}% (n=1)'
+    return f'{100 * value:.1f}% [{100 * low:.1f}, {100 * high:.1f}] (n={n})'
 
 
 def paired(specs: Sequence[RunSpec]) -> dict[tuple[str, str, int, float], dict[str, list[RunSpec]]]:
@@ -416,7 +418,7 @@ def paired(specs: Sequence[RunSpec]) -> dict[tuple[str, str, int, float], dict[s
     return cells
 
 
-TABLE_METRICS = (('pe', 'PE', 3), ('be', 'BE', 3), ('interactions', '#Itr', 0), ('collisions', 'collisions', 0))
+TABLE_METRICS = (('pe', 'PE', 3), ('be', 'BE', 3), ('interactions', '#Itr', 0), ('collisions', 'collisions', 1))
 
 
 def grid_tables(specs: Sequence[RunSpec], evaluations: Mapping[str, evaluate.Evaluation]) -> list[str]:
@@ -437,27 +439,28 @@ def grid_tables(specs: Sequence[RunSpec], evaluations: Mapping[str, evaluate.Eva
 
 
 def reductions(specs: Sequence[RunSpec], evaluations: Mapping[str, evaluate.Evaluation],
-               key: str) -> dict[tuple[str, int], np.ndarray]:
-    """Seed-paired reductions 1 - active / inactive of ``key`` per (scenario, N) grid cell."""
+               key: str) -> dict[tuple[str, int], tuple[float, float, float, int]]:
+    """Seed-paired reduction of ``key`` per (scenario, N) grid cell (metrics.paired_reduction)."""
     out = {}
     for cell, modes in paired([s for s in specs if s.experiment == 'grid']).items():
         active, inactive = modes.get('active', []), modes.get('inactive', [])
         if [s.seed for s in active] != [s.seed for s in inactive]:
             msg = f'grid cell {cell}: active seeds {[s.seed for s in active]} != inactive {[s.seed for s in inactive]}'
             raise ExperimentError(msg)
-        out[(cell[1], cell[2])] = metrics.seed_reductions(_values(evaluations, active, key),
-                                                          _values(evaluations, inactive, key))
+        out[(cell[1], cell[2])] = metrics.paired_reduction(_values(evaluations, active, key),
+                                                           _values(evaluations, inactive, key))
     return out
 
 
 def reduction_table(specs: Sequence[RunSpec], evaluations: Mapping[str, evaluate.Evaluation]) -> list[str]:
-    """The active/inactive reductions of PE and BE per cell and over every cell."""
+    """The active/inactive reductions of PE and BE per cell, and their mean over the cells (the
+    paper's "on average") with a t-interval over the cells."""
     pe, be = reductions(specs, evaluations, 'pe'), reductions(specs, evaluations, 'be')
     lines = ['| scenario | N | PE reduction | BE reduction |', '|---|---|---|---|']
     lines += [f'| {scenario} | {n} | {_pct_ci(pe[(scenario, n)])} | {_pct_ci(be[(scenario, n)])} |'
               for scenario, n in pe]
-    pooled = [np.concatenate(list(r.values())) if r else np.array([]) for r in (pe, be)]
-    lines.append(f'| all | all | {_pct_ci(pooled[0])} | {_pct_ci(pooled[1])} |')
+    over_cells = [metrics.mean_ci(np.array([r[0] for r in cells.values()])) for cells in (pe, be)]
+    lines.append(f'| mean over cells | | {_pct_ci(over_cells[0])} | {_pct_ci(over_cells[1])} |')
     return lines + ['']
 
 
@@ -663,6 +666,7 @@ class Context:
     timings: Mapping[str, float]
     outcomes: Sequence[Outcome]
     throughput: Throughput | None
+    preset_wall_s: float | None  # an invocation that ran every run (this one or an earlier one)
 
 
 def _relative(path: Path, start: Path) -> str:
@@ -746,8 +750,9 @@ def write_results(context: Context, specs: Sequence[RunSpec], evaluations: Mappi
         'averaged over every human of the crowd, a human never observed counting with the uniform belief over the '
         'grid. #Itr = pair-steps closer than 0.3 d_H among the robot and the humans it tracks; collisions = '
         'contact onsets (centre distance <= 2 r) between the robot and a human. Cells: mean ± sd over seeds.',
-        '- Reductions: per seed, 1 - active / inactive of the seed-paired runs; mean with a two-sided 95% '
-        'Student-t interval over the seeds (the "all" row pools every cell\'s seeds).', '',
+        '- Reductions (per grid cell): mean(inactive - active) / mean(inactive) over the seed-paired runs, with '
+        'the two-sided 95% Student-t interval of the mean paired difference over the same denominator; the last '
+        'row is the mean of the cells\' reductions with a t-interval over the cells (n = cells).', '',
     ]
     if failed:
         lines += ['**Runs that did not complete**: ' + '; '.join(f'{o.spec.name} ({o.detail})' for o in failed), '']
@@ -755,13 +760,20 @@ def write_results(context: Context, specs: Sequence[RunSpec], evaluations: Mappi
         lines += ['**Truncated runs (evaluated as far as they go)**: '
                   + '; '.join(f'{s["run"]}: {"; ".join(s["truncation"])}' for s in truncated), '']
     lines += ['## Presets', '']
-    if all(o.launched for o in context.outcomes):
-        measured = f'{context.elapsed_s / 60:.1f} min (measured, {context.jobs} at a time, evaluation included)'
+    if context.preset_wall_s is not None:
+        measured = (f'{context.preset_wall_s / 60:.1f} min (measured: one invocation running every run, '
+                    f'{context.jobs} at a time, evaluation included)')
     else:
         measured = f'~{total_run_s / context.jobs / 60:.1f} min (sum of the run times / {context.jobs}; resumed)'
     lines += presets_table(context.throughput, preset, len(specs), context.jobs, measured)
     lines += ['## PE, BE, interactions and collisions (paper tables: ring, room)', '']
     lines += grid_tables(grid, evaluations)
+    seen = {mode: [evaluations[s.name].summary['num_believed'] / max(evaluations[s.name].summary['num_humans'], 1)
+                   for s in grid if s.mode == mode and s.name in evaluations] for mode in MODES}
+    if all(seen.values()):
+        lines += ['Share of the crowd the robot had observed by the last step (grid runs, mean): '
+                  + ', '.join(f'{mode} {100 * float(np.mean(v)):.0f}%' for mode, v in seen.items())
+                  + '; humans never observed count with the uniform belief.', '']
     lines += ['## Active vs inactive: reduction of PE and BE', '', 'Paper: 29.2% (PE) and 79.9% (BE) on average.', '']
     lines += reduction_table(grid, evaluations)
     lines += ['## Planning time per step', '', '`planner/diagnostics` compute_time_s; paper (RTX 3060): 0.075 s, '
@@ -839,8 +851,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'experiments: {err}', file=sys.stderr)
         return 2
     command = 'python -m crowd_sim_node.experiments ' + ' '.join(sys.argv[1:] if argv is None else argv)
-    context = Context(preset, controller, args.jobs, command.strip(), time.monotonic() - start,
-                      space.load_timings(), outcomes, measure_throughput(specs, space))
+    elapsed_s = time.monotonic() - start
+    if all(o.launched and o.status is Status.COMPLETE for o in outcomes):
+        space.wall.write_text(json.dumps({'elapsed_s': round(elapsed_s, 1), 'runs': len(outcomes)}) + '\n')
+    try:
+        wall = json.loads(space.wall.read_text())
+        preset_wall_s = float(wall['elapsed_s']) if wall['runs'] == len(outcomes) else None
+    except (OSError, ValueError, KeyError, TypeError):
+        preset_wall_s = None
+    context = Context(preset, controller, args.jobs, command.strip(), elapsed_s, space.load_timings(), outcomes,
+                      measure_throughput(specs, space), preset_wall_s)
     write_results(context, specs, evaluations, args.results, args.plots or Path('results') / preset.name)
     failed = sum(o.status is not Status.COMPLETE for o in outcomes)
     print(f'experiments: wrote {args.results}; {len(outcomes) - failed} of {len(outcomes)} runs complete')

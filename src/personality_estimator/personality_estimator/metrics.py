@@ -104,12 +104,21 @@ def time_percentiles(times_s: np.ndarray, percentiles: tuple[float, ...] = (50.0
     return tuple(float(v) for v in np.percentile(times_s, percentiles))
 
 
-def seed_reductions(active: np.ndarray, inactive: np.ndarray) -> np.ndarray:
-    """Per-seed relative reduction 1 - active / inactive of seed-paired values (S,); NaN where
-    the inactive value is 0 or either is missing (no ratio exists)."""
+def paired_reduction(active: np.ndarray, inactive: np.ndarray,
+                     confidence: float = 0.95) -> tuple[float, float, float, int]:
+    """(reduction, low, high, n) of seed-paired values (S,): the reduction is
+    mean(inactive - active) / mean(inactive) over the n pairs where both are finite; the bounds
+    are the Student-t interval of the mean paired difference over the same denominator (its
+    own spread ignored). NaN reduction when there is no pair or the inactive mean is 0; NaN
+    bounds with fewer than two pairs. A ratio of means, not a mean of ratios: a seed whose
+    inactive value is near 0 cannot dominate it."""
     active, inactive = np.asarray(active, dtype=float), np.asarray(inactive, dtype=float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(inactive != 0, 1.0 - active / inactive, np.nan)
+    keep = np.isfinite(active) & np.isfinite(inactive)
+    if not keep.any() or inactive[keep].mean() == 0:
+        return float("nan"), float("nan"), float("nan"), int(keep.sum())
+    scale = float(inactive[keep].mean())
+    mean, low, high, n = mean_ci(inactive[keep] - active[keep], confidence)
+    return mean / scale, low / scale, high / scale, n
 
 
 def mean_ci(values: np.ndarray, confidence: float = 0.95) -> tuple[float, float, float, int]:
