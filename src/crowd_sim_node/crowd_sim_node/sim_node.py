@@ -38,6 +38,7 @@ class SimNodeConfig:
 
     clock_mode: str = param("lockstep", "lockstep: step when the robot's command arrives (or on timeout); realtime: fixed rate")
     lockstep_timeout_s: float = param(1.0, "lockstep: step anyway with the last command after this wall time (s)")
+    lockstep_first_timeout_s: float = param(15.0, "lockstep: the same for step 0, which also waits for every node's warm-up (model loading, compilation) (s)")
     realtime_factor: float = param(1.0, "realtime: simulated seconds per wall second")
     max_steps: int = param(0, "exit after this many steps (0 = run until stopped)")
     autostart: bool = param(True, "start stepping at once; false waits for the sim/start service")
@@ -48,8 +49,9 @@ class SimNodeConfig:
     def validate(self) -> None:
         if self.clock_mode not in CLOCK_MODES:
             raise CrowdSimError(f"clock_mode: {self.clock_mode!r} is not one of {', '.join(CLOCK_MODES)}")
-        if not self.lockstep_timeout_s > 0:
-            raise CrowdSimError(f"lockstep_timeout_s: must be > 0, got {self.lockstep_timeout_s}")
+        for name in ("lockstep_timeout_s", "lockstep_first_timeout_s"):
+            if not getattr(self, name) > 0:
+                raise CrowdSimError(f"{name}: must be > 0, got {getattr(self, name)}")
         if not self.realtime_factor > 0:
             raise CrowdSimError(f"realtime_factor: must be > 0, got {self.realtime_factor}")
         if self.max_steps < 0 or self.wall_marker_period_steps < 1:
@@ -145,11 +147,12 @@ class SimNode(Node):
     def check_timeout(self) -> None:
         if self.running and self.waiting_since is not None:
             waited = time.monotonic() - self.waiting_since
-            if waited > self.settings.lockstep_timeout_s:
+            timeout = self.settings.lockstep_first_timeout_s if self.sim.step_index == 0 else self.settings.lockstep_timeout_s
+            if waited > timeout:
                 missing = " and ".join(name for name, have in (("cmd_vel", self.have_command),
                                                                 ("estimator output", self.have_estimate)) if not have)
                 self.get_logger().warning(
-                    f"no {missing} for step {self.sim.step_index} within {self.settings.lockstep_timeout_s:.2f} s; "
+                    f"no {missing} for step {self.sim.step_index} within {timeout:.2f} s; "
                     "stepping with the last command")
                 self.advance()
 

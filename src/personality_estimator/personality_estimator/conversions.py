@@ -81,7 +81,8 @@ def beliefs_from_msg(msg: Any) -> tuple[float, np.ndarray, np.ndarray, np.ndarra
     """(stamp s, ids (N,), probabilities (N, M), expected PEN (N, 3), entropy (N,)) of a PersonalityBeliefArray."""
     beliefs = msg.beliefs
     ids = np.array([b.track_id for b in beliefs], dtype=np.int64)
-    probabilities = np.array([np.asarray(b.probabilities, dtype=np.float32) for b in beliefs]).reshape(len(beliefs), -1)
+    probabilities = (np.array([np.asarray(b.probabilities, dtype=np.float32) for b in beliefs]) if beliefs
+                     else np.zeros((0, 0), dtype=np.float32))
     pen = np.array([[b.expected_pen.p, b.expected_pen.e, b.expected_pen.n] for b in beliefs]).reshape(-1, 3)
     entropy = np.array([b.entropy_nats for b in beliefs], dtype=float)
     return stamp_to_seconds(msg.header.stamp), ids, probabilities, pen, entropy
