@@ -1,4 +1,4 @@
-"""Lock-step graph throughput: sim_node + patrol_node + recorder, run by the orchestrator.
+"""Lock-step graph throughput: sim_node + estimator_node + patrol_node + recorder (config/patrol.yaml).
 
 Run (in the workspace environment, e.g. `make bench`):
     python benchmarks/bench_graph.py [--steps 300] [--humans 10 30]
@@ -23,7 +23,7 @@ import yaml
 from crowd_sim_node import bag
 from crowd_sim_node.simulation import OrcaMotion, SimConfig, Simulation
 
-CONFIG = _common.REPO_ROOT / 'config' / 'default.yaml'
+CONFIG = _common.REPO_ROOT / 'config' / 'patrol.yaml'
 RUN_TIMEOUT_S = 900
 
 
@@ -78,7 +78,7 @@ def main() -> None:
             rows.append(row)
     _common.print_table(rows)
     path = _common.write_result('graph', rows, {
-        'clock_mode': 'lockstep', 'scenario': 'room', 'nodes': 'recorder, sim_node, patrol_node',
+        'clock_mode': 'lockstep', 'scenario': 'room', 'nodes': 'recorder, sim_node, estimator_node, patrol_node',
         'dt_s': 0.25, 'timing': 'sim/start call to sim exit, wall clock'})
     print(f'wrote {path}')
 

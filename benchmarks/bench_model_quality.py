@@ -9,7 +9,8 @@
    to their true category after `--steps` observed steps, for the three likelihoods
    (speed_heading: speed and heading scored apart; gaussian: on the velocity error; the
    paper's cosine: heading only), all calibrated, and both grids (the M = 27 prior grid,
-   the 3 categories). Every human is observed (the question
+   the 3 categories); and the same for humans driven by the learned model with heading
+   noise sigma = pi/6 (the paper's main setting). Every human is observed (the question
    is whether the model tells them apart, not whether the robot sees them).
 3. A plot of the prediction error and belief entropy over steps.
 """
@@ -29,6 +30,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from crowd_sim_node.calibrate import calibrate  # noqa: E402
 from crowd_sim_node.dataset import DatasetConfig, generate  # noqa: E402
+from crowd_sim_node.motion import make_motion_model  # noqa: E402
 from crowd_sim_node.simulation import SimConfig, Simulation  # noqa: E402
 from personality_estimator import metrics, personality  # noqa: E402
 from personality_estimator.estimator import SHIPPED_MODEL, EstimatorConfig, Observation, PersonalityEstimator  # noqa: E402
@@ -37,8 +39,10 @@ from personality_estimator.model import load_model  # noqa: E402
 TARGET_ACCURACY = 0.9
 
 
-def identify(model, metadata, likelihood: str, grid: str, seed: int, steps: int) -> dict:
-    sim = Simulation(SimConfig(scenario="room", num_humans=30, crowd="aggressive=1,normal=1,shy=1", seed=seed))
+def identify(model, metadata, likelihood: str, grid: str, seed: int, steps: int, humans: str = "orca") -> dict:
+    config = SimConfig(scenario="room", num_humans=30, crowd="aggressive=1,normal=1,shy=1", seed=seed,
+                       motion_model=humans)
+    sim = Simulation(config, make_motion_model(config))
     estimator = PersonalityEstimator(EstimatorConfig(likelihood=likelihood, grid=grid), model=model, metadata=metadata)
     truth = np.array([personality.CATEGORY_NAMES.index(h.category) for h in sim.humans])
     true_pen = np.array([h.expression.pen_expressed for h in sim.humans])
@@ -71,19 +75,22 @@ def main() -> None:
     _common.print_table(velocity_rows)
 
     rows, curves = [], {}
-    for likelihood in ("speed_heading", "gaussian", "cosine"):
-        for grid in ("prior", "categories"):
-            runs = [identify(model, metadata, likelihood, grid, 100 + s, args.steps) for s in range(args.seeds)]
-            accuracy = np.array([r["accuracy"] for r in runs])
-            curves[(likelihood, grid)] = (np.mean([r["pe"] for r in runs], 0), np.mean([r["be"] for r in runs], 0))
-            rows.append({"likelihood": likelihood, "grid": grid, "accuracy_mean": round(float(accuracy.mean()), 3),
-                         "accuracy_min": round(float(accuracy.min()), 3),
-                         "final_pe": round(float(curves[(likelihood, grid)][0][-1]), 4),
-                         "final_be_nats": round(float(curves[(likelihood, grid)][1][-1]), 3)})
+    cases = [("orca", lik, grid) for lik in ("speed_heading", "gaussian", "cosine") for grid in ("prior", "categories")]
+    cases += [("learned", lik, "categories") for lik in ("speed_heading", "gaussian", "cosine")]
+    for humans, likelihood, grid in cases:
+        runs = [identify(model, metadata, likelihood, grid, 100 + s, args.steps, humans) for s in range(args.seeds)]
+        accuracy = np.array([r["accuracy"] for r in runs])
+        curve = (np.mean([r["pe"] for r in runs], 0), np.mean([r["be"] for r in runs], 0))
+        if humans == "orca":
+            curves[(likelihood, grid)] = curve
+        rows.append({"humans": humans, "likelihood": likelihood, "grid": grid,
+                     "accuracy_mean": round(float(accuracy.mean()), 3), "accuracy_min": round(float(accuracy.min()), 3),
+                     "final_pe": round(float(curve[0][-1]), 4), "final_be_nats": round(float(curve[1][-1]), 3)})
     _common.print_table(rows)
-    best = max(rows, key=lambda r: r["accuracy_mean"])
-    print(f"identifiability after {args.steps} steps: best {best['likelihood']}/{best['grid']} "
-          f"{best['accuracy_mean']:.1%} (target >= {TARGET_ACCURACY:.0%})")
+    for humans in ("orca", "learned"):
+        best = max((r for r in rows if r["humans"] == humans), key=lambda r: r["accuracy_mean"])
+        print(f"identifiability of {humans} humans after {args.steps} steps: best {best['likelihood']}/{best['grid']} "
+              f"{best['accuracy_mean']:.1%} (target >= {TARGET_ACCURACY:.0%})")
 
     figure, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     for (likelihood, grid), (pe, be) in curves.items():
