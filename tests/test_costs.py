@@ -66,6 +66,19 @@ def test_collision_cost_sums_humans_and_steps() -> None:
     assert float(term(inputs(robot))[0]) == 0.0                     # nobody around
 
 
+def test_collision_cost_guards_against_a_model_that_expects_a_swerve() -> None:
+    robot = [[[0.0, 0.0], [0.0, 0.0]]]
+    model = [[[[1.0, 0.0]], [[2.0, 0.0]]]]                          # the model: the person turns away
+    walking_on = torch.tensor([[[1.0, 0.0]], [[0.5, 0.0]]], dtype=torch.float64)   # walking on: contact
+    base = inputs(robot, model)
+    guarded = CostInputs(base.robot_paths, base.crowd_paths, base.log_beliefs, base.tentative_log_beliefs, base.goal,
+                         walking_on)
+    on = CollisionCost(1.0, ALPHA_COLL, 0.9, 0.6)
+    off = CollisionCost(1.0, ALPHA_COLL, 0.9, 0.6, guard_constant_velocity=False)
+    assert float(on(guarded)[0]) == 1.0 and float(off(guarded)[0]) == 0.0
+    assert float(on(base)[0]) == 0.0                                # no fallback given: the model alone
+
+
 def test_information_gain_sign_and_weight() -> None:
     now = uniform(2, 3)
     sharper = torch.log(torch.tensor([[0.8, 0.1, 0.1], [1 / 3, 1 / 3, 1 / 3]], dtype=torch.float64))

@@ -16,6 +16,7 @@ Settled constants (SI; paper units converted through personality_estimator.units
 | d_safe      | 15 pu^2 (a squared distance) | 0.9 m = 3 r (METHOD.md)        | ~0 beyond it |
 | contact     | -                    | 0.6 m = 2 r                            | maximum there |
 | w_coll      | 0.04                 | 10                                     | one predicted contact outweighs any information gain |
+| (guard)     | -                    | nearer of model and constant-velocity prediction | model error near contact |
 | w_active    | 1.0                  | 1.0 (0 inactive, adapted in comfort)   | nats |
 | w_walls     | -                    | 10 per step                            | the robot is not otherwise kept inside the map |
 
@@ -48,6 +49,7 @@ class CostInputs:
     log_beliefs: torch.Tensor            # (N, M) beliefs now
     tentative_log_beliefs: torch.Tensor  # (K, N, M) b_{t+T_R} along each candidate
     goal: torch.Tensor                   # (2,) the carrot g
+    constant_velocity_paths: torch.Tensor | None = None   # (T+1, N, 2) everyone keeps its velocity (model-free)
 
 
 class CostTerm(Protocol):
@@ -87,12 +89,19 @@ class GoalCost:
 
 @dataclass(frozen=True)
 class CollisionCost:
-    """C_coll: 0 beyond safe_distance_m, rising to 1 per (human, step) at contact_distance_m."""
+    """C_coll: 0 beyond safe_distance_m, rising to 1 per (human, step) at contact_distance_m.
+
+    With `guard_constant_velocity` the distance of each (human, step) is the nearer of the
+    model's prediction and the constant-velocity one: a person the model expects to swerve
+    still counts if walking on would bring them into the robot (closed-loop contacts came
+    from that model error).
+    """
 
     weight: float
     alpha_per_m2: float
     safe_distance_m: float
     contact_distance_m: float
+    guard_constant_velocity: bool = True
     enabled: bool = True
     name: str = "collision"
 
@@ -115,7 +124,11 @@ class CollisionCost:
         crowd = inputs.crowd_paths.double()[:, 1:]                           # (K, T, N, 2)
         if crowd.shape[2] == 0:
             return torch.zeros(robot.shape[0], dtype=torch.float64)
-        return self.weight * self.kernel((robot - crowd).norm(dim=-1)).sum(dim=(1, 2))
+        distance = (robot - crowd).norm(dim=-1)                              # (K, T, N)
+        if self.guard_constant_velocity and inputs.constant_velocity_paths is not None:
+            walking_on = inputs.constant_velocity_paths.double()[None, 1:]
+            distance = torch.minimum(distance, (robot - walking_on).norm(dim=-1))
+        return self.weight * self.kernel(distance).sum(dim=(1, 2))
 
 
 @dataclass(frozen=True)

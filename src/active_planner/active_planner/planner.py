@@ -76,6 +76,7 @@ class CostConfig:
     w_goal: float = param(0.0005, "weight of C_goal (the paper's)")
     alpha_goal_per_m2: float = param(0.003 * PER_PAPER_AREA, "alpha_goal (1/m^2): the paper's 0.003 / pu^2")
     w_coll: float = param(10.0, "weight of C_coll, per (human, step) at contact")
+    collision_constant_velocity: bool = param(True, "C_coll takes per human and step the nearer of the model's and the constant-velocity prediction (a guard against model error)")
     alpha_coll_per_m2: float = param(0.1 * PER_PAPER_AREA, "alpha_coll (1/m^2): the paper's 0.1 / pu^2")
     safe_distance_m: float = param(D_SAFE_M, "d_safe: C_coll is 0 beyond this centre distance (m)")
     contact_distance_m: float = param(COLLISION_DISTANCE_M, "C_coll is at its maximum from this centre distance in (m)")
@@ -86,7 +87,8 @@ class CostConfig:
     def terms(self, scenario: Scenario) -> list[CostTerm]:
         return [
             GoalCost(self.w_goal, self.alpha_goal_per_m2),
-            CollisionCost(self.w_coll, self.alpha_coll_per_m2, self.safe_distance_m, self.contact_distance_m),
+            CollisionCost(self.w_coll, self.alpha_coll_per_m2, self.safe_distance_m, self.contact_distance_m,
+                          self.collision_constant_velocity),
             InformationGainCost(self.w_active),
             WallCost(self.w_walls, self.wall_margin_m, scenario.contains),
         ]
@@ -263,8 +265,11 @@ class ActivePlanner:
         timings["rollout"] = time.perf_counter() - mark
         timings.update({f"rollout.{k}": v for k, v in prediction.timings_s.items()})
         mark = time.perf_counter()
+        n, steps = world.num_humans, robot_paths.shape[1] - 1
+        offsets = torch.arange(steps + 1, dtype=torch.float64)[:, None, None] * DT_S
+        walking_on = world.hist[-1, :n].double() + offsets * world.velocities[:n].double()        # (T+1, N, 2)
         inputs = CostInputs(robot_paths, prediction.paths, world.log_beliefs, prediction.tentative_log_beliefs,
-                            torch.as_tensor(goal, dtype=torch.float64))
+                            torch.as_tensor(goal, dtype=torch.float64), walking_on)
         terms = [replace(t, weight=w_active) if isinstance(t, InformationGainCost) else t for t in self.terms]
         costs = evaluate_terms(terms, inputs)
         timings["costs"] = time.perf_counter() - mark
