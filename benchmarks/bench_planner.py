@@ -266,8 +266,10 @@ def main() -> None:
     previous = RESULTS_DIR / "planner.json"
     if previous.is_file():
         old = json.loads(previous.read_text())
-        rows += [row for row in old["rows"] if row.get("section") not in sections]
-        section_meta = {**{k: v for k, v in old["meta"].get("sections", {}).items() if k not in sections}, **section_meta}
+        old_meta = old.get("meta", {}).get("sections", {})
+        kept = {k: v for k, v in old_meta.items() if k not in sections} if isinstance(old_meta, dict) else {}
+        rows += [row for row in old.get("rows", []) if row.get("section") in kept]
+        section_meta = {**kept, **section_meta}
     meta = dict(torch_threads=1, horizon_steps=PlannerConfig().horizon_steps, default_K=PlannerConfig().num_samples,
                 rollout_defaults=RolloutConfig().__dict__, sections=section_meta)
     path = write_result("planner", rows, meta)
