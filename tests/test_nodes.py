@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import pytest
 
@@ -15,33 +14,15 @@ from geometry_msgs.msg import Twist  # noqa: E402
 from personality_estimator.errors import ConfigError  # noqa: E402
 from personality_estimator.estimator_node import EstimatorNode  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from ros_helpers import spin_until  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
 
-@pytest.fixture()
-def ros():
-    """Starts rclpy with `-p name:=value` overrides (as a parameters file would give them)."""
-    def start(**params) -> None:
-        overrides = [arg for k, v in params.items() for arg in ("-p", f"{k}:={v}")]
-        rclpy.init(args=["--ros-args", *overrides] if overrides else None)
-    yield start
-    rclpy.try_shutdown()
-
-
 def make(ros, node_class, **params):
     ros(**params)
     return node_class()
-
-
-def spin_until(executor, condition, timeout_s: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.05)
-        if condition():
-            return True
-    return False
 
 
 @pytest.mark.parametrize("params,match", [

@@ -22,6 +22,7 @@ from personality_estimator import personality  # noqa: E402
 from personality_estimator.errors import ModelLoadError  # noqa: E402
 from personality_estimator.model import BehaviourModel, ModelConfig, save_model  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from ros_helpers import spin_until  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile  # noqa: E402
 from std_msgs.msg import Header  # noqa: E402
@@ -40,15 +41,6 @@ def model_file(tmp_path):
     path = tmp_path / "tiny.pt"
     save_model(path, BehaviourModel(config), config, {"calibration": {"sigma_mps": 0.2, "sigma_speed_mps": 0.2, "alpha": 50.0}})
     return path
-
-
-@pytest.fixture()
-def ros():
-    def start(**params) -> None:
-        overrides = [arg for k, v in params.items() for arg in ("-p", f"{k}:={v}")]
-        rclpy.init(args=["--ros-args", *overrides] if overrides else None)
-    yield start
-    rclpy.try_shutdown()
 
 
 class Peer:
@@ -96,15 +88,6 @@ class Peer:
         if beliefs:
             rows = [PersonalityBelief(track_id=i, probabilities=np.full(27, 1 / 27, dtype=np.float32)) for i in range(3)]
             self.beliefs.publish(PersonalityBeliefArray(header=Header(stamp=stamp, frame_id="map"), beliefs=rows))
-
-
-def spin_until(executor, condition, timeout_s: float = 20.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.02)
-        if condition():
-            return True
-    return False
 
 
 def spin_for(executor, seconds: float) -> None:
