@@ -38,9 +38,10 @@ class PatrolNode(Node):
         self.config = declare_config(self, PatrolConfig())
         scenario = make_scenario(declare_config(self, PatrolNodeConfig()).scenario)
         self.loop = WaypointLoop(scenario.waypoints, self.config.waypoint_tolerance_m)
+        # Subscribe first: the simulator starts once cmd_vel has a publisher, so by then robot/odom is heard.
+        self.create_subscription(Odometry, "robot/odom", self.on_odom, STATE_QOS)
         self.cmd_pub = self.create_publisher(Twist, "cmd_vel", STATE_QOS)
         self.diag_pub = self.create_publisher(PlannerDiagnostics, "planner/diagnostics", STATE_QOS)
-        self.create_subscription(Odometry, "robot/odom", self.on_odom, STATE_QOS)
         self.get_logger().info(f"patrolling {len(scenario.waypoints)} waypoints of {scenario.name}")
 
     def on_odom(self, msg: Odometry) -> None:

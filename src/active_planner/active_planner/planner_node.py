@@ -96,13 +96,14 @@ class PlannerNode(Node):
         self.pending: OrderedDict[float, tuple[Odometry, float]] = OrderedDict()   # stamp -> (odometry, wall arrival)
         self.tracks: OrderedDict[float, TrackedAgentArray] = OrderedDict()
         self.beliefs: OrderedDict[float, dict[int, np.ndarray]] = OrderedDict()
-        self.cmd_pub = self.create_publisher(Twist, "cmd_vel", OUTPUT_QOS)
-        self.diag_pub = self.create_publisher(PlannerDiagnostics, "planner/diagnostics", OUTPUT_QOS)
-        self.marker_pub = self.create_publisher(MarkerArray, "visualization/plan", MARKER_QOS)
+        # Subscribe first: the simulator starts once cmd_vel has a publisher, so by then its inputs are heard.
         self.create_subscription(Odometry, "robot/odom", self.on_odometry, INPUT_QOS)
         self.create_subscription(TrackedAgentArray, "tracked_agents", self.on_tracks, INPUT_QOS)
         self.create_subscription(PersonalityBeliefArray, "personality/beliefs", self.on_beliefs, INPUT_QOS)
         self.create_subscription(PersonalityGrid, "personality/grid", self.on_grid, LATCHED_QOS)
+        self.cmd_pub = self.create_publisher(Twist, "cmd_vel", OUTPUT_QOS)
+        self.diag_pub = self.create_publisher(PlannerDiagnostics, "planner/diagnostics", OUTPUT_QOS)
+        self.marker_pub = self.create_publisher(MarkerArray, "visualization/plan", MARKER_QOS)
         self.create_timer(TIMER_PERIOD_S, self.on_timer)
         self.get_logger().info(f"planning ({config.mode}, K={config.num_samples}, T_R={config.horizon_steps}) on "
                                f"{self.scenario.name}; constant-velocity crowd until personality/grid arrives")

@@ -106,9 +106,14 @@ class SimNode(Node):
         return response
 
     def unmatched_topics(self) -> list[str]:
-        """Topics where some peer the graph shows is not matched to this node yet."""
+        """Topics where some peer the graph shows is not matched to this node yet, or a peer lock-step waits for is missing."""
         waiting = [p.topic_name for p in self.state_publishers if p.get_subscription_count() < self.count_subscribers(p.topic_name)]
         waiting += [s.topic_name for s in self.subscriptions if s.get_publisher_count() < self.count_publishers(s.topic_name)]
+        if self.settings.clock_mode == "lockstep":
+            # The controller and the estimator create these publishers after their subscriptions.
+            waited_for = [s for s in self.subscriptions if s.topic_name.endswith("cmd_vel") or
+                          s.topic_name.endswith("personality/crowd_proportions")]
+            waiting += [f"{s.topic_name} (no publisher yet)" for s in waited_for if s.get_publisher_count() == 0]
         return waiting
 
     def wait_for_delivery(self, timeout_s: float = 2.0) -> None:

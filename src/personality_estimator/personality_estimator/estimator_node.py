@@ -45,6 +45,9 @@ class EstimatorNode(Node):
         self.estimator = PersonalityEstimator(config)
         self.pairing: OdometryPairing[TrackedAgentArray, Odometry] = OdometryPairing()
         self.last_tracks_wall = time.monotonic()
+        # Subscribe first: the simulator starts once this node's output has a publisher.
+        self.create_subscription(Odometry, "robot/odom", self.on_odometry, INPUT_QOS)
+        self.create_subscription(TrackedAgentArray, "tracked_agents", self.on_tracks, INPUT_QOS)
         self.beliefs_pub = None if self.settings.crowd_level else self.create_publisher(
             PersonalityBeliefArray, "personality/beliefs", OUTPUT_QOS)
         self.proportions_pub = self.create_publisher(CrowdCategoryProportions, "personality/crowd_proportions", OUTPUT_QOS)
@@ -54,8 +57,6 @@ class EstimatorNode(Node):
                        ", ".join(f"{k} {v:.4g}" for k, v in self.estimator.scales.items()))
         grid_pub.publish(conversions.grid_to_msg(self.estimator.grid, self.estimator.labels, description,
                                                  self.get_clock().now().to_msg()))
-        self.create_subscription(Odometry, "robot/odom", self.on_odometry, INPUT_QOS)
-        self.create_subscription(TrackedAgentArray, "tracked_agents", self.on_tracks, INPUT_QOS)
         self.create_timer(PAIRING_WAIT_S / 2, self.on_pairing_timer)
         self.get_logger().info(f"estimating over {description}; crowd_level={self.settings.crowd_level}")
 
