@@ -6,13 +6,12 @@ messages rosbags decodes from a bag alike.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 from crowd_msgs.msg import PlannerDiagnostics
 from geometry_msgs.msg import Point, Twist, Vector3
-from personality_estimator.conversions import beliefs_from_msg, tracked_agents_from_msg
+from personality_estimator.conversions import beliefs_from_msg, robot_from_odometry, tracked_agents_from_msg
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -27,19 +26,6 @@ GOAL_COLOUR = (1.0, 0.85, 0.0, 1.0)
 
 def stamp_to_seconds(stamp: Any) -> float:
     return float(stamp.sec) + float(stamp.nanosec) * 1e-9
-
-
-def robot_from_odometry(msg: Any) -> tuple[float, np.ndarray, np.ndarray, float]:
-    """(stamp s, position (2,) m, map-frame velocity (2,) m/s, yaw rad) of a nav_msgs/Odometry.
-
-    The twist is in the child (body) frame (REP 105); it is turned into the map frame.
-    """
-    pose = msg.pose.pose
-    yaw = 2.0 * math.atan2(pose.orientation.z, pose.orientation.w)
-    vx, vy = msg.twist.twist.linear.x, msg.twist.twist.linear.y
-    c, s = math.cos(yaw), math.sin(yaw)
-    return (stamp_to_seconds(msg.header.stamp), np.array([pose.position.x, pose.position.y], dtype=float),
-            np.array([c * vx - s * vy, s * vx + c * vy]), yaw)
 
 
 def grid_from_msg(msg: Any) -> np.ndarray:

@@ -11,6 +11,7 @@ from crowd_msgs.msg import PlannerDiagnostics
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from personality_estimator.config import param
+from personality_estimator.conversions import robot_from_odometry
 from personality_estimator.node_main import run_node
 from personality_estimator.ros_params import declare_config
 from personality_estimator.scenarios import make_scenario
@@ -27,11 +28,6 @@ class PatrolNodeConfig:
     scenario: str = param("room", "scenario whose waypoint loop is patrolled (room, ring, ring3x)")
 
 
-def yaw_from_quaternion(z: float, w: float) -> float:
-    """Yaw (rad) of a planar orientation quaternion."""
-    return 2.0 * math.atan2(z, w)
-
-
 class PatrolNode(Node):
     def __init__(self) -> None:
         super().__init__("patrol_node")
@@ -46,9 +42,7 @@ class PatrolNode(Node):
 
     def on_odom(self, msg: Odometry) -> None:
         start = time.perf_counter()
-        pose = msg.pose.pose
-        position = np.array([pose.position.x, pose.position.y])
-        yaw = yaw_from_quaternion(pose.orientation.z, pose.orientation.w)
+        _, position, _, yaw = robot_from_odometry(msg)
         cmd = Twist()
         if np.all(np.isfinite(position)) and math.isfinite(yaw):
             linear, yaw_rate = go_to(position, yaw, self.loop.current(position), self.config)

@@ -33,14 +33,17 @@ def tracked_agents_from_msg(msg: Any) -> tuple[float, np.ndarray, np.ndarray, np
     return stamp_to_seconds(msg.header.stamp), ids, positions, velocities
 
 
-def robot_state_from_odometry(msg: Any) -> tuple[float, np.ndarray, np.ndarray]:
-    """(stamp s, position (2,) m, map-frame velocity (2,) m/s) of a nav_msgs/Odometry (twist in the child frame)."""
+def robot_from_odometry(msg: Any) -> tuple[float, np.ndarray, np.ndarray, float]:
+    """(stamp s, position (2,) m, map-frame velocity (2,) m/s, yaw rad) of a nav_msgs/Odometry.
+
+    The twist is in the child (body) frame (REP 105); it is turned into the map frame.
+    """
     pose = msg.pose.pose
     yaw = 2.0 * math.atan2(pose.orientation.z, pose.orientation.w)
     vx, vy = msg.twist.twist.linear.x, msg.twist.twist.linear.y
     c, s = math.cos(yaw), math.sin(yaw)
-    return (stamp_to_seconds(msg.header.stamp), np.array([pose.position.x, pose.position.y]),
-            np.array([c * vx - s * vy, s * vx + c * vy]))
+    return (stamp_to_seconds(msg.header.stamp), np.array([pose.position.x, pose.position.y], dtype=float),
+            np.array([c * vx - s * vy, s * vx + c * vy]), yaw)
 
 
 def observation_from_msgs(tracks: Any, odometry: Any | None) -> Observation:
@@ -48,7 +51,7 @@ def observation_from_msgs(tracks: Any, odometry: Any | None) -> Observation:
     stamp, ids, positions, velocities = tracked_agents_from_msg(tracks)
     if odometry is None:
         return Observation(stamp, ids, positions, velocities)
-    _, robot_position, robot_velocity = robot_state_from_odometry(odometry)
+    _, robot_position, robot_velocity, _ = robot_from_odometry(odometry)
     return Observation(stamp, ids, positions, velocities, robot_position, robot_velocity)
 
 
