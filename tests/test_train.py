@@ -77,6 +77,26 @@ def test_training_is_deterministic_for_a_seed() -> None:
     assert c.train_losses != a.train_losses
 
 
+def test_l1_loss_learns_the_median_not_the_mean() -> None:
+    """Targets at speed 1 + 2 P, but a fifth of them stopped dead: L1 keeps to the walkers."""
+    data = synthetic_set(2000, 40)
+    stopped = np.random.default_rng(5).random(len(data)) < 0.2
+    target = np.where(stopped[:, None], 0.0, data.target_velocity_ego).astype(np.float32)
+    data = dataclasses.replace(data, target_velocity_ego=target)
+    speeds = {}
+    for loss in ("l2", "l1"):
+        result = train(data, TrainConfig(seed=0, max_epochs=15, batch_size=128, learning_rate=3e-3, loss=loss,
+                                         patience_epochs=5, num_threads=1, progress=False, model=TINY_MODEL))
+        with torch.no_grad():
+            encoding = result.model.encode_features(data.features)
+            zero = torch.zeros(len(data), 3)
+            speeds[loss] = float(result.model.final(encoding.ray_code, result.model.intermediate(encoding.latent, zero))
+                                 .norm(dim=-1).mean())
+    assert speeds["l1"] > 0.9 and speeds["l2"] < 0.9, speeds      # walkers: 1.0; mean with the stopped: 0.8
+    with pytest.raises(ConfigError, match="loss"):
+        TrainConfig(loss="l3")
+
+
 def test_split_keeps_episodes_whole() -> None:
     episode = np.repeat(np.arange(10), 7)
     train_index, validation_index = split_by_episode(episode, 0.3, seed=0)

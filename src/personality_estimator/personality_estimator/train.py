@@ -2,9 +2,17 @@
 
     python -m personality_estimator.train --data FILE.npz --out FILE.pt
 
-Loss: L2 between the final velocity mu and the ground-truth ORCA velocity, plus
-`intermediate_weight` times the L2 of the intermediate action mu_hat to the same target
-(both in the subject's ego frame, m/s). The validation split is by episode, so no
+Loss: the error between the final velocity mu and the ground-truth ORCA velocity, plus
+`intermediate_weight` times the error of the intermediate action mu_hat to the same target
+(both in the subject's ego frame, m/s). The error is `loss`: "l2", the squared error (the
+model predicts the conditional mean), or "l1", the length of the error vector (the spatial
+median). Training can start from the weights of an earlier model (`init`, e.g. an L2 model
+fine-tuned with L1, as `make train` does). ORCA people walk at exactly their preferred speed whenever nobody is in their way,
+and slow down or swerve for people the model cannot see (beyond d_H); under L2 every
+prediction is pulled toward those unforeseen slowdowns, so a free walker's predicted speed
+sits 0.1-0.15 m/s below the true one and the personalities' speeds blur together. The
+median keeps the prediction on the typical behaviour, which is what the estimator's robust
+likelihood compares with. The validation split is by episode, so no
 validation sample shares a trajectory with a training sample; training stops when the
 validation loss has not improved for `patience_epochs` and keeps the best weights.
 """
@@ -33,7 +41,7 @@ from tqdm import tqdm
 
 from .errors import ConfigError, DatasetError, EstimatorError
 from .features import NEIGHBOUR_CHANNELS, STATE_SIZE, Features
-from .model import BehaviourModel, ModelConfig, count_parameters, save_model
+from .model import BehaviourModel, ModelConfig, count_parameters, load_model, save_model
 from .units import MAX_NEIGHBOURS, NUM_RAYS, T_H
 
 TRAINING_SET_VERSION = 1
@@ -172,6 +180,7 @@ class TrainingSet:
         return TrainingSet(**{name: contents[name] for name in TRAINING_SET_FIELDS}, metadata=metadata)
 
 
+LOSSES = ("l2", "l1")
 _TENSOR_FIELDS = ("state", "rays", "neighbours", "neighbour_mask", "phi", "target_velocity_ego")
 
 
@@ -190,6 +199,7 @@ class TrainConfig:
     intermediate_weight: float = 0.5      # auxiliary L2 on mu_hat
     num_threads: int = 1                  # tiny batches: a second thread costs more than it gives
     lr_decay_patience_epochs: int = 3     # halve the learning rate after this many flat epochs
+    loss: str = "l2"                      # "l2" (squared error) or "l1" (length of the error vector)
     progress: bool = True
     model: ModelConfig = field(default_factory=ModelConfig)
 
@@ -201,6 +211,8 @@ class TrainConfig:
             raise ConfigError(f"TrainConfig.learning_rate must be > 0, got {self.learning_rate!r}")
         if not 0.0 < self.validation_fraction < 1.0:
             raise ConfigError(f"TrainConfig.validation_fraction must be in (0, 1), got {self.validation_fraction!r}")
+        if self.loss not in LOSSES:
+            raise ConfigError(f"TrainConfig.loss must be one of {', '.join(LOSSES)}, got {self.loss!r}")
         for name in ("weight_decay", "min_improvement", "intermediate_weight"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"TrainConfig.{name} must be >= 0, got {getattr(self, name)!r}")
@@ -237,22 +249,29 @@ def split_by_episode(episode: np.ndarray, validation_fraction: float, seed: int)
     return np.flatnonzero(~is_validation), np.flatnonzero(is_validation)
 
 
-def train(dataset: TrainingSet, config: TrainConfig = TrainConfig()) -> TrainResult:
-    """Train a fresh BehaviourModel on `dataset` (seeded, CPU)."""
+def train(dataset: TrainingSet, config: TrainConfig = TrainConfig(), init: BehaviourModel | None = None) -> TrainResult:
+    """Train a BehaviourModel on `dataset` (seeded, CPU): a fresh one, or one starting from `init`'s weights.
+
+    `init` (left untouched) must have the sizes of `config.model`.
+    """
+    if init is not None and init.config != config.model:
+        raise ConfigError(f"init model has config {init.config}, the training config says {config.model}")
     start = time.perf_counter()
     previous_threads = torch.get_num_threads()
     torch.set_num_threads(config.num_threads)
     try:
-        return _train(dataset, config, start)
+        return _train(dataset, config, start, init)
     finally:
         torch.set_num_threads(previous_threads)
 
 
-def _train(dataset: TrainingSet, config: TrainConfig, start: float) -> TrainResult:
+def _train(dataset: TrainingSet, config: TrainConfig, start: float, init: BehaviourModel | None = None) -> TrainResult:
     train_index, validation_index = split_by_episode(dataset.episode, config.validation_fraction, config.seed)
     tensors = {name: torch.from_numpy(getattr(dataset, name)) for name in _TENSOR_FIELDS}
     torch.manual_seed(config.seed)
     model = BehaviourModel(config.model)
+    if init is not None:
+        model.load_state_dict(init.state_dict())
     optimiser = torch.optim.Adam(model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
     scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
         optimiser, factor=0.5, patience=config.lr_decay_patience_epochs, threshold=config.min_improvement
@@ -273,8 +292,8 @@ def _train(dataset: TrainingSet, config: TrainConfig, start: float) -> TrainResu
         order = torch.from_numpy(train_index)[torch.randperm(len(train_index), generator=shuffle)]
         total, seen = 0.0, 0
         for batch in torch.split(order, config.batch_size):
-            final_mse, intermediate_mse = _batch_losses(model, tensors, batch)
-            loss = final_mse + config.intermediate_weight * intermediate_mse
+            final_loss, intermediate_loss = _batch_losses(model, tensors, batch, config.loss)
+            loss = final_loss + config.intermediate_weight * intermediate_loss
             optimiser.zero_grad(set_to_none=True)
             torch.autograd.backward(loss)
             optimiser.step()
@@ -282,7 +301,8 @@ def _train(dataset: TrainingSet, config: TrainConfig, start: float) -> TrainResu
             seen += len(batch)
         train_losses.append(total / seen)
         metrics = _evaluate(model, tensors, torch.from_numpy(validation_index))
-        validation_losses.append(metrics["final_mse"] + config.intermediate_weight * metrics["intermediate_mse"])
+        key = "mse" if config.loss == "l2" else "mean_error"
+        validation_losses.append(metrics[f"final_{key}"] + config.intermediate_weight * metrics[f"intermediate_{key}"])
         scheduler.step(validation_losses[-1])
         epochs.set_postfix(train=f"{train_losses[-1]:.4f}", val=f"{validation_losses[-1]:.4f}")
         if not (math.isfinite(train_losses[-1]) and math.isfinite(validation_losses[-1])):
@@ -312,11 +332,17 @@ def _train(dataset: TrainingSet, config: TrainConfig, start: float) -> TrainResu
 
 
 def _batch_losses(
-    model: BehaviourModel, tensors: dict[str, torch.Tensor], batch: torch.Tensor
+    model: BehaviourModel, tensors: dict[str, torch.Tensor], batch: torch.Tensor, loss: str = "l2"
 ) -> tuple[torch.Tensor, torch.Tensor]:
     mu_hat, mu = _predict(model, tensors, batch)
     target = tensors["target_velocity_ego"][batch]
-    return (mu - target).square().sum(-1).mean(), (mu_hat - target).square().sum(-1).mean()
+    return _error(mu - target, loss), _error(mu_hat - target, loss)
+
+
+def _error(difference: torch.Tensor, loss: str) -> torch.Tensor:
+    """Mean squared error ("l2") or mean error length ("l1", smoothed at 0) of (B, 2) differences."""
+    squared = difference.square().sum(-1)
+    return squared.mean() if loss == "l2" else (squared + 1e-6).sqrt().mean()
 
 
 def _predict(model: BehaviourModel, tensors: dict[str, torch.Tensor], batch: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -340,14 +366,17 @@ def evaluate(model: BehaviourModel, dataset: TrainingSet, index: np.ndarray | No
 
 @torch.no_grad()
 def _evaluate(model: BehaviourModel, tensors: dict[str, torch.Tensor], index: torch.Tensor) -> dict[str, float]:
-    """Mean squared errors (m/s)^2 of mu and mu_hat, and the mean cosine of mu to the target."""
+    """Mean squared errors (m/s)^2 and mean error lengths (m/s) of mu and mu_hat, mean cosine of mu to the target."""
     model.eval()
-    sums = {"final_mse": 0.0, "intermediate_mse": 0.0, "final_cosine": 0.0}
+    sums = {"final_mse": 0.0, "intermediate_mse": 0.0, "final_mean_error": 0.0, "intermediate_mean_error": 0.0,
+            "final_cosine": 0.0}
     for batch in torch.split(index, 8192):
         mu_hat, mu = _predict(model, tensors, batch)
         target = tensors["target_velocity_ego"][batch]
         sums["final_mse"] += float((mu - target).square().sum(-1).sum())
         sums["intermediate_mse"] += float((mu_hat - target).square().sum(-1).sum())
+        sums["final_mean_error"] += float((mu - target).norm(dim=-1).sum())
+        sums["intermediate_mean_error"] += float((mu_hat - target).norm(dim=-1).sum())
         sums["final_cosine"] += float(torch.nn.functional.cosine_similarity(mu, target, dim=-1, eps=1e-6).sum())
     metrics = {name: value / max(len(index), 1) for name, value in sums.items()}
     metrics["count"] = float(len(index))
@@ -380,13 +409,21 @@ def write_model_card(path: Path, data_path: Path, dataset: TrainingSet, result: 
         (f"- training time: {result.duration_s:.1f} s on {metadata['machine']['processor']}, "
          f"{metadata['machine']['cpu_count']} CPUs, {config.num_threads} torch threads, "
          f"torch {metadata['machine']['torch']}"),
-        "", "## Losses ((m/s)^2, ego frame)", "",
+        "", "## Losses (ego frame; MSE in (m/s)^2, mean error in m/s)", "",
         (f"- best validation objective: {result.best_validation_loss:.5f} "
-         f"(final + {config.intermediate_weight} x intermediate)"),
+         f"({'squared error' if config.loss == 'l2' else 'mean error length'}: "
+         f"final + {config.intermediate_weight} x intermediate)"),
         f"- constant predictor (mean training velocity), final MSE: {result.baseline_validation_mse:.5f}",
         f"- last training objective: {result.train_losses[-1]:.5f}",
         "", "Validation split:", "", *_metrics_table(result.validation_by_heading),
     ]
+    if "init_model" in metadata:
+        previous = metadata["init_model"]
+        after = next(i for i, line in enumerate(lines) if line.startswith("- training time")) + 1
+        lines.insert(after, (
+            f"- initialised from `{previous['file']}` (trained {previous.get('date_utc', '?')} with loss "
+            f"{previous.get('train_config', {}).get('loss', 'l2')}, {previous.get('duration_s', 0.0):.1f} s), "
+            f"then trained with loss {config.loss}"))
     if "heldout_by_heading" in metadata:
         lines += ["", f"Held-out set `{metadata['heldout_file']}`:", "", *_metrics_table(metadata["heldout_by_heading"])]
     lines += ["", "## Configuration", "", "```json",
@@ -397,10 +434,11 @@ def write_model_card(path: Path, data_path: Path, dataset: TrainingSet, result: 
 
 
 def _metrics_table(by_heading: dict[str, dict[str, float]]) -> list[str]:
-    lines = ["| heading source | samples | final MSE | intermediate MSE | mean cosine |", "|---|---|---|---|---|"]
+    lines = ["| heading source | samples | final MSE | intermediate MSE | final mean error | mean cosine |",
+             "|---|---|---|---|---|---|"]
     for name, m in by_heading.items():
         lines.append(f"| {name} | {int(m['count'])} | {m['final_mse']:.5f} | {m['intermediate_mse']:.5f} "
-                     f"| {m['final_cosine']:.4f} |")
+                     f"| {m['final_mean_error']:.4f} | {m['final_cosine']:.4f} |")
     return lines
 
 
@@ -417,17 +455,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--patience-epochs", type=int, default=defaults.patience_epochs)
     parser.add_argument("--validation-fraction", type=float, default=defaults.validation_fraction)
     parser.add_argument("--num-threads", type=int, default=defaults.num_threads)
+    parser.add_argument("--loss", choices=LOSSES, default=defaults.loss,
+                        help="training error: l2 (squared, conditional mean) or l1 (error length, median)")
+    parser.add_argument("--init", type=Path, help="start from this model's weights (.pt) instead of fresh ones")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     try:
         config = TrainConfig(
             seed=args.seed, max_epochs=args.max_epochs, batch_size=args.batch_size, learning_rate=args.learning_rate,
             patience_epochs=args.patience_epochs, validation_fraction=args.validation_fraction,
-            num_threads=args.num_threads, progress=not args.no_progress,
+            num_threads=args.num_threads, loss=args.loss, progress=not args.no_progress,
         )
         dataset = TrainingSet.load(args.data)
         heldout = TrainingSet.load(args.heldout) if args.heldout else None
-        result = train(dataset, config)
+        init, init_metadata = load_model(args.init) if args.init else (None, {})
+        result = train(dataset, config, init)
         train_config = {k: v for k, v in dataclasses.asdict(config).items() if k != "model"}
         metadata = {
             "data_file": str(args.data),
@@ -444,6 +486,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             "duration_s": result.duration_s,
             "machine": machine_description() | {"torch_threads": config.num_threads},
         }
+        if args.init:
+            metadata["init_model"] = {"file": str(args.init)} | {
+                k: init_metadata[k] for k in ("date_utc", "data_hash", "train_config", "duration_s", "best_epoch")
+                if k in init_metadata}
         if heldout is not None:
             metadata["heldout_file"] = str(args.heldout)
             metadata["heldout_by_heading"] = evaluate(result.model, heldout)
