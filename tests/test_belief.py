@@ -7,7 +7,8 @@ import pytest
 import torch
 from personality_estimator.belief import BeliefConfig, entropy, expected_personality, finite_rows, uniform, update
 from personality_estimator.errors import ConfigError, EstimatorError
-from personality_estimator.likelihood import cosine_log_likelihood, gaussian_log_likelihood
+from personality_estimator.likelihood import (cauchy_scale, cosine_log_likelihood, gaussian_log_likelihood,
+                                              robust_log_likelihood)
 
 
 def test_update_normalises_and_multiplies() -> None:
@@ -120,6 +121,23 @@ def test_gaussian_scores_speed() -> None:
                                torch.tensor([[0.0, -2.0, -2.0]]))
 
 
+def test_robust_speed_term_is_heavy_tailed_and_adds_the_heading_term() -> None:
+    observed = torch.tensor([[1.0, 0.0]], dtype=torch.float64)
+    predicted = torch.tensor([[[1.0, 0.0], [1.1, 0.0], [2.0, 0.0], [0.0, 1.0]]], dtype=torch.float64)
+    scores = robust_log_likelihood(observed, predicted, speed_scale_mps=0.1, alpha=2.0, weight=0.5)
+    expected = torch.tensor([[0.0, -0.5 * math.log(2.0), -0.5 * math.log(101.0), -2.0]], dtype=torch.float64)
+    torch.testing.assert_close(scores, expected)
+    # A ten times larger error costs only logarithmically more (a Gaussian: 100 times).
+    assert scores[0, 2] / scores[0, 1] < 10
+
+
+def test_cauchy_scale_recovers_the_scale_of_cauchy_samples() -> None:
+    samples = 0.07 * np.random.default_rng(0).standard_cauchy(50000)
+    assert cauchy_scale(samples) == pytest.approx(0.07, rel=0.03)
+    with pytest.raises(EstimatorError, match="nonzero"):
+        cauchy_scale(np.zeros(5))
+
+
 def test_bad_arguments_raise() -> None:
     with pytest.raises(ConfigError, match="forgetting"):
         BeliefConfig(forgetting=1.0)
@@ -133,3 +151,5 @@ def test_bad_arguments_raise() -> None:
         cosine_log_likelihood(torch.ones(1, 2), torch.ones(1, 1, 2), alpha=0.0)
     with pytest.raises(EstimatorError, match="predicted"):
         gaussian_log_likelihood(torch.ones(2, 2), torch.ones(1, 3, 2), sigma_mps=1.0)
+    with pytest.raises(EstimatorError, match="speed_scale_mps"):
+        robust_log_likelihood(torch.ones(1, 2), torch.ones(1, 1, 2), speed_scale_mps=0.0, alpha=1.0)

@@ -9,7 +9,9 @@ a situation, not a single instant), so consecutive steps are not independent evi
 counted as such, beliefs lock onto the wrong personality within seconds. The calibration
 therefore also measures the errors' integrated autocorrelation time tau (in steps) along
 held-out ORCA tracks (the robot's-eye estimator, a crowd of 30 in the room), and tempers
-both scales by it: sigma = rms * sqrt(tau), alpha = rate / tau (and the speed term's sigma from the speed error). Everything goes into the
+both scales by it: sigma = rms * sqrt(tau), alpha = rate / tau (and the speed term's sigma from the speed error). The robust likelihood's
+speed term is a Cauchy law with the maximum-likelihood scale of the per-step speed errors,
+tempered by weighting its log-density 1 / tau (the estimator reads tau from here). Everything goes into the
 model file's metadata ("calibration"), where the estimator finds it when its sigma_mps /
 alpha parameters are 0, with the velocity errors per category and heading source
 ("heldout_quality").
@@ -29,6 +31,7 @@ from personality_estimator import personality
 from personality_estimator.errors import EstimatorError
 from personality_estimator.estimator import EstimatorConfig, Observation, PersonalityEstimator
 from personality_estimator.features import MIN_FACING_SPEED_MPS
+from personality_estimator.likelihood import cauchy_scale
 from personality_estimator.model import BehaviourModel, load_model, save_model
 from personality_estimator.train import HEADING_SOURCE_NAMES, TrainingSet
 
@@ -109,11 +112,13 @@ def calibrate(model: BehaviourModel, data: TrainingSet) -> dict[str, Any]:
     cosine = np.sum(predicted * target, axis=1) / np.maximum(
         np.linalg.norm(predicted, axis=1) * np.linalg.norm(target, axis=1), 1e-12)
     rms = float(np.sqrt(np.mean(error**2)))
-    speed_rms = float(np.sqrt(np.mean((np.linalg.norm(predicted, axis=1) - np.linalg.norm(target, axis=1)) ** 2)))
+    speed_error = np.linalg.norm(predicted, axis=1) - np.linalg.norm(target, axis=1)
+    speed_rms = float(np.sqrt(np.mean(speed_error**2)))
     rate = float(1.0 / max(np.mean(1.0 - cosine[moving]), 1e-6))
     tau = error_correlation_steps(model)
     calibration = {
         "sigma_mps": rms * float(np.sqrt(tau)), "sigma_speed_mps": speed_rms * float(np.sqrt(tau)), "alpha": rate / tau,
+        "robust_speed_scale_mps": cauchy_scale(speed_error),
         "per_step_rms_mps": rms, "per_step_alpha": rate, "error_correlation_steps": tau,
         "samples": int(len(data)),
     }
@@ -141,7 +146,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     metadata.update(result, heldout_data=args.data.name)
     save_model(args.model, model, model.config, metadata)
     c = result["calibration"]
-    print(f"calibrated {args.model}: sigma_mps={c['sigma_mps']:.4f} alpha={c['alpha']:.3f} (per-step rms "
+    print(f"calibrated {args.model}: sigma_mps={c['sigma_mps']:.4f} alpha={c['alpha']:.3f} "
+          f"robust_speed_scale_mps={c['robust_speed_scale_mps']:.4f} (per-step rms "
           f"{c['per_step_rms_mps']:.4f} m/s, errors correlated over {c['error_correlation_steps']:.1f} steps) "
           f"on {c['samples']} samples")
     for key, q in result["heldout_quality"].items():

@@ -80,6 +80,53 @@ def speed_heading_log_likelihood(
     return -speed_error.square() / (2.0 * sigma_speed_mps**2) + cosine_log_likelihood(observed_t, predicted_t, alpha)
 
 
+def robust_log_likelihood(
+    observed: torch.Tensor | np.ndarray,
+    predicted: torch.Tensor | np.ndarray,
+    speed_scale_mps: float,
+    alpha: float,
+    weight: float = 1.0,
+) -> torch.Tensor:
+    """Heavy-tailed speed term plus the paper's heading term, shape (N, M):
+
+        -weight * log(1 + (|obs| - |pred_j|)^2 / s^2) - alpha (1 - cos)
+
+    The speed term is a Cauchy law's log-density (up to a constant) times `weight` (<= 1
+    tempers it for correlated errors). The behaviour model cannot see everything a person
+    reacts to (people beyond d_H), so its speed errors have a long tail of unforeseen
+    slowdowns; under a Gaussian those few large errors outweigh the many steps where the
+    person walks just as predicted, and every person looks like a slower personality. A
+    Cauchy term lets a large error cost only logarithmically, so the typical steps decide.
+    """
+    observed_t, predicted_t = _check(observed, predicted)
+    if not speed_scale_mps > 0:
+        raise EstimatorError(f"speed_scale_mps must be > 0, got {speed_scale_mps!r}")
+    if not weight > 0:
+        raise EstimatorError(f"weight must be > 0, got {weight!r}")
+    speed_error = predicted_t.norm(dim=-1) - observed_t.norm(dim=-1).unsqueeze(1)
+    speed_term = -weight * torch.log1p((speed_error / speed_scale_mps).square())
+    return speed_term + cosine_log_likelihood(observed_t, predicted_t, alpha)
+
+
+def cauchy_scale(errors: np.ndarray, iterations: int = 60) -> float:
+    """Maximum-likelihood scale s of a zero-centred Cauchy law for `errors` (bisection on log s).
+
+    The ML scale solves mean(e^2 / (s^2 + e^2)) = 1/2: half of the errors' "weight" lies
+    inside s. Raises EstimatorError when fewer than two errors are nonzero.
+    """
+    squared = np.square(np.asarray(errors, dtype=float).ravel())
+    if np.count_nonzero(squared) < 2:
+        raise EstimatorError("cauchy_scale needs at least two nonzero errors")
+    low, high = np.log(1e-6), np.log(max(float(np.sqrt(squared.max())), 1e-5))
+    for _ in range(iterations):
+        middle = 0.5 * (low + high)
+        if np.mean(squared / (np.exp(2 * middle) + squared)) > 0.5:
+            low = middle          # too many errors outside s: widen
+        else:
+            high = middle
+    return float(np.exp(0.5 * (low + high)))
+
+
 def _check(
     observed: torch.Tensor | np.ndarray, predicted: torch.Tensor | np.ndarray
 ) -> tuple[torch.Tensor, torch.Tensor]:
