@@ -55,7 +55,7 @@ estimator_node:
     scenario: room        # set from run.scenario: the map the rays are cast in
     grid: prior           # prior (M representative personalities) or categories
     num_personalities: 27
-    likelihood: speed_heading  # speed_heading (default), gaussian (velocity error) or cosine (the paper's)
+    likelihood: robust    # robust (default: heavy-tailed speed + heading), speed_heading, gaussian (velocity error) or cosine (the paper's)
     crowd_level: false    # true: only category proportions leave the node
 
 patrol_node:

@@ -8,9 +8,9 @@ import torch
 from crowd_sim_node.motion import make_motion_model
 from crowd_sim_node.simulation import SimConfig, Simulation
 from personality_estimator import personality
-from personality_estimator.errors import EstimatorError, ModelLoadError
+from personality_estimator.errors import ConfigError, EstimatorError, ModelLoadError
 from personality_estimator.estimator import (EstimatorConfig, Observation, PersonalityEstimator, category_shares,
-                                             crowd_proportions)
+                                             crowd_proportions, likelihood_scales)
 from personality_estimator.model import BehaviourModel, ModelConfig
 
 
@@ -116,6 +116,16 @@ def test_missing_or_corrupt_weights_give_a_clear_error(tmp_path):
     corrupt.write_bytes(b"\x00garbage" * 10)
     with pytest.raises(ModelLoadError, match="corrupt"):
         PersonalityEstimator(EstimatorConfig(model_path=str(corrupt)))
+
+
+def test_robust_likelihood_is_the_default_and_reads_its_scales_from_the_model_file():
+    metadata = {"calibration": {"robust_speed_scale_mps": 0.05, "alpha": 12.0, "error_correlation_steps": 8.0}}
+    assert EstimatorConfig().likelihood == "robust"
+    assert likelihood_scales(EstimatorConfig(), metadata) == {"weight": 0.125, "robust_speed_scale_mps": 0.05,
+                                                              "alpha": 12.0}
+    assert likelihood_scales(EstimatorConfig(sigma_mps=0.1, alpha=3.0), {})["robust_speed_scale_mps"] == 0.1
+    with pytest.raises(ConfigError, match="sigma_mps"):
+        likelihood_scales(EstimatorConfig(alpha=3.0), {})
 
 
 def test_beliefs_converge_to_the_true_personality_when_it_is_in_the_grid():

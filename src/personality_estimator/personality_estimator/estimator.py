@@ -25,13 +25,14 @@ from .config import param
 from .errors import ConfigError, EstimatorError
 from .features import Features, build_features, estimate_heading, facing_yaw, to_world
 from .geometry import Walls, cast_rays
-from .likelihood import cosine_log_likelihood, gaussian_log_likelihood, speed_heading_log_likelihood
+from .likelihood import (cosine_log_likelihood, gaussian_log_likelihood, robust_log_likelihood,
+                         speed_heading_log_likelihood)
 from .model import BehaviourModel, load_model
 from .tracks import TrackBeliefs, TrackConfig
 from .units import BODY_RADIUS_M, D_H_M, DT_S, NUM_RAYS, T_H
 
 SHIPPED_MODEL = Path(__file__).resolve().parent / "models" / "behaviour.pt"
-LIKELIHOODS = ("speed_heading", "gaussian", "cosine")
+LIKELIHOODS = ("robust", "speed_heading", "gaussian", "cosine")
 GRIDS = ("prior", "categories")
 
 
@@ -42,10 +43,11 @@ class EstimatorConfig:
     grid: str = param("prior", "representative personalities: 'prior' (k-means of the prior, M of them) or 'categories' (aggressive, normal, shy)")
     num_personalities: int = param(27, "M, the size of the 'prior' grid (27 = a 3x3x3-sized quantisation)")
     grid_seed: int = param(0, "seed of the 'prior' grid's k-means")
-    likelihood: str = param("speed_heading", "'speed_heading' (speed and heading scored apart), 'gaussian' (on the velocity error) or 'cosine' (the paper's, heading only)")
-    sigma_mps: float = param(0.0, "scale of the speed term (speed_heading) or of the velocity error (gaussian), m/s; 0 = calibrated in the model file")
-    alpha: float = param(0.0, "sharpness of the heading term (speed_heading, cosine); 0 = calibrated in the model file")
+    likelihood: str = param("robust", "'robust' (heavy-tailed speed term + heading term), 'speed_heading' (Gaussian speed term + heading term), 'gaussian' (on the velocity error) or 'cosine' (the paper's, heading only)")
+    sigma_mps: float = param(0.0, "scale of the speed term (robust, speed_heading) or of the velocity error (gaussian), m/s; 0 = calibrated in the model file")
+    alpha: float = param(0.0, "sharpness of the heading term (robust, speed_heading, cosine); 0 = calibrated in the model file")
     forgetting: float = param(0.0, "mix each belief toward uniform by this fraction before an update (0 = static personality)")
+    min_log_prob: float = param(-100.0, "floor of every log-probability after an update: keeps each personality reachable; a higher floor forgets the evidence beyond it")
     forget_after_s: float = param(0.0, "drop a track unseen for this long (s); 0 = keep every belief forever")
     max_gap_s: float = param(1.5 * DT_S, "a track unseen longer than this restarts its history and is not scored (s)")
     scenario: str = param("room", "the map (walls) the rays are cast in: room, ring, ring3x")
@@ -98,9 +100,16 @@ def make_grid(config: EstimatorConfig) -> tuple[np.ndarray, list[str]]:
 
 
 def likelihood_scales(config: EstimatorConfig, metadata: dict[str, Any]) -> dict[str, float]:
-    """The likelihood's scales: configured ones, or the model file's calibrated ones where the config says 0."""
-    names = {"gaussian": ("sigma_mps",), "cosine": ("alpha",), "speed_heading": ("sigma_speed_mps", "alpha")}
+    """The likelihood's scales: configured ones, or the model file's calibrated ones where the config says 0.
+
+    'robust' also gets "weight", 1 / the calibrated error correlation time (1 when the model
+    file has none), which tempers its speed term as sqrt(tau) tempers a Gaussian's scale.
+    """
+    names = {"gaussian": ("sigma_mps",), "cosine": ("alpha",), "speed_heading": ("sigma_speed_mps", "alpha"),
+             "robust": ("robust_speed_scale_mps", "alpha")}
     scales = {}
+    if config.likelihood == "robust":
+        scales["weight"] = 1.0 / max(float(metadata.get("calibration", {}).get("error_correlation_steps", 1.0)), 1.0)
     for name in names[config.likelihood]:
         configured = config.alpha if name == "alpha" else config.sigma_mps
         calibrated = metadata.get("calibration", {}).get(name)
@@ -134,7 +143,8 @@ class PersonalityEstimator:
         self.grid = np.asarray(grid, dtype=float)
         self.grid_t = torch.as_tensor(grid, dtype=torch.float32)
         self.walls = walls if walls is not None else make_scenario(config.scenario).walls
-        self.tracks = TrackBeliefs(len(grid), TrackConfig(config.forget_after_s, BeliefConfig(config.forgetting)))
+        beliefs = BeliefConfig(config.forgetting, config.min_log_prob)
+        self.tracks = TrackBeliefs(len(grid), TrackConfig(config.forget_after_s, beliefs))
         self.histories = TrackHistories(config.max_gap_s, config.forget_after_s)
         self._predicted: dict[int, np.ndarray] = {}       # id -> (M, 2) map-frame velocity for the next update
         self._predicted_stamp = -math.inf
@@ -199,6 +209,9 @@ class PersonalityEstimator:
                 scores = gaussian_log_likelihood(observed, predicted, self.scales["sigma_mps"])
             elif self.config.likelihood == "cosine":
                 scores = cosine_log_likelihood(observed, predicted, self.scales["alpha"])
+            elif self.config.likelihood == "robust":
+                scores = robust_log_likelihood(observed, predicted, self.scales["robust_speed_scale_mps"],
+                                               self.scales["alpha"], self.scales["weight"])
             else:
                 scores = speed_heading_log_likelihood(observed, predicted, self.scales["sigma_speed_mps"],
                                                       self.scales["alpha"])
