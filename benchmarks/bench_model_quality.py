@@ -6,9 +6,10 @@
    freshly generated held-out ORCA set (seed 1, never used in training).
 2. Identifiability: the Bayesian filter on held-out ORCA crowds of 30 in the room
    (aggressive / normal / shy, a third each): share of humans whose expected PEN is nearest
-   to their true category after `--steps` observed steps, for the three likelihoods
-   (speed_heading: speed and heading scored apart; gaussian: on the velocity error; the
-   paper's cosine: heading only), all calibrated, and both grids (the M = 27 prior grid,
+   to their true category after `--steps` observed steps, for the four likelihoods
+   (robust, the default: heavy-tailed speed term and heading term; speed_heading: Gaussian
+   speed term and heading term; gaussian: on the velocity error; the paper's cosine:
+   heading only), all calibrated, and both grids (the M = 27 prior grid,
    the 3 categories); and the same for humans driven by the learned model with heading
    noise sigma = pi/6 (the paper's main setting). Every human is observed (the question
    is whether the model tells them apart, not whether the robot sees them).
@@ -75,8 +76,9 @@ def main() -> None:
     _common.print_table(velocity_rows)
 
     rows, curves = [], {}
-    cases = [("orca", lik, grid) for lik in ("speed_heading", "gaussian", "cosine") for grid in ("prior", "categories")]
-    cases += [("learned", lik, "categories") for lik in ("speed_heading", "gaussian", "cosine")]
+    likelihoods = ("robust", "speed_heading", "gaussian", "cosine")
+    cases = [("orca", lik, grid) for lik in likelihoods for grid in ("prior", "categories")]
+    cases += [("learned", lik, "categories") for lik in likelihoods]
     for humans, likelihood, grid in cases:
         runs = [identify(model, metadata, likelihood, grid, 100 + s, args.steps, humans) for s in range(args.seeds)]
         accuracy = np.array([r["accuracy"] for r in runs])
