@@ -13,6 +13,7 @@ CPU time, and the meta the load average before and after.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import json
 import math
@@ -37,14 +38,18 @@ from personality_estimator.scenarios import make_scenario
 from scipy.stats import spearmanr
 
 EXACT = RolloutConfig(reach_radius_m=math.inf, code_reuse_tolerance_mps=0.0)
-APPROXIMATIONS = {
-    "gate (default)": RolloutConfig(),
-    "gate + reuse 0.2": RolloutConfig(code_reuse_tolerance_mps=0.2),
-    "gate + reuse 0.5": RolloutConfig(code_reuse_tolerance_mps=0.5),
-    "gate + stride 2": RolloutConfig(belief_stride=2),
-    "gate + stride 3": RolloutConfig(belief_stride=3),
-    "gate + linear scoring": RolloutConfig(belief_scoring="linear"),
-    "gate + reach 4 m": RolloutConfig(reach_radius_m=4.0),
+# name -> (rollout, finalists K_f); the default is measured with the others against EXACT on all K.
+APPROXIMATIONS: dict[str, tuple[RolloutConfig, int]] = {
+    "gate, all K rolled out": (RolloutConfig(), 0),
+    "gate + reuse 0.2": (RolloutConfig(code_reuse_tolerance_mps=0.2), 0),
+    "gate + reuse 0.5": (RolloutConfig(code_reuse_tolerance_mps=0.5), 0),
+    "gate + stride 2": (RolloutConfig(belief_stride=2), 0),
+    "gate + stride 3": (RolloutConfig(belief_stride=3), 0),
+    "gate + linear scoring": (RolloutConfig(belief_scoring="linear"), 0),
+    "gate + reach 4 m": (RolloutConfig(reach_radius_m=4.0), 0),
+    "gate + 16 finalists (default)": (RolloutConfig(), 16),
+    "gate + 24 finalists": (RolloutConfig(), 24),
+    "gate + 32 finalists": (RolloutConfig(), 32),
 }
 
 
@@ -94,7 +99,7 @@ class Loop:
 
 
 def summarise(label: dict[str, Any], results: list[Any], walls: list[float], cpus: list[float]) -> dict[str, Any]:
-    phases = ("prepare", "sample", "rollout.features", "rollout.model", "rollout.score", "costs", "select")
+    phases = ("prepare", "sample", "screen", "rollout.features", "rollout.model", "rollout.score", "costs", "select")
     row = dict(label)
     row.update(in_view=float(np.mean([r.num_humans for r in results])),
                reached=float(np.mean([r.num_affected for r in results])),
@@ -168,15 +173,17 @@ def accuracy_rows(model, metadata, quick: bool) -> list[dict[str, Any]]:
     """Every approximation against the exact rollout on the same inputs and the same candidates.
 
     agree: the same candidate wins; regret: the exact cost of the chosen candidate above the
-    exact minimum; entropy_err: mean |H(b_{t+T_R})| error per (candidate, human), nats.
+    exact minimum; entropy_err: mean |H(b_{t+T_R})| error per (candidate, human), nats; rank and
+    entropy_err over the candidates an approximation rolls out (its finalists).
     """
-    cases = [("room", 30, 4 if quick else 8), ("ring", 30, 4 if quick else 8), ("room", 100, 2 if quick else 4)]
+    cases = [("room", 30, 4 if quick else 8, False), ("ring", 30, 4 if quick else 8, False),
+             ("room", 100, 2 if quick else 4, False), ("room", 30, 4 if quick else 8, True)]
     rows = []
-    for scenario, n, count in cases:
+    for scenario, n, count, learned in cases:
         per_config: dict[str, list[dict[str, float]]] = {name: [] for name in APPROXIMATIONS}
-        loop = Loop(scenario, n, model, metadata, PlannerConfig(), RolloutConfig(), seed=1)
-        scorers = {name: replace_crowd(loop.planner, model, metadata, loop.estimator.grid, scenario, config)
-                   for name, config in {**APPROXIMATIONS, "exact": EXACT}.items()}
+        loop = Loop(scenario, n, model, metadata, PlannerConfig(), RolloutConfig(), seed=1, learned_humans=learned)
+        scorers = {name: replace_crowd(loop.planner, model, metadata, loop.estimator.grid, scenario, config, finalists)
+                   for name, (config, finalists) in {**APPROXIMATIONS, "exact": (EXACT, 0)}.items()}
         for index in range(60 + 20 * count):
             result, _, _ = loop.step()
             if index < 60 or (index - 60) % 20:
@@ -193,34 +200,39 @@ def accuracy_rows(model, metadata, quick: bool) -> list[dict[str, Any]]:
                 cpu = time.process_time() - cpu
                 total = sum(costs.values()).numpy()
                 best = int(np.argmin(total))
+                rolled = torch.as_tensor(np.flatnonzero(np.isfinite(total)))    # the finalists (all K without a screen)
                 per_config[name].append(dict(
-                    rank=spearmanr(exact_total, total).statistic,
-                    active_rank=spearmanr(exact_costs["active"].numpy(), costs["active"].numpy()).statistic,
+                    rank=spearmanr(exact_total[rolled], total[rolled]).statistic,
+                    active_rank=spearmanr(exact_costs["active"][rolled].numpy(), costs["active"][rolled].numpy()).statistic,
                     agree=float(best == int(np.argmin(exact_total))), regret=float(exact_total[best] - exact_total.min()),
-                    entropy_err=float((belief.entropy(prediction.tentative_log_beliefs) - exact_entropy).abs().mean()),
-                    path_err_m=float((prediction.paths - exact_prediction.paths).norm(dim=-1).max()),
+                    entropy_err=float((belief.entropy(prediction.tentative_log_beliefs) - exact_entropy[rolled]).abs().mean()),
+                    path_err_m=float((prediction.paths - exact_prediction.paths[rolled]).norm(dim=-1).max()),
                     cpu_ms=cpu * 1e3, exact_cpu_ms=exact_cpu * 1e3, in_view=world.num_humans))
-        rows += [dict(world=scenario, N=n, config=name, snapshots=len(r),
+        rows += [dict(world=scenario, N=n, humans="learned" if learned else "orca", config=name, snapshots=len(r),
                       **{k: float(np.nanmean([x[k] for x in r])) for k in r[0]}) for name, r in per_config.items()]
     return rows
 
 
-def replace_crowd(planner: ActivePlanner, model, metadata, grid, scenario: str, config: RolloutConfig) -> ActivePlanner:
+def replace_crowd(planner: ActivePlanner, model, metadata, grid, scenario: str, config: RolloutConfig,
+                  finalists: int) -> ActivePlanner:
     crowd = make_learned_crowd(model, metadata, torch.as_tensor(grid), make_scenario(scenario), config)
-    return ActivePlanner(planner.config, planner.cost_config, planner.comfort.config, planner.scenario, crowd)
+    return ActivePlanner(dataclasses.replace(planner.config, finalists=finalists), planner.cost_config,
+                         planner.comfort.config, planner.scenario, crowd)
 
 
 def quality_rows(model, metadata, quick: bool, seeds: int) -> list[dict[str, Any]]:
     """PE and BE after a closed loop with learned-model humans (the paper's setting), per K and mode."""
     steps = 150 if quick else 300
-    runs = [(k, "active", "argmin") for k in (16, 32, 64, 128)]
-    runs += [(64, "inactive", "argmin"), (64, "active", "mppi")]
+    default = PlannerConfig().finalists
+    runs = [(k, default, "active", "argmin") for k in (16, 32, 64, 128)]
+    runs += [(64, 0, "active", "argmin"), (64, default, "inactive", "argmin"), (64, default, "active", "mppi")]
     rows = []
-    for k, mode, selection in runs:
+    for k, finalists, mode, selection in runs:
         pes, bes, cpus = [], [], []
         for seed in range(seeds):
-            loop = Loop("room", 30, model, metadata, PlannerConfig(num_samples=k, mode=mode, selection=selection, seed=seed),
-                        RolloutConfig(), seed=seed, learned_humans=True)
+            config = PlannerConfig(num_samples=k, finalists=finalists if finalists < k else 0, mode=mode,
+                                   selection=selection, seed=seed)
+            loop = Loop("room", 30, model, metadata, config, RolloutConfig(), seed=seed, learned_humans=True)
             for _ in range(steps):
                 _, _, cpu = loop.step()
                 cpus.append(cpu)
@@ -231,8 +243,8 @@ def quality_rows(model, metadata, quick: bool, seeds: int) -> list[dict[str, Any
             truth = np.array([loop.sim.humans[int(i)].expression.pen_expressed for i in snapshot.ids[seen]])
             pes.append(float(prediction_error(expected, truth).mean()))
             bes.append(float(belief.entropy(log_b).mean()))
-        rows.append(dict(world="room", N=30, K=k, mode=mode, selection=selection, steps=steps, seeds=seeds,
-                         PE=float(np.mean(pes)), BE=float(np.mean(bes)), cpu_p50_ms=float(np.median(cpus) * 1e3)))
+        rows.append(dict(world="room", N=30, K=k, finalists=config.finalists or k, mode=mode, selection=selection,
+                         steps=steps, seeds=seeds, PE=float(np.mean(pes)), BE=float(np.mean(bes)), cpu_p50_ms=float(np.median(cpus) * 1e3)))
     return rows
 
 

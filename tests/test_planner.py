@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 from active_planner.comfort import ComfortConfig
+from active_planner.costs import CostInputs
 from active_planner.crowd_features import FeatureBuilder, WallSet
 from active_planner.errors import PlannerError
 from active_planner.model_ops import JACOBIAN_STEP, ModelOps
@@ -205,6 +206,41 @@ def test_default_approximations_stay_within_the_reported_tolerance() -> None:
     entropy_error = (entropy(approx_prediction.tentative_log_beliefs) - entropy(exact_prediction.tentative_log_beliefs)).abs()
     assert float(entropy_error.mean()) < 0.02
     assert float((approx_prediction.paths - exact_prediction.paths).norm(dim=-1).max()) < 0.5
+
+
+def test_finalists_get_the_same_costs_as_in_the_full_rollout_and_the_rest_cannot_win() -> None:
+    rng = np.random.default_rng(12)
+    n = 10
+    log_beliefs = torch.log(torch.distributions.Dirichlet(torch.ones(27, dtype=torch.float64)).sample((n,)))
+    world = straight_world(rng.uniform(-5.0, 5.0, (n, 2)), rng.normal(0.0, 0.9, (n, 2)), [0.0, 0.0], [0.5, 0.3],
+                           log_beliefs)
+    scene = make_scenario("room")
+    crowd = make_learned_crowd(seeded_model(), {}, grid27(), scene, RolloutConfig(**GAUSSIAN))
+    planners = {kf: ActivePlanner(PlannerConfig(finalists=kf), CostConfig(), ComfortConfig(), scene, crowd) for kf in (0, 12)}
+    paths = planners[0].sampler.sample(torch.zeros(2), torch.tensor([0.5, 0.3]), torch.tensor([2.5, 0.0]), None,
+                                       torch.Generator().manual_seed(0)).paths
+    full, _ = planners[0].score(world, paths, np.array([2.5, 0.0]), 1.0)
+    screened, prediction = planners[12].score(world, paths, np.array([2.5, 0.0]), 1.0)
+    rolled = torch.isfinite(screened["active"])
+    assert int(rolled.sum()) == 12 == len(prediction.paths) and bool(rolled[:3].all())     # the fixed three always
+    for name in full:
+        torch.testing.assert_close(screened[name][rolled], full[name][rolled], atol=1e-6, rtol=0.0)
+        assert bool(torch.isinf(screened[name][~rolled]).all())
+    # without information to gain the model-free cost (everyone walking on) decides alone; it bounds the full cost
+    inactive, _ = planners[12].score(world, paths, np.array([2.5, 0.0]), 0.0)
+    offsets = torch.arange(paths.shape[1], dtype=torch.float64)[:, None, None] * DT_S
+    walking_on = world.hist[-1, :n].double() + offsets * world.velocities[:n].double()
+    collision = CostConfig().terms(scene)[1]
+    walking_inputs = CostInputs(paths, walking_on.expand(len(paths), -1, -1, -1), world.log_beliefs,
+                                world.log_beliefs.expand(len(paths), -1, -1), torch.tensor([2.5, 0.0]), walking_on)
+    model_free = full["goal"] + full["walls"] + collision(walking_inputs)
+    assert bool((full["collision"] >= collision(walking_inputs) - 1e-9).all())
+    ranked = [int(r) for r in torch.argsort(model_free) if r > 2]
+    assert set(torch.isfinite(inactive["goal"]).nonzero().flatten().tolist()) == {0, 1, 2} | set(ranked[:9])
+    with pytest.raises(PlannerError, match="finalists"):
+        PlannerConfig(finalists=2).validate()
+    with pytest.raises(PlannerError, match="finalists_by_bound"):
+        PlannerConfig(finalists_by_bound=1.5).validate()
 
 
 def test_deadline_cuts_the_rollout_and_still_commands() -> None:

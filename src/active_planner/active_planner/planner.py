@@ -1,9 +1,13 @@
 """The active information-gathering planner (sampling MPC over Bezier curves), ROS-free.
 
 One step (`ActivePlanner.plan`): sample K curves from the robot's state toward a carrot on
-the waypoint loop, predict the crowd and its tentative beliefs along each (`rollout`),
-score them (`costs`), take the lowest-cost curve (or the MPPI average), pass its first
-action through NN_f with the robot's own rays, and return everything as a `PlanResult`.
+the waypoint loop, keep K_f finalists by model-free costs and a lower bound of the full cost
+(`finalist_rows`), predict the crowd and its tentative beliefs along each finalist
+(`rollout`), score them (`costs`), take the lowest-cost curve (or the MPPI average), pass its
+first action through NN_f with the robot's own rays, and return everything as a `PlanResult`.
+The rollout is most of a step's time and grows with the candidates, so the screen cuts the
+step about 3x at K = 64, K_f = 16 (benchmarks/bench_planner.py measures the choice against
+rolling out all K).
 Modes: active (w_active), inactive (w_active = 0, the same code path) and comfort
 (w_active adapted by `comfort.ComfortSchedule`).
 
@@ -19,13 +23,14 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
+from personality_estimator import belief
 from personality_estimator.config import param
 from personality_estimator.estimator import TrackHistories
 from personality_estimator.scenarios import Scenario
-from personality_estimator.units import (BODY_RADIUS_M, COLLISION_DISTANCE_M, D_SAFE_M, DT_S, T_R,
+from personality_estimator.units import (BODY_RADIUS_M, COLLISION_DISTANCE_M, D_H_M, D_SAFE_M, DT_S, T_R,
                                          paper_sq_to_m2)
 
-from .bezier import BRAKE_ROW, BezierSampler
+from .bezier import BRAKE_ROW, STRAIGHT_ROW, WARM_START_ROW, BezierSampler
 from .comfort import ComfortConfig, ComfortSchedule
 from .costs import CollisionCost, CostInputs, CostTerm, GoalCost, InformationGainCost, WallCost, evaluate_terms
 from .errors import PlannerError
@@ -33,6 +38,8 @@ from .patrol import WaypointLoop
 from .rollout import CrowdModel, CrowdPrediction, CrowdWorld
 
 MODES = ("active", "inactive", "comfort")
+FIXED_ROWS = (WARM_START_ROW, STRAIGHT_ROW, BRAKE_ROW)   # always finalists
+SCREEN_REACH_M = D_H_M + BODY_RADIUS_M                     # a human farther from a candidate is not affected by it
 SELECTIONS = ("argmin", "mppi")
 PER_PAPER_AREA = 1.0 / paper_sq_to_m2(1.0)   # 1 / pu^2 in 1 / m^2: converts the paper's alphas
 
@@ -43,6 +50,8 @@ class PlannerConfig:
 
     mode: str = param("active", "active (w_active), inactive (w_active = 0) or comfort (w_active adapted near the user)")
     num_samples: int = param(64, "K, candidate curves per step (3 of them fixed: warm start, straight, brake)")
+    finalists: int = param(16, "K_f, candidates that get the learned-crowd rollout (the fixed three, then the lowest model-free costs, then the lowest bounds); 0 = all K")
+    finalists_by_bound: float = param(0.5, "share of the free finalist places filled by the lowest bound (model-free cost less the entropy of every human in reach) instead of the model-free cost")
     horizon_steps: int = param(T_R, "T_R, planning horizon in steps of dt")
     bezier_degree: int = param(3, "degree n of the candidate Bezier curves")
     sample_spread: float = param(0.5, "std of the sampled control points about the straight line, as a fraction of the reach")
@@ -62,6 +71,10 @@ class PlannerConfig:
             raise PlannerError(f"mode: {self.mode!r} is not one of {', '.join(MODES)}")
         if self.selection not in SELECTIONS:
             raise PlannerError(f"selection: {self.selection!r} is not one of {', '.join(SELECTIONS)}")
+        if not 0.0 <= self.finalists_by_bound <= 1.0:
+            raise PlannerError(f"finalists_by_bound: must be in [0, 1], got {self.finalists_by_bound}")
+        if not (self.finalists == 0 or self.finalists >= len(FIXED_ROWS)):
+            raise PlannerError(f"finalists: must be 0 (all candidates) or >= {len(FIXED_ROWS)}, got {self.finalists}")
         for name in ("sample_spread", "max_speed_mps", "temperature", "carrot_lookahead_m", "waypoint_tolerance_m",
                      "yaw_gain", "max_yaw_rate_rps", "max_gap_s"):
             value = getattr(self, name)
@@ -258,22 +271,68 @@ class ActivePlanner:
     def score(self, world: CrowdWorld, robot_paths: torch.Tensor, goal: np.ndarray, w_active: float,
               deadline: float | None = None, timings: dict[str, float] | None = None,
               ) -> tuple[dict[str, torch.Tensor], CrowdPrediction]:
-        """Weighted cost (K,) per term of robot paths (K, T+1, 2), and the crowd prediction behind them."""
+        """Weighted cost (K,) per term of robot paths (K, T+1, 2), and the crowd prediction behind them.
+
+        With `finalists` K_f < K only the finalists get the learned-crowd rollout (the
+        prediction covers them, in the order of `finalist_rows`); the others cost inf.
+        """
         timings = {} if timings is None else timings
-        mark = time.perf_counter()
-        prediction = self.crowd.predict(world, robot_paths, deadline)
-        timings["rollout"] = time.perf_counter() - mark
-        timings.update({f"rollout.{k}": v for k, v in prediction.timings_s.items()})
-        mark = time.perf_counter()
         n, steps = world.num_humans, robot_paths.shape[1] - 1
         offsets = torch.arange(steps + 1, dtype=torch.float64)[:, None, None] * DT_S
         walking_on = world.hist[-1, :n].double() + offsets * world.velocities[:n].double()        # (T+1, N, 2)
-        inputs = CostInputs(robot_paths, prediction.paths, world.log_beliefs, prediction.tentative_log_beliefs,
-                            torch.as_tensor(goal, dtype=torch.float64), walking_on)
+        goal_t = torch.as_tensor(goal, dtype=torch.float64)
+        mark = time.perf_counter()
+        rows = self.finalist_rows(world, robot_paths, goal_t, walking_on, w_active)
+        timings["screen"] = time.perf_counter() - mark
+        mark = time.perf_counter()
+        prediction = self.crowd.predict(world, robot_paths[rows], deadline)
+        timings["rollout"] = time.perf_counter() - mark
+        timings.update({f"rollout.{k}": v for k, v in prediction.timings_s.items()})
+        mark = time.perf_counter()
+        inputs = CostInputs(robot_paths[rows], prediction.paths, world.log_beliefs, prediction.tentative_log_beliefs,
+                            goal_t, walking_on)
         terms = [replace(t, weight=w_active) if isinstance(t, InformationGainCost) else t for t in self.terms]
         costs = evaluate_terms(terms, inputs)
+        if len(rows) < len(robot_paths):
+            costs = {name: torch.full((len(robot_paths),), torch.inf, dtype=c.dtype).index_copy_(0, rows, c)
+                     for name, c in costs.items()}
         timings["costs"] = time.perf_counter() - mark
         return costs, prediction
+
+    def finalist_rows(self, world: CrowdWorld, robot_paths: torch.Tensor, goal: torch.Tensor,
+                      walking_on: torch.Tensor, w_active: float) -> torch.Tensor:
+        """Rows (sorted) of the candidates that get the rollout: all, or the fixed three, then the
+        lowest model-free costs, then the lowest bounds (the share `finalists_by_bound`).
+
+        Model-free cost: goal, walls and collision with everyone walking on. With the
+        constant-velocity guard C_coll takes the nearer of two distances, so the full C_coll is
+        at least this one. Bound: the model-free cost less w_active times the present entropy
+        of every human the candidate reaches (an entropy cannot fall below 0, and the beliefs
+        of humans it does not reach are the same in every candidate), a lower bound of the full
+        cost that credits candidates passing uncertain people. Reach: within d_H + r of the
+        human's constant-velocity path.
+        """
+        config, k = self.config, len(robot_paths)
+        if not 0 < config.finalists < k:
+            return torch.arange(k)
+        n = world.num_humans
+        inputs = CostInputs(robot_paths, walking_on.expand(k, -1, -1, -1), world.log_beliefs,
+                            world.log_beliefs.expand(k, n, -1), goal, walking_on)
+        model_free = sum(evaluate_terms([t for t in self.terms if not isinstance(t, InformationGainCost)], inputs).values())
+        bound = model_free
+        if n and w_active > 0:
+            gap = (robot_paths[:, 1:, None].double() - walking_on[None, 1:]).norm(dim=-1)        # (K, T, N)
+            reached = (gap <= SCREEN_REACH_M).any(dim=1)                                        # (K, N)
+            bound = model_free - w_active * (reached * belief.entropy(world.log_beliefs.double())).sum(dim=-1)
+        chosen = list(FIXED_ROWS)
+        by_cost = round((config.finalists - len(chosen)) * (1.0 - config.finalists_by_bound)) + len(chosen)
+        for ranking, size in ((model_free, by_cost), (bound, config.finalists)):
+            for row in torch.argsort(torch.nan_to_num(ranking, nan=torch.inf)).tolist():  # type: ignore[arg-type]
+                if len(chosen) >= size:
+                    break
+                if row not in chosen:
+                    chosen.append(row)
+        return torch.sort(torch.tensor(chosen)).values
 
     # ---- pieces ----------------------------------------------------------------------------
     def _check(self, obs: PlannerObservation) -> np.ndarray:
