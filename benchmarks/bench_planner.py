@@ -66,14 +66,15 @@ class Loop:
     """Simulator + estimator + planner in-process, one step at a time."""
 
     def __init__(self, scenario: str, num_humans: int, model: BehaviourModel, metadata: dict[str, Any],
-                 planner_config: PlannerConfig, rollout: RolloutConfig, seed: int = 0, learned_humans: bool = False) -> None:
+                 planner_config: PlannerConfig, rollout: RolloutConfig, seed: int = 0, learned_humans: bool = False,
+                 costs: CostConfig = CostConfig()) -> None:
         config = SimConfig(scenario=scenario, num_humans=num_humans, seed=seed,
                            motion_model="learned" if learned_humans else "orca")
         self.sim = Simulation(config, LearnedMotion(model, config.heading_noise_rad, seed) if learned_humans else None)
         self.estimator = PersonalityEstimator(EstimatorConfig(scenario=scenario), model=model, metadata=metadata)
         scene = make_scenario(scenario)
         crowd = make_learned_crowd(model, metadata, torch.as_tensor(self.estimator.grid), scene, rollout)
-        self.planner = ActivePlanner(planner_config, CostConfig(), ComfortConfig(), scene, crowd)
+        self.planner = ActivePlanner(planner_config, costs, ComfortConfig(), scene, crowd)
         self.last: PlannerObservation | None = None
 
     def step(self) -> tuple[Any, float, float]:
@@ -113,13 +114,16 @@ def summarise(label: dict[str, Any], results: list[Any], walls: list[float], cpu
 def latency_rows(model, metadata, quick: bool) -> list[dict[str, Any]]:
     warm, measured = (20, 15) if quick else (40, 40)
     rows = []
-    for scenario in ("room", "ring"):
-        for n in (1, 10, 30, 100):
-            loop = Loop(scenario, n, model, metadata, PlannerConfig(), RolloutConfig())
-            for _ in range(warm):
-                loop.step()
-            results, walls, cpus = zip(*(loop.step() for _ in range(measured)))
-            rows.append(summarise(dict(world=scenario, N=n, K=64), list(results), list(walls), list(cpus)))
+    default = PlannerConfig()
+    runs = [(scenario, n, default.finalists) for scenario in ("room", "ring") for n in (1, 10, 30, 100)]
+    runs += [("room", 30, 0), ("room", 100, 0)]          # the baseline: every candidate rolled out
+    for scenario, n, finalists in runs:
+        loop = Loop(scenario, n, model, metadata, PlannerConfig(finalists=finalists), RolloutConfig())
+        for _ in range(warm):
+            loop.step()
+        results, walls, cpus = zip(*(loop.step() for _ in range(measured)))
+        rows.append(summarise(dict(world=scenario, N=n, K=default.num_samples, K_f=finalists or default.num_samples),
+                              list(results), list(walls), list(cpus)))
     rows += crowd_in_view_rows(model, metadata, measured)
     return rows
 
@@ -154,7 +158,8 @@ def crowd_in_view_rows(model, metadata, measured: int) -> list[dict[str, Any]]:
                 results.append(result)
                 walls.append(time.perf_counter() - wall)
                 cpus.append(time.process_time() - cpu)
-        rows.append(summarise(dict(world=f"in view (r<={radius:.0f} m)", N=n, K=64), results, walls, cpus))
+        rows.append(summarise(dict(world=f"in view (r<={radius:.0f} m)", N=n, K=64, K_f=PlannerConfig().finalists),
+                              results, walls, cpus))
     return rows
 
 
@@ -165,7 +170,8 @@ def candidate_rows(model, metadata, quick: bool) -> list[dict[str, Any]]:
         for _ in range(30):
             loop.step()
         results, walls, cpus = zip(*(loop.step() for _ in range(15 if quick else 30)))
-        rows.append(summarise(dict(world="room", N=30, K=k), list(results), list(walls), list(cpus)))
+        rows.append(summarise(dict(world="room", N=30, K=k, K_f=min(k, PlannerConfig().finalists)),
+                              list(results), list(walls), list(cpus)))
     return rows
 
 
@@ -221,18 +227,20 @@ def replace_crowd(planner: ActivePlanner, model, metadata, grid, scenario: str, 
 
 
 def quality_rows(model, metadata, quick: bool, seeds: int) -> list[dict[str, Any]]:
-    """PE and BE after a closed loop with learned-model humans (the paper's setting), per K and mode."""
+    """PE and BE after a closed loop with learned-model humans (the paper's setting), per K, K_f, mode and w_active."""
     steps = 150 if quick else 300
     default = PlannerConfig().finalists
-    runs = [(k, default, "active", "argmin") for k in (16, 32, 64, 128)]
-    runs += [(64, 0, "active", "argmin"), (64, default, "inactive", "argmin"), (64, default, "active", "mppi")]
+    runs = [(k, default, "active", "argmin", 1.0) for k in (16, 32, 64, 128)]
+    runs += [(64, 0, "active", "argmin", 1.0), (64, default, "inactive", "argmin", 1.0),
+             (64, default, "active", "mppi", 1.0), (64, default, "active", "argmin", 3.0)]
     rows = []
-    for k, finalists, mode, selection in runs:
-        pes, bes, cpus = [], [], []
+    for k, finalists, mode, selection, w_active in runs:
+        pes, bes, seen_counts, cpus = [], [], [], []
         for seed in range(seeds):
             config = PlannerConfig(num_samples=k, finalists=finalists if finalists < k else 0, mode=mode,
                                    selection=selection, seed=seed)
-            loop = Loop("room", 30, model, metadata, config, RolloutConfig(), seed=seed, learned_humans=True)
+            loop = Loop("room", 30, model, metadata, config, RolloutConfig(), seed=seed, learned_humans=True,
+                        costs=CostConfig(w_active=w_active))
             for _ in range(steps):
                 _, _, cpu = loop.step()
                 cpus.append(cpu)
@@ -243,8 +251,10 @@ def quality_rows(model, metadata, quick: bool, seeds: int) -> list[dict[str, Any
             truth = np.array([loop.sim.humans[int(i)].expression.pen_expressed for i in snapshot.ids[seen]])
             pes.append(float(prediction_error(expected, truth).mean()))
             bes.append(float(belief.entropy(log_b).mean()))
-        rows.append(dict(world="room", N=30, K=k, finalists=config.finalists or k, mode=mode, selection=selection,
-                         steps=steps, seeds=seeds, PE=float(np.mean(pes)), BE=float(np.mean(bes)), cpu_p50_ms=float(np.median(cpus) * 1e3)))
+            seen_counts.append(int(seen.sum()))
+        rows.append(dict(world="room", N=30, K=k, K_f=config.finalists or k, mode=mode, w_active=w_active,
+                         selection=selection, steps=steps, seeds=seeds, PE=float(np.mean(pes)), BE=float(np.mean(bes)),
+                         seen=float(np.mean(seen_counts)), cpu_p50_ms=float(np.median(cpus) * 1e3)))
     return rows
 
 
