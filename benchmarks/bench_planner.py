@@ -13,6 +13,7 @@ CPU time, and the meta the load average before and after.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import json
 import math
@@ -37,14 +38,18 @@ from personality_estimator.scenarios import make_scenario
 from scipy.stats import spearmanr
 
 EXACT = RolloutConfig(reach_radius_m=math.inf, code_reuse_tolerance_mps=0.0)
-APPROXIMATIONS = {
-    "gate (default)": RolloutConfig(),
-    "gate + reuse 0.2": RolloutConfig(code_reuse_tolerance_mps=0.2),
-    "gate + reuse 0.5": RolloutConfig(code_reuse_tolerance_mps=0.5),
-    "gate + stride 2": RolloutConfig(belief_stride=2),
-    "gate + stride 3": RolloutConfig(belief_stride=3),
-    "gate + linear scoring": RolloutConfig(belief_scoring="linear"),
-    "gate + reach 4 m": RolloutConfig(reach_radius_m=4.0),
+# name -> (rollout, finalists K_f); the default is measured with the others against EXACT on all K.
+APPROXIMATIONS: dict[str, tuple[RolloutConfig, int]] = {
+    "gate, all K rolled out": (RolloutConfig(), 0),
+    "gate + reuse 0.2": (RolloutConfig(code_reuse_tolerance_mps=0.2), 0),
+    "gate + reuse 0.5": (RolloutConfig(code_reuse_tolerance_mps=0.5), 0),
+    "gate + stride 2": (RolloutConfig(belief_stride=2), 0),
+    "gate + stride 3": (RolloutConfig(belief_stride=3), 0),
+    "gate + linear scoring": (RolloutConfig(belief_scoring="linear"), 0),
+    "gate + reach 4 m": (RolloutConfig(reach_radius_m=4.0), 0),
+    "gate + 16 finalists (default)": (RolloutConfig(), 16),
+    "gate + 24 finalists": (RolloutConfig(), 24),
+    "gate + 32 finalists": (RolloutConfig(), 32),
 }
 
 
@@ -61,14 +66,15 @@ class Loop:
     """Simulator + estimator + planner in-process, one step at a time."""
 
     def __init__(self, scenario: str, num_humans: int, model: BehaviourModel, metadata: dict[str, Any],
-                 planner_config: PlannerConfig, rollout: RolloutConfig, seed: int = 0, learned_humans: bool = False) -> None:
+                 planner_config: PlannerConfig, rollout: RolloutConfig, seed: int = 0, learned_humans: bool = False,
+                 costs: CostConfig = CostConfig()) -> None:
         config = SimConfig(scenario=scenario, num_humans=num_humans, seed=seed,
                            motion_model="learned" if learned_humans else "orca")
         self.sim = Simulation(config, LearnedMotion(model, config.heading_noise_rad, seed) if learned_humans else None)
         self.estimator = PersonalityEstimator(EstimatorConfig(scenario=scenario), model=model, metadata=metadata)
         scene = make_scenario(scenario)
         crowd = make_learned_crowd(model, metadata, torch.as_tensor(self.estimator.grid), scene, rollout)
-        self.planner = ActivePlanner(planner_config, CostConfig(), ComfortConfig(), scene, crowd)
+        self.planner = ActivePlanner(planner_config, costs, ComfortConfig(), scene, crowd)
         self.last: PlannerObservation | None = None
 
     def step(self) -> tuple[Any, float, float]:
@@ -94,7 +100,7 @@ class Loop:
 
 
 def summarise(label: dict[str, Any], results: list[Any], walls: list[float], cpus: list[float]) -> dict[str, Any]:
-    phases = ("prepare", "sample", "rollout.features", "rollout.model", "rollout.score", "costs", "select")
+    phases = ("prepare", "sample", "screen", "rollout.features", "rollout.model", "rollout.score", "costs", "select")
     row = dict(label)
     row.update(in_view=float(np.mean([r.num_humans for r in results])),
                reached=float(np.mean([r.num_affected for r in results])),
@@ -108,13 +114,16 @@ def summarise(label: dict[str, Any], results: list[Any], walls: list[float], cpu
 def latency_rows(model, metadata, quick: bool) -> list[dict[str, Any]]:
     warm, measured = (20, 15) if quick else (40, 40)
     rows = []
-    for scenario in ("room", "ring"):
-        for n in (1, 10, 30, 100):
-            loop = Loop(scenario, n, model, metadata, PlannerConfig(), RolloutConfig())
-            for _ in range(warm):
-                loop.step()
-            results, walls, cpus = zip(*(loop.step() for _ in range(measured)))
-            rows.append(summarise(dict(world=scenario, N=n, K=64), list(results), list(walls), list(cpus)))
+    default = PlannerConfig()
+    runs = [(scenario, n, default.finalists) for scenario in ("room", "ring") for n in (1, 10, 30, 100)]
+    runs += [("room", 30, 0), ("room", 100, 0)]          # the baseline: every candidate rolled out
+    for scenario, n, finalists in runs:
+        loop = Loop(scenario, n, model, metadata, PlannerConfig(finalists=finalists), RolloutConfig())
+        for _ in range(warm):
+            loop.step()
+        results, walls, cpus = zip(*(loop.step() for _ in range(measured)))
+        rows.append(summarise(dict(world=scenario, N=n, K=default.num_samples, K_f=finalists or default.num_samples),
+                              list(results), list(walls), list(cpus)))
     rows += crowd_in_view_rows(model, metadata, measured)
     return rows
 
@@ -149,7 +158,8 @@ def crowd_in_view_rows(model, metadata, measured: int) -> list[dict[str, Any]]:
                 results.append(result)
                 walls.append(time.perf_counter() - wall)
                 cpus.append(time.process_time() - cpu)
-        rows.append(summarise(dict(world=f"in view (r<={radius:.0f} m)", N=n, K=64), results, walls, cpus))
+        rows.append(summarise(dict(world=f"in view (r<={radius:.0f} m)", N=n, K=64, K_f=PlannerConfig().finalists),
+                              results, walls, cpus))
     return rows
 
 
@@ -160,7 +170,8 @@ def candidate_rows(model, metadata, quick: bool) -> list[dict[str, Any]]:
         for _ in range(30):
             loop.step()
         results, walls, cpus = zip(*(loop.step() for _ in range(15 if quick else 30)))
-        rows.append(summarise(dict(world="room", N=30, K=k), list(results), list(walls), list(cpus)))
+        rows.append(summarise(dict(world="room", N=30, K=k, K_f=min(k, PlannerConfig().finalists)),
+                              list(results), list(walls), list(cpus)))
     return rows
 
 
@@ -168,15 +179,17 @@ def accuracy_rows(model, metadata, quick: bool) -> list[dict[str, Any]]:
     """Every approximation against the exact rollout on the same inputs and the same candidates.
 
     agree: the same candidate wins; regret: the exact cost of the chosen candidate above the
-    exact minimum; entropy_err: mean |H(b_{t+T_R})| error per (candidate, human), nats.
+    exact minimum; entropy_err: mean |H(b_{t+T_R})| error per (candidate, human), nats; rank and
+    entropy_err over the candidates an approximation rolls out (its finalists).
     """
-    cases = [("room", 30, 4 if quick else 8), ("ring", 30, 4 if quick else 8), ("room", 100, 2 if quick else 4)]
+    cases = [("room", 30, 4 if quick else 8, False), ("ring", 30, 4 if quick else 8, False),
+             ("room", 100, 2 if quick else 4, False), ("room", 30, 4 if quick else 8, True)]
     rows = []
-    for scenario, n, count in cases:
+    for scenario, n, count, learned in cases:
         per_config: dict[str, list[dict[str, float]]] = {name: [] for name in APPROXIMATIONS}
-        loop = Loop(scenario, n, model, metadata, PlannerConfig(), RolloutConfig(), seed=1)
-        scorers = {name: replace_crowd(loop.planner, model, metadata, loop.estimator.grid, scenario, config)
-                   for name, config in {**APPROXIMATIONS, "exact": EXACT}.items()}
+        loop = Loop(scenario, n, model, metadata, PlannerConfig(), RolloutConfig(), seed=1, learned_humans=learned)
+        scorers = {name: replace_crowd(loop.planner, model, metadata, loop.estimator.grid, scenario, config, finalists)
+                   for name, (config, finalists) in {**APPROXIMATIONS, "exact": (EXACT, 0)}.items()}
         for index in range(60 + 20 * count):
             result, _, _ = loop.step()
             if index < 60 or (index - 60) % 20:
@@ -193,34 +206,41 @@ def accuracy_rows(model, metadata, quick: bool) -> list[dict[str, Any]]:
                 cpu = time.process_time() - cpu
                 total = sum(costs.values()).numpy()
                 best = int(np.argmin(total))
+                rolled = torch.as_tensor(np.flatnonzero(np.isfinite(total)))    # the finalists (all K without a screen)
                 per_config[name].append(dict(
-                    rank=spearmanr(exact_total, total).statistic,
-                    active_rank=spearmanr(exact_costs["active"].numpy(), costs["active"].numpy()).statistic,
+                    rank=spearmanr(exact_total[rolled], total[rolled]).statistic,
+                    active_rank=spearmanr(exact_costs["active"][rolled].numpy(), costs["active"][rolled].numpy()).statistic,
                     agree=float(best == int(np.argmin(exact_total))), regret=float(exact_total[best] - exact_total.min()),
-                    entropy_err=float((belief.entropy(prediction.tentative_log_beliefs) - exact_entropy).abs().mean()),
-                    path_err_m=float((prediction.paths - exact_prediction.paths).norm(dim=-1).max()),
+                    entropy_err=float((belief.entropy(prediction.tentative_log_beliefs) - exact_entropy[rolled]).abs().mean()),
+                    path_err_m=float((prediction.paths - exact_prediction.paths[rolled]).norm(dim=-1).max()),
                     cpu_ms=cpu * 1e3, exact_cpu_ms=exact_cpu * 1e3, in_view=world.num_humans))
-        rows += [dict(world=scenario, N=n, config=name, snapshots=len(r),
+        rows += [dict(world=scenario, N=n, humans="learned" if learned else "orca", config=name, snapshots=len(r),
                       **{k: float(np.nanmean([x[k] for x in r])) for k in r[0]}) for name, r in per_config.items()]
     return rows
 
 
-def replace_crowd(planner: ActivePlanner, model, metadata, grid, scenario: str, config: RolloutConfig) -> ActivePlanner:
+def replace_crowd(planner: ActivePlanner, model, metadata, grid, scenario: str, config: RolloutConfig,
+                  finalists: int) -> ActivePlanner:
     crowd = make_learned_crowd(model, metadata, torch.as_tensor(grid), make_scenario(scenario), config)
-    return ActivePlanner(planner.config, planner.cost_config, planner.comfort.config, planner.scenario, crowd)
+    return ActivePlanner(dataclasses.replace(planner.config, finalists=finalists), planner.cost_config,
+                         planner.comfort.config, planner.scenario, crowd)
 
 
 def quality_rows(model, metadata, quick: bool, seeds: int) -> list[dict[str, Any]]:
-    """PE and BE after a closed loop with learned-model humans (the paper's setting), per K and mode."""
+    """PE and BE after a closed loop with learned-model humans (the paper's setting), per K, K_f, mode and w_active."""
     steps = 150 if quick else 300
-    runs = [(k, "active", "argmin") for k in (16, 32, 64, 128)]
-    runs += [(64, "inactive", "argmin"), (64, "active", "mppi")]
+    default = PlannerConfig().finalists
+    runs = [(k, default, "active", "argmin", 1.0) for k in (16, 32, 64, 128)]
+    runs += [(64, 0, "active", "argmin", 1.0), (64, default, "inactive", "argmin", 1.0),
+             (64, default, "active", "mppi", 1.0), (64, default, "active", "argmin", 3.0)]
     rows = []
-    for k, mode, selection in runs:
-        pes, bes, cpus = [], [], []
+    for k, finalists, mode, selection, w_active in runs:
+        pes, bes, seen_counts, cpus = [], [], [], []
         for seed in range(seeds):
-            loop = Loop("room", 30, model, metadata, PlannerConfig(num_samples=k, mode=mode, selection=selection, seed=seed),
-                        RolloutConfig(), seed=seed, learned_humans=True)
+            config = PlannerConfig(num_samples=k, finalists=finalists if finalists < k else 0, mode=mode,
+                                   selection=selection, seed=seed)
+            loop = Loop("room", 30, model, metadata, config, RolloutConfig(), seed=seed, learned_humans=True,
+                        costs=CostConfig(w_active=w_active))
             for _ in range(steps):
                 _, _, cpu = loop.step()
                 cpus.append(cpu)
@@ -231,8 +251,10 @@ def quality_rows(model, metadata, quick: bool, seeds: int) -> list[dict[str, Any
             truth = np.array([loop.sim.humans[int(i)].expression.pen_expressed for i in snapshot.ids[seen]])
             pes.append(float(prediction_error(expected, truth).mean()))
             bes.append(float(belief.entropy(log_b).mean()))
-        rows.append(dict(world="room", N=30, K=k, mode=mode, selection=selection, steps=steps, seeds=seeds,
-                         PE=float(np.mean(pes)), BE=float(np.mean(bes)), cpu_p50_ms=float(np.median(cpus) * 1e3)))
+            seen_counts.append(int(seen.sum()))
+        rows.append(dict(world="room", N=30, K=k, K_f=config.finalists or k, mode=mode, w_active=w_active,
+                         selection=selection, steps=steps, seeds=seeds, PE=float(np.mean(pes)), BE=float(np.mean(bes)),
+                         seen=float(np.mean(seen_counts)), cpu_p50_ms=float(np.median(cpus) * 1e3)))
     return rows
 
 
