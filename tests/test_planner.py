@@ -22,7 +22,7 @@ from personality_estimator.belief import entropy, expected_personality, uniform,
 from personality_estimator.errors import ModelLoadError
 from personality_estimator.estimator import SHIPPED_MODEL, observed_features
 from personality_estimator.features import to_world
-from personality_estimator.likelihood import (cosine_log_likelihood, gaussian_log_likelihood,
+from personality_estimator.likelihood import (cosine_log_likelihood, gaussian_log_likelihood, robust_log_likelihood,
                                               speed_heading_log_likelihood)
 from personality_estimator.model import BehaviourModel, ModelConfig, load_model
 from personality_estimator.scenarios import make_scenario
@@ -150,6 +150,8 @@ LIKELIHOOD_CASES = {
     "cosine": (dict(likelihood="cosine", alpha=20.0), lambda o, p: cosine_log_likelihood(o, p, 20.0)),
     "speed_heading": (dict(likelihood="speed_heading", sigma_mps=0.2, alpha=20.0),
                       lambda o, p: speed_heading_log_likelihood(o, p, 0.2, 20.0)),
+    "robust": (dict(likelihood="robust", sigma_mps=0.2, alpha=20.0),        # weight 1 without a calibration
+               lambda o, p: robust_log_likelihood(o, p, 0.2, 20.0, 1.0)),
 }
 
 

@@ -44,8 +44,7 @@ from personality_estimator.config import param
 from personality_estimator.errors import ConfigError
 from personality_estimator.estimator import LIKELIHOODS, EstimatorConfig, likelihood_scales
 from personality_estimator.features import MIN_FACING_SPEED_MPS, NEIGHBOUR_CHANNELS
-from personality_estimator.likelihood import (cosine_log_likelihood, gaussian_log_likelihood,
-                                              speed_heading_log_likelihood)
+from personality_estimator.likelihood import named_log_likelihood
 from personality_estimator.model import BehaviourModel, Encoding
 from personality_estimator.scenarios import Scenario
 from personality_estimator.units import BODY_RADIUS_M, D_H_M, DT_S, MAX_NEIGHBOURS, T_H
@@ -67,9 +66,9 @@ class RolloutConfig:
     belief_scoring: str = param("exact", "tentative beliefs: 'exact' (all M personalities through the head) or 'linear' (d mu / d phi, 3 passes, Gaussian in phi)")
     belief_stride: int = param(1, "score the tentative beliefs every this many rollout steps (1 = every step)")
     max_human_speed_mps: float = param(2.75, "predicted human speeds are capped here (the study's fastest ORCA agent, m/s)")
-    likelihood: str = param("speed_heading", "tentative-belief likelihood, as the estimator's: 'speed_heading', 'gaussian' or 'cosine'")
-    sigma_mps: float = param(0.0, "scale of the speed term (speed_heading) or of the velocity error (gaussian), m/s; 0 = calibrated in the model file")
-    alpha: float = param(0.0, "sharpness of the heading term (speed_heading, cosine); 0 = calibrated in the model file")
+    likelihood: str = param("speed_heading", "tentative-belief likelihood: 'speed_heading' (Gaussian speed term: scoring noise-free predicted actions gives about the information expected under zero-mean noise), 'robust' (the estimator's; on noise-free actions its sharp Cauchy core overstates the information), 'gaussian' or 'cosine'")
+    sigma_mps: float = param(0.0, "scale of the speed term (robust, speed_heading) or of the velocity error (gaussian), m/s; 0 = calibrated in the model file")
+    alpha: float = param(0.0, "sharpness of the heading term (robust, speed_heading, cosine); 0 = calibrated in the model file")
 
     def validate(self) -> None:
         if self.likelihood not in LIKELIHOODS:
@@ -156,7 +155,8 @@ class LearnedCrowd:
     def __init__(self, model: BehaviourModel, grid: torch.Tensor, builder: FeatureBuilder, config: RolloutConfig,
                  scales: dict[str, float]) -> None:
         config.validate()
-        needed = {"gaussian": ("sigma_mps",), "cosine": ("alpha",), "speed_heading": ("sigma_speed_mps", "alpha")}
+        needed = {"gaussian": ("sigma_mps",), "cosine": ("alpha",), "speed_heading": ("sigma_speed_mps", "alpha"),
+                  "robust": ("robust_speed_scale_mps", "alpha", "weight")}
         for name in needed[config.likelihood]:
             if not scales.get(name, 0.0) > 0:
                 raise PlannerError(f"likelihood scale {name} must be > 0, got {scales.get(name)}")
@@ -219,14 +219,7 @@ class LearnedCrowd:
 
     def _log_likelihood(self, terms: HeadTerms) -> torch.Tensor:
         """Exact scores (S, M) of the action at phi_hat against every personality's prediction."""
-        predicted, scales = self.ops.predict_all(terms), self.scales
-        if self.config.likelihood == "gaussian":
-            scores = gaussian_log_likelihood(terms.mu, predicted, scales["sigma_mps"])
-        elif self.config.likelihood == "cosine":
-            scores = cosine_log_likelihood(terms.mu, predicted, scales["alpha"])
-        else:
-            scores = speed_heading_log_likelihood(terms.mu, predicted, scales["sigma_speed_mps"], scales["alpha"])
-        return scores.double()
+        return named_log_likelihood(self.config.likelihood, terms.mu, self.ops.predict_all(terms), self.scales).double()
 
     def _information(self, terms: HeadTerms, phi_term: torch.Tensor) -> torch.Tensor:
         """Linearised scoring: F (S, 3, 3) with log-likelihood(phi) ~ -1/2 (phi - phi_hat)^T F (phi - phi_hat)."""
@@ -243,6 +236,9 @@ class LearnedCrowd:
         information = weight[:, None, None] * (across.transpose(1, 2) @ across)
         if self.config.likelihood == "speed_heading":
             information = information + along.transpose(1, 2) @ along / self.scales["sigma_speed_mps"] ** 2
+        elif self.config.likelihood == "robust":   # the Cauchy term's curvature at zero error: 2 weight / s^2
+            curvature = 2.0 * self.scales["weight"] / self.scales["robust_speed_scale_mps"] ** 2
+            information = information + curvature * (along.transpose(1, 2) @ along)
         return information
 
     # ---- the rollout -------------------------------------------------------------------------

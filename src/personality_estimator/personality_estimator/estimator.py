@@ -25,8 +25,7 @@ from .config import param
 from .errors import ConfigError, EstimatorError
 from .features import Features, build_features, estimate_heading, facing_yaw, to_world
 from .geometry import Walls, cast_rays
-from .likelihood import (cosine_log_likelihood, gaussian_log_likelihood, robust_log_likelihood,
-                         speed_heading_log_likelihood)
+from .likelihood import named_log_likelihood
 from .model import BehaviourModel, load_model
 from .tracks import TrackBeliefs, TrackConfig
 from .units import BODY_RADIUS_M, D_H_M, DT_S, NUM_RAYS, T_H
@@ -205,16 +204,7 @@ class PersonalityEstimator:
         if rows.any():
             predicted = torch.as_tensor(np.stack([self._predicted[int(i)] for i in ids[rows]]))
             observed = torch.as_tensor(np.asarray(obs.velocities, dtype=float)[rows])
-            if self.config.likelihood == "gaussian":
-                scores = gaussian_log_likelihood(observed, predicted, self.scales["sigma_mps"])
-            elif self.config.likelihood == "cosine":
-                scores = cosine_log_likelihood(observed, predicted, self.scales["alpha"])
-            elif self.config.likelihood == "robust":
-                scores = robust_log_likelihood(observed, predicted, self.scales["robust_speed_scale_mps"],
-                                               self.scales["alpha"], self.scales["weight"])
-            else:
-                scores = speed_heading_log_likelihood(observed, predicted, self.scales["sigma_speed_mps"],
-                                                      self.scales["alpha"])
+            scores = named_log_likelihood(self.config.likelihood, observed, predicted, self.scales)
             log_likelihood[torch.as_tensor(rows)] = scores
         return rows, log_likelihood
 

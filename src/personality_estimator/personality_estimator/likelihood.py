@@ -108,6 +108,22 @@ def robust_log_likelihood(
     return speed_term + cosine_log_likelihood(observed_t, predicted_t, alpha)
 
 
+def named_log_likelihood(name: str, observed: torch.Tensor | np.ndarray, predicted: torch.Tensor | np.ndarray,
+                   scales: dict[str, float]) -> torch.Tensor:
+    """The likelihood called `name` (robust, speed_heading, gaussian, cosine), shape (N, M), with the
+    scales `estimator.likelihood_scales` gives it."""
+    if name == "gaussian":
+        return gaussian_log_likelihood(observed, predicted, scales["sigma_mps"])
+    if name == "cosine":
+        return cosine_log_likelihood(observed, predicted, scales["alpha"])
+    if name == "robust":
+        return robust_log_likelihood(observed, predicted, scales["robust_speed_scale_mps"], scales["alpha"],
+                                     scales["weight"])
+    if name == "speed_heading":
+        return speed_heading_log_likelihood(observed, predicted, scales["sigma_speed_mps"], scales["alpha"])
+    raise EstimatorError(f"unknown likelihood {name!r}")
+
+
 def cauchy_scale(errors: np.ndarray, iterations: int = 60) -> float:
     """Maximum-likelihood scale s of a zero-centred Cauchy law for `errors` (bisection on log s).
 
