@@ -245,6 +245,37 @@ def test_finalists_get_the_same_costs_as_in_the_full_rollout_and_the_rest_cannot
         PlannerConfig(finalists_by_bound=1.5).validate()
 
 
+class BlockingCrowd(ConstantVelocityCrowd):
+    """Walks everyone on, except that the model foresees person 0 stepping into the robot's way at `spot`."""
+
+    def __init__(self, spot) -> None:
+        self.spot = torch.as_tensor(spot, dtype=torch.float32)
+
+    def predict(self, world, robot_paths, deadline=None):
+        prediction = super().predict(world, robot_paths, deadline)
+        paths = prediction.paths.clone()
+        paths[:, 1:, 0] = self.spot
+        return replace(prediction, paths=paths)
+
+
+def test_finalists_roll_out_more_when_the_model_foresees_trouble_the_screen_does_not() -> None:
+    # person 0 walks on far away (the screen sees no one), but the model puts them 1.5 m ahead on the way
+    world = straight_world([[-9.0, -9.0]], [[0.0, -1.0]], [0.0, 0.0], [1.0, 0.0], uniform(1, 27))
+    scene = make_scenario("room")
+    planners = {kf: ActivePlanner(PlannerConfig(finalists=kf), CostConfig(), ComfortConfig(), scene,
+                                  BlockingCrowd([1.5, 0.0])) for kf in (0, 12)}
+    paths = planners[0].sampler.sample(torch.zeros(2), torch.tensor([1.0, 0.0]), torch.tensor([2.5, 0.0]), None,
+                                       torch.Generator().manual_seed(0)).paths
+    timings: dict[str, float] = {}
+    full, _ = planners[0].score(world, paths, np.array([2.5, 0.0]), 1.0)
+    screened, prediction = planners[12].score(world, paths, np.array([2.5, 0.0]), 1.0, timings=timings)
+    rolled = torch.isfinite(screened["goal"])
+    assert timings["batches"] > 1 and int(rolled.sum()) > 12 and len(prediction.paths) == int(rolled.sum())
+    total = lambda costs: sum(costs.values())  # noqa: E731
+    assert int(torch.argmin(total(screened))) == int(torch.argmin(total(full)))
+    assert float(full["collision"][int(torch.argmin(total(full)))]) < 1.0     # a way around exists, and is taken
+
+
 def test_deadline_cuts_the_rollout_and_still_commands() -> None:
     scene = make_scenario("room")
     planner = ActivePlanner(PlannerConfig(num_samples=16), CostConfig(), ComfortConfig(), scene,

@@ -240,7 +240,7 @@ class ActivePlanner:
         costs, prediction = self.score(world, candidates.paths, goal, w_active, deadline, timings)
 
         mark = time.perf_counter()
-        total = torch.nan_to_num(sum(costs.values()), nan=torch.inf)           # type: ignore[arg-type]
+        total = torch.nan_to_num(sum(costs.values()), nan=torch.inf, posinf=torch.inf)  # type: ignore[arg-type]
         if not bool(torch.isfinite(total).any()):
             total = torch.zeros_like(total)
             total[BRAKE_ROW] = -1.0                # nothing scores: brake
@@ -273,36 +273,46 @@ class ActivePlanner:
               ) -> tuple[dict[str, torch.Tensor], CrowdPrediction]:
         """Weighted cost (K,) per term of robot paths (K, T+1, 2), and the crowd prediction behind them.
 
-        With `finalists` K_f < K only the finalists get the learned-crowd rollout (the
-        prediction covers them, in the order of `finalist_rows`); the others cost inf.
+        With `finalists` K_f < K the learned-crowd rollout runs in batches of K_f: the first
+        batch from `finalist_rows`, then, while some other candidate's model-free cost plus the
+        lowest C_active seen so far is below the best full cost (the model foresaw trouble the
+        model-free screen did not), the K_f most promising of those. Candidates never rolled
+        out cost inf; the prediction covers the rolled-out ones in row order.
         """
         timings = {} if timings is None else timings
-        n, steps = world.num_humans, robot_paths.shape[1] - 1
+        k, n, steps = len(robot_paths), world.num_humans, robot_paths.shape[1] - 1
         offsets = torch.arange(steps + 1, dtype=torch.float64)[:, None, None] * DT_S
         walking_on = world.hist[-1, :n].double() + offsets * world.velocities[:n].double()        # (T+1, N, 2)
         goal_t = torch.as_tensor(goal, dtype=torch.float64)
-        mark = time.perf_counter()
-        rows = self.finalist_rows(world, robot_paths, goal_t, walking_on, w_active)
-        timings["screen"] = time.perf_counter() - mark
-        mark = time.perf_counter()
-        prediction = self.crowd.predict(world, robot_paths[rows], deadline)
-        timings["rollout"] = time.perf_counter() - mark
-        timings.update({f"rollout.{k}": v for k, v in prediction.timings_s.items()})
-        mark = time.perf_counter()
-        inputs = CostInputs(robot_paths[rows], prediction.paths, world.log_beliefs, prediction.tentative_log_beliefs,
-                            goal_t, walking_on)
         terms = [replace(t, weight=w_active) if isinstance(t, InformationGainCost) else t for t in self.terms]
-        costs = evaluate_terms(terms, inputs)
-        if len(rows) < len(robot_paths):
-            costs = {name: torch.full((len(robot_paths),), torch.inf, dtype=c.dtype).index_copy_(0, rows, c)
-                     for name, c in costs.items()}
-        timings["costs"] = time.perf_counter() - mark
-        return costs, prediction
+        mark = time.perf_counter()
+        model_free, rows = self.finalist_rows(world, robot_paths, goal_t, walking_on, w_active)
+        timings["screen"] = time.perf_counter() - mark
+        costs = {t.name: torch.full((k,), torch.inf, dtype=torch.float64) for t in terms if t.enabled}
+        batches: list[tuple[torch.Tensor, CrowdPrediction]] = []
+        timings["rollout"] = timings["costs"] = 0.0
+        while len(rows):
+            mark = time.perf_counter()
+            prediction = self.crowd.predict(world, robot_paths[rows], deadline)
+            timings["rollout"] += time.perf_counter() - mark
+            for name, value in prediction.timings_s.items():
+                timings[f"rollout.{name}"] = timings.get(f"rollout.{name}", 0.0) + value
+            mark = time.perf_counter()
+            inputs = CostInputs(robot_paths[rows], prediction.paths, world.log_beliefs,
+                                prediction.tentative_log_beliefs, goal_t, walking_on)
+            for name, value in evaluate_terms(terms, inputs).items():
+                costs[name][rows] = value.double()
+            batches.append((rows, prediction))
+            timings["costs"] += time.perf_counter() - mark
+            late = deadline is not None and time.perf_counter() > deadline
+            rows = self._refinement_rows(costs, model_free, late or prediction.steps_done < steps)
+        timings["batches"] = float(len(batches))
+        return costs, _merge(batches)
 
     def finalist_rows(self, world: CrowdWorld, robot_paths: torch.Tensor, goal: torch.Tensor,
-                      walking_on: torch.Tensor, w_active: float) -> torch.Tensor:
-        """Rows (sorted) of the candidates that get the rollout: all, or the fixed three, then the
-        lowest model-free costs, then the lowest bounds (the share `finalists_by_bound`).
+                      walking_on: torch.Tensor, w_active: float) -> tuple[torch.Tensor, torch.Tensor]:
+        """(model-free cost (K,), rows (sorted) of the rollout's first batch): all, or the fixed three,
+        then the lowest model-free costs, then the lowest bounds (the share `finalists_by_bound`).
 
         Model-free cost: goal, walls and collision with everyone walking on. With the
         constant-velocity guard C_coll takes the nearer of two distances, so the full C_coll is
@@ -312,13 +322,14 @@ class ActivePlanner:
         cost that credits candidates passing uncertain people. Reach: within d_H + r of the
         human's constant-velocity path.
         """
-        config, k = self.config, len(robot_paths)
+        config, k, n = self.config, len(robot_paths), world.num_humans
         if not 0 < config.finalists < k:
-            return torch.arange(k)
-        n = world.num_humans
+            return torch.zeros(k, dtype=torch.float64), torch.arange(k)
         inputs = CostInputs(robot_paths, walking_on.expand(k, -1, -1, -1), world.log_beliefs,
                             world.log_beliefs.expand(k, n, -1), goal, walking_on)
-        model_free = sum(evaluate_terms([t for t in self.terms if not isinstance(t, InformationGainCost)], inputs).values())
+        model_free = torch.nan_to_num(
+            sum(evaluate_terms([t for t in self.terms if not isinstance(t, InformationGainCost)], inputs).values()),  # type: ignore[arg-type]
+            nan=torch.inf)
         bound = model_free
         if n and w_active > 0:
             gap = (robot_paths[:, 1:, None].double() - walking_on[None, 1:]).norm(dim=-1)        # (K, T, N)
@@ -327,12 +338,24 @@ class ActivePlanner:
         chosen = list(FIXED_ROWS)
         by_cost = round((config.finalists - len(chosen)) * (1.0 - config.finalists_by_bound)) + len(chosen)
         for ranking, size in ((model_free, by_cost), (bound, config.finalists)):
-            for row in torch.argsort(torch.nan_to_num(ranking, nan=torch.inf)).tolist():  # type: ignore[arg-type]
+            for row in torch.argsort(torch.nan_to_num(ranking, nan=torch.inf)).tolist():
                 if len(chosen) >= size:
                     break
                 if row not in chosen:
                     chosen.append(row)
-        return torch.sort(torch.tensor(chosen)).values
+        return model_free, torch.sort(torch.tensor(chosen)).values
+
+    def _refinement_rows(self, costs: dict[str, torch.Tensor], model_free: torch.Tensor, cut: bool) -> torch.Tensor:
+        """The next batch: candidates not rolled out whose model-free cost plus the lowest C_active
+        rolled out so far is below the best full cost (none once the deadline is past)."""
+        total = torch.nan_to_num(sum(costs.values()), nan=torch.inf)      # type: ignore[arg-type]
+        rolled = torch.isfinite(costs["goal"]) if "goal" in costs else torch.isfinite(total)
+        if cut or bool(rolled.all()):
+            return torch.zeros(0, dtype=torch.long)
+        active = costs.get("active")
+        optimistic = model_free + (float(active[rolled].min()) if active is not None else 0.0)
+        open_rows = (~rolled & (optimistic < float(total[rolled].min()))).nonzero().flatten()
+        return torch.sort(open_rows[torch.argsort(optimistic[open_rows])][: self.config.finalists]).values
 
     # ---- pieces ----------------------------------------------------------------------------
     def _check(self, obs: PlannerObservation) -> np.ndarray:
@@ -379,3 +402,19 @@ class ActivePlanner:
             if clearance(command) < self.cost_config.safe_distance_m and clearance(command) < clearance(planned):
                 command = planned
         return command.numpy()
+
+
+def _merge(batches: list[tuple[torch.Tensor, CrowdPrediction]]) -> CrowdPrediction:
+    """One prediction, in row order, from the rollout's batches (rows, prediction)."""
+    if len(batches) == 1:
+        return batches[0][1]
+    order = torch.argsort(torch.cat([rows for rows, _ in batches]))
+    predictions = [p for _, p in batches]
+    timings: dict[str, float] = {}
+    for p in predictions:
+        for name, value in p.timings_s.items():
+            timings[name] = timings.get(name, 0.0) + value
+    return CrowdPrediction(torch.cat([p.paths for p in predictions])[order],
+                           torch.cat([p.tentative_log_beliefs for p in predictions])[order],
+                           torch.cat([p.affected for p in predictions])[order],
+                           min(p.steps_done for p in predictions), timings)
