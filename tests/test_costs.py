@@ -57,6 +57,30 @@ def test_collision_kernel_is_zero_beyond_d_safe_and_maximal_at_contact() -> None
     assert bool((fine[1:] < fine[:-1]).all())                       # strictly falls between
 
 
+def test_collision_guards_price_overlap_and_the_growing_prediction_error() -> None:
+    term = CollisionCost(weight=1.0, alpha_per_m2=ALPHA_COLL, safe_distance_m=0.9, contact_distance_m=0.6,
+                         penetration_gain=4.0)
+    c = term.kernel(torch.tensor([0.0, 0.3, 0.6, 0.9], dtype=torch.float64))
+    assert c.tolist() == [5.0, 3.0, 1.0, 0.0]                       # rises past contact, to 1 + gain at overlap
+    # cornered next to a standing person (0.61 m): driving through costs more than stopping at the edge
+    robot_through = [[[0.0, 0.0], [0.2, 0.0], [0.4, 0.0], [0.6, 0.0], [0.8, 0.0], [1.0, 0.0], [1.2, 0.0], [1.4, 0.0]]]
+    robot_stop = [[[0.0, 0.0]] * 8]
+    crowd = [[[[0.61, 0.0]]] * 8]
+    through, stop = term(inputs(robot_through, crowd)), term(inputs(robot_stop, crowd))
+    assert float(through[0]) > float(stop[0])
+    paper = CollisionCost(weight=1.0, alpha_per_m2=ALPHA_COLL, safe_distance_m=0.9, contact_distance_m=0.6)
+    assert float(paper(inputs(robot_through, crowd))[0]) < float(paper(inputs(robot_stop, crowd))[0])  # why
+    # someone 1 m away for 10 steps: clear of d_safe, until the margin grows with the look-ahead
+    robot, person = [[[0.0, 0.0]] * 11], [[[[1.0, 0.0]]] * 11]
+    assert float(paper(inputs(robot, person))[0]) == 0.0
+    growing = CollisionCost(weight=1.0, alpha_per_m2=ALPHA_COLL, safe_distance_m=0.9, contact_distance_m=0.6,
+                            margin_growth_mps=0.1)
+    assert float(growing(inputs(robot, person))[0]) > 0.0
+    with pytest.raises(PlannerError, match="collision_penetration_gain"):
+        CollisionCost(weight=1.0, alpha_per_m2=ALPHA_COLL, safe_distance_m=0.9, contact_distance_m=0.6,
+                      penetration_gain=-1.0)
+
+
 def test_collision_cost_sums_humans_and_steps() -> None:
     term = CollisionCost(weight=2.0, alpha_per_m2=ALPHA_COLL, safe_distance_m=0.9, contact_distance_m=0.6)
     robot = [[[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]]

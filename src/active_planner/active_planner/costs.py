@@ -17,6 +17,8 @@ Settled constants (SI; paper units converted through personality_estimator.units
 | contact     | -                    | 0.6 m = 2 r                            | maximum there |
 | w_coll      | 0.04                 | 10                                     | one predicted contact outweighs any information gain |
 | (guard)     | -                    | nearer of model and constant-velocity prediction | model error near contact |
+| (margin)    | -                    | distance t steps ahead less 0.1 m/s * t dt | the prediction's error grows with the look-ahead |
+| (overlap)   | -                    | c rises by 4 more from contact to full overlap | passing through must not look cheaper than stopping at the edge |
 | w_active    | 1.0                  | 1.0 (0 inactive, adapted in comfort)   | nats |
 | w_walls     | -                    | 10 per step                            | the robot is not otherwise kept inside the map |
 
@@ -25,6 +27,11 @@ with x = max(0, d - contact) the clearance beyond contact and D = (d_safe - cont
 paper's form measured from contact, so it is 1 at (and inside) contact and falls to exactly
 0 at d_safe. The shift and scale are constant per (human, step), so they do not change
 which candidate wins; the printed constants, taken literally, saturate inside the body.
+Inside contact the paper's form is flat, so a curve straight through a person costs no more
+per step than one that stops at its edge, and a cornered robot chose to drive on; the
+overlap term (+ gain * (1 - d / contact)) removes that. With learned-model humans
+(heading noise pi/6) the two guards together took the robot-human contacts of 16 seeds of
+300 steps (room, N = 10, inactive) from 4 to 1, and 16 more seeds had none.
 """
 
 from __future__ import annotations
@@ -36,6 +43,7 @@ from typing import Callable, Protocol
 import numpy as np
 import torch
 from personality_estimator import belief
+from personality_estimator.units import DT_S
 
 from .errors import PlannerError
 
@@ -102,22 +110,30 @@ class CollisionCost:
     safe_distance_m: float
     contact_distance_m: float
     guard_constant_velocity: bool = True
+    margin_growth_mps: float = 0.0
+    penetration_gain: float = 0.0
     enabled: bool = True
     name: str = "collision"
 
     def __post_init__(self) -> None:
         _check_weight("w_coll", self.weight)
+        for name, value in (("collision_margin_growth_mps", self.margin_growth_mps),
+                            ("collision_penetration_gain", self.penetration_gain)):
+            if not (math.isfinite(value) and value >= 0):
+                raise PlannerError(f"{name}: must be finite and >= 0, got {value}")
         if not (self.alpha_per_m2 > 0 and self.safe_distance_m > self.contact_distance_m > 0):
             raise PlannerError(f"need alpha_coll_per_m2 > 0 and safe_distance_m > contact_distance_m > 0, got "
                                f"{self.alpha_per_m2}, {self.safe_distance_m}, {self.contact_distance_m}")
 
     def kernel(self, distance_m: torch.Tensor) -> torch.Tensor:
-        """c(d) in [0, 1] for centre distances d (any shape)."""
+        """c(d) for centre distances d (any shape): in [0, 1] outside contact, then rising by
+        `penetration_gain` more toward full overlap (d = 0)."""
         window_sq = (self.safe_distance_m - self.contact_distance_m) ** 2
         clearance = (distance_m - self.contact_distance_m).clamp(min=0.0)
         floor = math.exp(-self.alpha_per_m2 * window_sq)
         raw = torch.exp(-self.alpha_per_m2 * clearance.square().clamp(max=window_sq))
-        return ((raw - floor) / (1.0 - floor)).clamp(min=0.0)
+        depth = (1.0 - distance_m / self.contact_distance_m).clamp(min=0.0)   # 0 at contact, 1 at full overlap
+        return ((raw - floor) / (1.0 - floor)).clamp(min=0.0) + self.penetration_gain * depth
 
     def __call__(self, inputs: CostInputs) -> torch.Tensor:
         robot = inputs.robot_paths.double()[:, 1:, None]                    # (K, T, 1, 2)
@@ -128,6 +144,9 @@ class CollisionCost:
         if self.guard_constant_velocity and inputs.constant_velocity_paths is not None:
             walking_on = inputs.constant_velocity_paths.double()[None, 1:]
             distance = torch.minimum(distance, (robot - walking_on).norm(dim=-1))
+        if self.margin_growth_mps > 0:   # a prediction t steps ahead may be off by about growth * t * dt
+            ahead_s = torch.arange(1, distance.shape[1] + 1, dtype=distance.dtype) * DT_S
+            distance = distance - self.margin_growth_mps * ahead_s[None, :, None]
         return self.weight * self.kernel(distance).sum(dim=(1, 2))
 
 

@@ -91,6 +91,8 @@ class CostConfig:
     w_coll: float = param(10.0, "weight of C_coll, per (human, step) at contact")
     collision_constant_velocity: bool = param(True, "C_coll takes per human and step the nearer of the model's and the constant-velocity prediction (a guard against model error)")
     alpha_coll_per_m2: float = param(0.1 * PER_PAPER_AREA, "alpha_coll (1/m^2): the paper's 0.1 / pu^2")
+    collision_margin_growth_mps: float = param(0.1, "C_coll counts a predicted distance t steps ahead as this much (m/s) times t dt nearer: room for the prediction's error, which grows with the look-ahead")
+    collision_penetration_gain: float = param(4.0, "C_coll per (human, step) rises by this much more from contact to full overlap, so driving through a person never looks cheaper than stopping at its edge")
     safe_distance_m: float = param(D_SAFE_M, "d_safe: C_coll is 0 beyond this centre distance (m)")
     contact_distance_m: float = param(COLLISION_DISTANCE_M, "C_coll is at its maximum from this centre distance in (m)")
     w_active: float = param(1.0, "weight of C_active in active mode (per nat); its base in comfort mode")
@@ -101,7 +103,8 @@ class CostConfig:
         return [
             GoalCost(self.w_goal, self.alpha_goal_per_m2),
             CollisionCost(self.w_coll, self.alpha_coll_per_m2, self.safe_distance_m, self.contact_distance_m,
-                          self.collision_constant_velocity),
+                          self.collision_constant_velocity, self.collision_margin_growth_mps,
+                          self.collision_penetration_gain),
             InformationGainCost(self.w_active),
             WallCost(self.w_walls, self.wall_margin_m, scenario.contains),
         ]
