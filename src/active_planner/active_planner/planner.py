@@ -278,7 +278,7 @@ class ActivePlanner:
 
         With `finalists` K_f < K the learned-crowd rollout runs in batches of K_f: the first
         batch from `finalist_rows`, then, while some other candidate's model-free cost plus the
-        lowest C_active seen so far is below the best full cost (the model foresaw trouble the
+        best candidate's C_active is below the best full cost (the model foresaw trouble the
         model-free screen did not), the K_f most promising of those. Candidates never rolled
         out cost inf; the prediction covers the rolled-out ones in row order.
         """
@@ -349,15 +349,16 @@ class ActivePlanner:
         return model_free, torch.sort(torch.tensor(chosen)).values
 
     def _refinement_rows(self, costs: dict[str, torch.Tensor], model_free: torch.Tensor, cut: bool) -> torch.Tensor:
-        """The next batch: candidates not rolled out whose model-free cost plus the lowest C_active
-        rolled out so far is below the best full cost (none once the deadline is past)."""
+        """The next batch: candidates not rolled out whose model-free cost plus the best candidate's
+        C_active is below the best full cost, i.e. the best paid for trouble the screen did not
+        see (exact in inactive mode; none once the deadline is past)."""
         total = torch.nan_to_num(sum(costs.values()), nan=torch.inf)      # type: ignore[arg-type]
         rolled = torch.isfinite(costs["goal"]) if "goal" in costs else torch.isfinite(total)
         if cut or bool(rolled.all()):
             return torch.zeros(0, dtype=torch.long)
-        active = costs.get("active")
-        optimistic = model_free + (float(active[rolled].min()) if active is not None else 0.0)
-        open_rows = (~rolled & (optimistic < float(total[rolled].min()))).nonzero().flatten()
+        best = int(torch.argmin(total))
+        optimistic = model_free + (float(costs["active"][best]) if "active" in costs else 0.0)
+        open_rows = (~rolled & (optimistic < float(total[best]))).nonzero().flatten()
         return torch.sort(open_rows[torch.argsort(optimistic[open_rows])][: self.config.finalists]).values
 
     # ---- pieces ----------------------------------------------------------------------------
