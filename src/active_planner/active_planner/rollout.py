@@ -44,7 +44,7 @@ from personality_estimator.config import param
 from personality_estimator.errors import ConfigError
 from personality_estimator.estimator import LIKELIHOODS, EstimatorConfig, likelihood_scales
 from personality_estimator.features import MIN_FACING_SPEED_MPS, NEIGHBOUR_CHANNELS
-from personality_estimator.likelihood import named_log_likelihood
+from personality_estimator.likelihood import LIKELIHOOD_SCALES, named_log_likelihood
 from personality_estimator.model import BehaviourModel, Encoding
 from personality_estimator.scenarios import Scenario
 from personality_estimator.units import BODY_RADIUS_M, D_H_M, DT_S, MAX_NEIGHBOURS, T_H
@@ -155,9 +155,7 @@ class LearnedCrowd:
     def __init__(self, model: BehaviourModel, grid: torch.Tensor, builder: FeatureBuilder, config: RolloutConfig,
                  scales: dict[str, float]) -> None:
         config.validate()
-        needed = {"gaussian": ("sigma_mps",), "cosine": ("alpha",), "speed_heading": ("sigma_speed_mps", "alpha"),
-                  "robust": ("robust_speed_scale_mps", "alpha", "weight")}
-        for name in needed[config.likelihood]:
+        for name in LIKELIHOOD_SCALES[config.likelihood]:
             if not scales.get(name, 0.0) > 0:
                 raise PlannerError(f"likelihood scale {name} must be > 0, got {scales.get(name)}")
         grid = torch.as_tensor(grid, dtype=torch.float32)

@@ -25,13 +25,13 @@ from .config import param
 from .errors import ConfigError, EstimatorError
 from .features import Features, build_features, estimate_heading, facing_yaw, to_world
 from .geometry import Walls, cast_rays
-from .likelihood import named_log_likelihood
+from .likelihood import LIKELIHOOD_SCALES, named_log_likelihood
 from .model import BehaviourModel, load_model
 from .tracks import TrackBeliefs, TrackConfig
 from .units import BODY_RADIUS_M, D_H_M, DT_S, NUM_RAYS, T_H
 
 SHIPPED_MODEL = Path(__file__).resolve().parent / "models" / "behaviour.pt"
-LIKELIHOODS = ("robust", "speed_heading", "gaussian", "cosine")
+LIKELIHOODS = tuple(LIKELIHOOD_SCALES)
 GRIDS = ("prior", "categories")
 
 
@@ -104,14 +104,14 @@ def likelihood_scales(config: EstimatorConfig, metadata: dict[str, Any]) -> dict
     'robust' also gets "weight", 1 / the calibrated error correlation time (1 when the model
     file has none), which tempers its speed term as sqrt(tau) tempers a Gaussian's scale.
     """
-    names = {"gaussian": ("sigma_mps",), "cosine": ("alpha",), "speed_heading": ("sigma_speed_mps", "alpha"),
-             "robust": ("robust_speed_scale_mps", "alpha")}
+    calibration = metadata.get("calibration", {})
     scales = {}
-    if config.likelihood == "robust":
-        scales["weight"] = 1.0 / max(float(metadata.get("calibration", {}).get("error_correlation_steps", 1.0)), 1.0)
-    for name in names[config.likelihood]:
+    for name in LIKELIHOOD_SCALES[config.likelihood]:
+        if name == "weight":         # derived, never configured
+            scales[name] = 1.0 / max(float(calibration.get("error_correlation_steps", 1.0)), 1.0)
+            continue
         configured = config.alpha if name == "alpha" else config.sigma_mps
-        calibrated = metadata.get("calibration", {}).get(name)
+        calibrated = calibration.get(name)
         if configured <= 0 and not calibrated:
             raise ConfigError(f"{'alpha' if name == 'alpha' else 'sigma_mps'}: 0 asks for the model's calibrated "
                               f"{name}, but the model file has none; set it")

@@ -108,6 +108,16 @@ def robust_log_likelihood(
     return speed_term + cosine_log_likelihood(observed_t, predicted_t, alpha)
 
 
+# The scales each named likelihood reads, as `estimator.likelihood_scales` fills them; in the
+# order the estimator offers the likelihoods (the first is its default).
+LIKELIHOOD_SCALES: dict[str, tuple[str, ...]] = {
+    "robust": ("robust_speed_scale_mps", "alpha", "weight"),
+    "speed_heading": ("sigma_speed_mps", "alpha"),
+    "gaussian": ("sigma_mps",),
+    "cosine": ("alpha",),
+}
+
+
 def named_log_likelihood(name: str, observed: torch.Tensor | np.ndarray, predicted: torch.Tensor | np.ndarray,
                    scales: dict[str, float]) -> torch.Tensor:
     """The likelihood called `name` (robust, speed_heading, gaussian, cosine), shape (N, M), with the
