@@ -292,6 +292,7 @@ class ActivePlanner:
         model_free, rows = self.finalist_rows(world, robot_paths, goal_t, walking_on, w_active)
         timings["screen"] = time.perf_counter() - mark
         costs = {t.name: torch.full((k,), torch.inf, dtype=torch.float64) for t in terms if t.enabled}
+        rolled = torch.zeros(k, dtype=torch.bool)
         batches: list[tuple[torch.Tensor, CrowdPrediction]] = []
         timings["rollout"] = timings["costs"] = 0.0
         while len(rows):
@@ -305,10 +306,11 @@ class ActivePlanner:
                                 prediction.tentative_log_beliefs, goal_t, walking_on)
             for name, value in evaluate_terms(terms, inputs).items():
                 costs[name][rows] = value.double()
+            rolled[rows] = True
             batches.append((rows, prediction))
             timings["costs"] += time.perf_counter() - mark
             late = deadline is not None and time.perf_counter() > deadline
-            rows = self._refinement_rows(costs, model_free, late or prediction.steps_done < steps)
+            rows = self._refinement_rows(costs, rolled, model_free, late or prediction.steps_done < steps)
         timings["batches"] = float(len(batches))
         return costs, _merge(batches)
 
@@ -348,14 +350,14 @@ class ActivePlanner:
                     chosen.append(row)
         return model_free, torch.sort(torch.tensor(chosen)).values
 
-    def _refinement_rows(self, costs: dict[str, torch.Tensor], model_free: torch.Tensor, cut: bool) -> torch.Tensor:
+    def _refinement_rows(self, costs: dict[str, torch.Tensor], rolled: torch.Tensor, model_free: torch.Tensor,
+                         cut: bool) -> torch.Tensor:
         """The next batch: candidates not rolled out whose model-free cost plus the best candidate's
         C_active is below the best full cost, i.e. the best paid for trouble the screen did not
         see (exact in inactive mode; none once the deadline is past)."""
-        total = torch.nan_to_num(sum(costs.values()), nan=torch.inf)      # type: ignore[arg-type]
-        rolled = torch.isfinite(costs["goal"]) if "goal" in costs else torch.isfinite(total)
         if cut or bool(rolled.all()):
             return torch.zeros(0, dtype=torch.long)
+        total = torch.nan_to_num(sum(costs.values()), nan=torch.inf)      # type: ignore[arg-type]
         best = int(torch.argmin(total))
         optimistic = model_free + (float(costs["active"][best]) if "active" in costs else 0.0)
         open_rows = (~rolled & (optimistic < float(total[best]))).nonzero().flatten()
