@@ -53,10 +53,11 @@ APPROXIMATIONS: dict[str, tuple[RolloutConfig, int]] = {
 }
 
 
-def shipped() -> tuple[BehaviourModel, dict[str, Any], str]:
+def shipped(path: str | None = None) -> tuple[BehaviourModel, dict[str, Any], str]:
+    """The behaviour model at `path` (default: the shipped one), its metadata and a label."""
     try:
-        model, metadata = load_model(SHIPPED_MODEL)
-        return model, metadata, f"shipped ({metadata.get('date_utc', '?')})"
+        model, metadata = load_model(path or SHIPPED_MODEL)
+        return model, metadata, f"{path or 'shipped'} ({metadata.get('date_utc', '?')})"
     except ModelLoadError:
         torch.manual_seed(0)
         return BehaviourModel().eval(), {"calibration": {"sigma_mps": 0.2, "sigma_speed_mps": 0.2, "alpha": 50.0}}, "fresh (no loadable shipped model)"

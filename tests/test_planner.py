@@ -107,19 +107,23 @@ def test_model_ops_reproduce_the_model() -> None:
 
 
 # ---- the rollout -----------------------------------------------------------------------------
-def naive_rollout(model, grid, world, robot_paths, score, walls):
-    """Every candidate on its own, every human with the estimator's own inputs, one update per step."""
-    n = world.num_humans
+def naive_rollout(model, grid, world, robot_paths, score, walls, bound: float = 0.25):
+    """Every candidate on its own, every human with the estimator's own inputs, one update per step;
+    the expected information from each hypothesis' prediction scored, step by step, under every other."""
+    n, m = world.num_humans, len(grid)
     phi_hat = expected_personality(world.log_beliefs, grid).float()
-    paths, beliefs = [], []
+    paths, beliefs, informations = [], [], []
     for robot in robot_paths.numpy():
         hist, velocities = world.hist.double().numpy().copy(), world.velocities.double().numpy().copy()
         log_b, path = world.log_beliefs.clone(), [hist[-1, :n].copy()]
+        divergence = torch.zeros(n, m, m, dtype=torch.float64)
         for t in range(len(robot) - 1):
             features = observed_features(hist, velocities, n, walls)
             with torch.inference_mode():
                 _, mu = model(features, phi_hat)
                 _, mu_all = model.predict_all(features, grid.float())
+            for i in range(m):
+                divergence[:, i] -= score(mu_all[:, i], mu_all).double()
             log_b = update(log_b, score(mu, mu_all))
             mu = mu * torch.clamp(2.75 / mu.norm(dim=-1, keepdim=True), max=1.0)
             v = to_world(mu.double().numpy(), features.facing_yaw.astype(float))
@@ -131,7 +135,9 @@ def naive_rollout(model, grid, world, robot_paths, score, walls):
             path.append(now[:n])
         paths.append(np.stack(path))
         beliefs.append(log_b)
-    return torch.as_tensor(np.stack(paths)), torch.stack(beliefs)
+        mixture = torch.logsumexp(world.log_beliefs[:, None, :] - bound * divergence, dim=-1)   # (N, M)
+        informations.append(-(world.log_beliefs.exp() * mixture).sum(dim=-1))
+    return torch.as_tensor(np.stack(paths)), torch.stack(beliefs), torch.stack(informations)
 
 
 def small_world(log_beliefs=None):
@@ -164,9 +170,10 @@ def test_exact_rollout_matches_a_naive_reference(likelihood) -> None:
     log_beliefs = torch.log(torch.distributions.Dirichlet(torch.ones(27, dtype=torch.float64)).sample((4,)))
     world, paths = small_world(log_beliefs), candidate_paths()
     prediction = crowd.predict(world, paths)
-    ref_paths, ref_beliefs = naive_rollout(model, grid, world, paths, score, scene.walls)
+    ref_paths, ref_beliefs, ref_information = naive_rollout(model, grid, world, paths, score, scene.walls)
     torch.testing.assert_close(prediction.paths.double(), ref_paths, atol=2e-4, rtol=0.0)
     torch.testing.assert_close(entropy(prediction.tentative_log_beliefs), entropy(ref_beliefs), atol=1e-4, rtol=0.0)
+    torch.testing.assert_close(prediction.expected_information, ref_information, atol=1e-4, rtol=1e-4)
     assert bool(prediction.affected.all())
 
 

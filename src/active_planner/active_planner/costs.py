@@ -2,7 +2,8 @@
 
     C_goal   = w_goal   * sum_t exp(alpha_goal * |p_R - g|^2)
     C_coll   = w_coll   * sum_i sum_t c(|p_R - p_Hi|)
-    C_active = w_active * sum_i [H(b_{t+T_R}(phi_i)) - H(b_t(phi_i))]
+    C_active = w_active * sum_i [H(b_{t+T_R}(phi_i)) - H(b_t(phi_i))]   (plug-in: the paper's)
+             = -w_active * sum_i I(phi_i; predicted actions)           (expected: the default)
     C_walls  = w_walls  * (steps with the robot closer than `margin_m` to a wall)
 
 Settled constants (SI; paper units converted through personality_estimator.units, r = 0.3 m):
@@ -58,6 +59,7 @@ class CostInputs:
     tentative_log_beliefs: torch.Tensor  # (K, N, M) b_{t+T_R} along each candidate
     goal: torch.Tensor                   # (2,) the carrot g
     constant_velocity_paths: torch.Tensor | None = None   # (T+1, N, 2) everyone keeps its velocity (model-free)
+    expected_information: torch.Tensor | None = None      # (K, N) nats, I(phi_i; actions) along each candidate
 
 
 class CostTerm(Protocol):
@@ -152,7 +154,13 @@ class CollisionCost:
 
 @dataclass(frozen=True)
 class InformationGainCost:
-    """C_active: the summed entropy change of every observed human's belief (negative = information gained)."""
+    """C_active: minus the information the candidate is expected to give about every observed human.
+
+    With `expected_information` in the inputs it is -sum_i I(phi_i; y_i), the mutual information
+    between a person's personality and their predicted actions under the likelihood's noise:
+    the expected entropy drop of the belief, E_y[H(b_{t+T_R})] - H(b_t) = -I. Without it, the
+    paper's plug-in value: the entropy change after one noise-free observation at phi_hat.
+    """
 
     weight: float
     enabled: bool = True
@@ -162,6 +170,8 @@ class InformationGainCost:
         _check_weight("w_active", self.weight)
 
     def __call__(self, inputs: CostInputs) -> torch.Tensor:
+        if inputs.expected_information is not None:
+            return -self.weight * inputs.expected_information.double().sum(dim=-1)
         now = belief.entropy(inputs.log_beliefs.double())                   # (N,)
         later = belief.entropy(inputs.tentative_log_beliefs.double())       # (K, N)
         return self.weight * (later - now).sum(dim=-1)

@@ -303,7 +303,7 @@ class ActivePlanner:
                 timings[f"rollout.{name}"] = timings.get(f"rollout.{name}", 0.0) + value
             mark = time.perf_counter()
             inputs = CostInputs(robot_paths[rows], prediction.paths, world.log_beliefs,
-                                prediction.tentative_log_beliefs, goal_t, walking_on)
+                                prediction.tentative_log_beliefs, goal_t, walking_on, prediction.expected_information)
             for name, value in evaluate_terms(terms, inputs).items():
                 costs[name][rows] = value.double()
             rolled[rows] = True
@@ -420,7 +420,10 @@ def _merge(batches: list[tuple[torch.Tensor, CrowdPrediction]]) -> CrowdPredicti
     for p in predictions:
         for name, value in p.timings_s.items():
             timings[name] = timings.get(name, 0.0) + value
+    informations = [p.expected_information for p in predictions]
+    expected_information = (torch.cat(informations)[order]  # type: ignore[arg-type]
+                            if all(i is not None for i in informations) else None)
     return CrowdPrediction(torch.cat([p.paths for p in predictions])[order],
                            torch.cat([p.tentative_log_beliefs for p in predictions])[order],
                            torch.cat([p.affected for p in predictions])[order],
-                           min(p.steps_done for p in predictions), timings)
+                           min(p.steps_done for p in predictions), timings, expected_information)

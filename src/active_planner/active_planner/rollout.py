@@ -44,7 +44,7 @@ from personality_estimator.config import param
 from personality_estimator.errors import ConfigError
 from personality_estimator.estimator import LIKELIHOODS, EstimatorConfig, likelihood_scales
 from personality_estimator.features import MIN_FACING_SPEED_MPS, NEIGHBOUR_CHANNELS
-from personality_estimator.likelihood import LIKELIHOOD_SCALES, named_log_likelihood
+from personality_estimator.likelihood import LIKELIHOOD_SCALES, named_log_likelihood, pairwise_divergence
 from personality_estimator.model import BehaviourModel, Encoding
 from personality_estimator.scenarios import Scenario
 from personality_estimator.units import BODY_RADIUS_M, D_H_M, DT_S, MAX_NEIGHBOURS, T_H
@@ -54,6 +54,10 @@ from .errors import PlannerError
 from .model_ops import HeadTerms, ModelOps
 
 BELIEF_SCORINGS = ("exact", "linear")
+INFORMATION_MEASURES = ("expected", "plugin")
+# Pairwise-distance estimates of the expected information gain: the KL divergence gives the upper
+# bound, the Bhattacharyya distance (a quarter of it between equal-covariance Gaussians) the lower.
+INFORMATION_BOUNDS = {"upper": 1.0, "lower": 0.25}
 FAR_AWAY_M = 1.0e5   # where world 0 parks its robot: beyond every range, so nobody perceives it
 
 
@@ -64,6 +68,8 @@ class RolloutConfig:
     reach_radius_m: float = param(D_H_M + BODY_RADIUS_M, "a human stays on the robot-free prediction in a candidate until its robot comes this close (m); d_H + r is exact to first order, inf = exact")
     code_reuse_tolerance_mps: float = param(0.0, "reuse a robot-free human-human pair code in a candidate while both people's predicted velocities stay this close to their robot-free ones (m/s); 0 = exact")
     belief_scoring: str = param("exact", "tentative beliefs: 'exact' (all M personalities through the head) or 'linear' (d mu / d phi, 3 passes, Gaussian in phi)")
+    information: str = param("expected", "C_active's measure: 'expected' (the expected information gain about each person's personality from the predicted actions, under the likelihood's noise, averaged over the belief's own hypotheses) or 'plugin' (the paper's: the entropy change after one noise-free observation at phi_hat)")
+    information_bound: str = param("lower", "expected information from the pairwise Bhattacharyya distances ('lower' bound) or KL divergences ('upper' bound) between the hypotheses' predictions")
     belief_stride: int = param(1, "score the tentative beliefs every this many rollout steps (1 = every step)")
     max_human_speed_mps: float = param(2.75, "predicted human speeds are capped here (the study's fastest ORCA agent, m/s)")
     likelihood: str = param("speed_heading", "tentative-belief likelihood: 'speed_heading' (Gaussian speed term: scoring noise-free predicted actions gives about the information expected under zero-mean noise), 'robust' (the estimator's; on noise-free actions its sharp Cauchy core overstates the information), 'gaussian' or 'cosine'")
@@ -75,6 +81,10 @@ class RolloutConfig:
             raise PlannerError(f"likelihood: {self.likelihood!r} is not one of {', '.join(LIKELIHOODS)}")
         if self.belief_scoring not in BELIEF_SCORINGS:
             raise PlannerError(f"belief_scoring: {self.belief_scoring!r} is not one of {', '.join(BELIEF_SCORINGS)}")
+        if self.information not in INFORMATION_MEASURES:
+            raise PlannerError(f"information: {self.information!r} is not one of {', '.join(INFORMATION_MEASURES)}")
+        if self.information_bound not in INFORMATION_BOUNDS:
+            raise PlannerError(f"information_bound: {self.information_bound!r} is not one of {', '.join(INFORMATION_BOUNDS)}")
         if self.belief_stride < 1:
             raise PlannerError(f"belief_stride: must be >= 1, got {self.belief_stride}")
         for name in ("reach_radius_m", "max_human_speed_mps"):
@@ -107,6 +117,7 @@ class CrowdPrediction:
     affected: torch.Tensor               # (K, N) bool: predicted in the candidate's own world
     steps_done: int                      # T, or fewer when the deadline cut the rollout
     timings_s: dict[str, float] = field(default_factory=dict)
+    expected_information: torch.Tensor | None = None   # (K, N) nats, I(phi_i; predicted actions), with information="expected"
 
 
 class CrowdModel(Protocol):
@@ -130,7 +141,8 @@ class ConstantVelocityCrowd:
         offsets = torch.arange(steps + 1, dtype=world.hist.dtype)[:, None, None] * DT_S
         paths = world.hist[-1, None, :n] + offsets * world.velocities[None, :n]               # (T+1, N, 2)
         return CrowdPrediction(paths.expand(k, -1, -1, -1), world.log_beliefs.expand(k, -1, -1),
-                               torch.zeros(k, n, dtype=torch.bool), steps)
+                               torch.zeros(k, n, dtype=torch.bool), steps,
+                               expected_information=torch.zeros(k, n, dtype=torch.float64))
 
     def final_action(self, world: CrowdWorld, action: torch.Tensor) -> torch.Tensor:
         return action
@@ -215,9 +227,14 @@ class LearnedCrowd:
         capped = terms.mu * (self.config.max_human_speed_mps / speed.clamp(min=1e-9)).clamp(max=1.0)
         return rotate_to_world(capped, inputs.facing)
 
-    def _log_likelihood(self, terms: HeadTerms) -> torch.Tensor:
-        """Exact scores (S, M) of the action at phi_hat against every personality's prediction."""
-        return named_log_likelihood(self.config.likelihood, terms.mu, self.ops.predict_all(terms), self.scales).double()
+    def _scores(self, terms: HeadTerms, divergence: bool) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Exact scores (S, M) of the action at phi_hat against every personality's prediction, and
+        with `divergence` the pairwise divergences (S, M, M) between the personalities' predictions."""
+        predicted = self.ops.predict_all(terms)
+        log_likelihood = named_log_likelihood(self.config.likelihood, terms.mu, predicted, self.scales).double()
+        if not divergence:
+            return log_likelihood, None
+        return log_likelihood, pairwise_divergence(self.config.likelihood, predicted, self.scales)
 
     def _information(self, terms: HeadTerms, phi_term: torch.Tensor) -> torch.Tensor:
         """Linearised scoring: F (S, 3, 3) with log-likelihood(phi) ~ -1/2 (phi - phi_hat)^T F (phi - phi_hat)."""
@@ -270,6 +287,11 @@ class LearnedCrowd:
         nominal_sum = torch.zeros(n, m, dtype=torch.float64)
         pair_sum = torch.zeros(k, n, m, dtype=torch.float64)
         information = torch.zeros(k, n, 3, 3, dtype=torch.float64) if config.belief_scoring == "linear" else None
+        # The expected information: divergences D_ij between the personalities' predicted actions,
+        # summed over the steps like the log-likelihoods (independent observations add their KL).
+        expected = config.information == "expected"
+        nominal_divergence = torch.zeros(n, m, m) if expected else None
+        pair_divergence = torch.zeros(k, n, m, m) if expected else None
         first = torch.full((k, n), steps)                 # step from which (candidate, human) has its own world
         deviation = torch.zeros(k, n)                      # running max |v - v_nominal| (m/s)
         steps_done = steps
@@ -284,6 +306,8 @@ class LearnedCrowd:
                 if bool(starting.any()):
                     first[starting] = t
                     pair_sum[starting] = nominal_sum.expand(k, n, m)[starting]
+                    if pair_divergence is not None:
+                        pair_divergence[starting] = nominal_divergence.expand(k, n, m, m)[starting]
             cw, ci = (first <= t).nonzero(as_tuple=True)
             w, i = torch.cat([nominal_rows, cw + 1]), torch.cat([everyone, ci])
             velocity = (worlds[w, T_H + t, i] - worlds[w, T_H + t - 1, i]) / DT_S if t else world.velocities[:n]
@@ -301,21 +325,34 @@ class LearnedCrowd:
             scored = ((t - first[cw, ci]) % config.belief_stride == 0).nonzero(as_tuple=True)[0]
             pairs, weight = (cw[scored], ci[scored]), min(config.belief_stride, steps - t)
             if information is None:
-                log_likelihood = self._log_likelihood(_rows(terms, torch.cat([everyone, n + scored])))
+                log_likelihood, divergence = self._scores(_rows(terms, torch.cat([everyone, n + scored])), expected)
                 pair_sum[pairs] += weight * log_likelihood[n:]
+                if pair_divergence is not None:
+                    pair_divergence[pairs] += weight * divergence[n:]
             else:
-                log_likelihood = self._log_likelihood(_rows(terms, everyone))
+                log_likelihood, divergence = self._scores(_rows(terms, everyone), expected)
                 information[pairs] += weight * self._information(_rows(terms, n + scored), phi_term[ci[scored]])
             nominal_sum += log_likelihood[:n]
+            if nominal_divergence is not None:
+                nominal_divergence += divergence[:n]
             timer.lap("score")
         affected = first < steps
         if information is not None:
             offset = self.grid.double()[None] - phi_hat.double()[:, None]                       # (N, M, 3)
             pair_sum -= 0.5 * torch.einsum("nmx,knxy,nmy->knm", offset, information, offset)
+            if pair_divergence is not None:   # the linearised law: D_ij = 1/2 (phi_i - phi_j)^T F (phi_i - phi_j)
+                apart = self.grid.double()[:, None] - self.grid.double()[None]                  # (M, M, 3)
+                pair_divergence += 0.5 * torch.einsum("ijx,knxy,ijy->knij", apart, information, apart).float()
         summed = torch.where(affected[..., None], pair_sum, nominal_sum.expand(k, n, m))
         tentative = belief.update(world.log_beliefs.expand(k, n, m), summed)
+        expected_information = None
+        if pair_divergence is not None:
+            divergence = torch.where(affected[..., None, None], pair_divergence, nominal_divergence.expand(k, n, m, m))
+            expected_information = belief.expected_information(
+                world.log_beliefs.expand(k, n, m), INFORMATION_BOUNDS[config.information_bound] * divergence.double())
         timer.lap("score")
-        return CrowdPrediction(worlds[1:, T_H:, :n], tentative, affected, steps_done, timer.totals)
+        return CrowdPrediction(worlds[1:, T_H:, :n], tentative, affected, steps_done, timer.totals,
+                               expected_information)
 
     @staticmethod
     def _extrapolate(worlds: torch.Tensor, t: int, steps: int, n: int) -> None:

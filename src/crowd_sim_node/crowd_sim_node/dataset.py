@@ -4,8 +4,13 @@
 
 Each episode: a random scenario (room or ring), a random crowd size from 1 to 100 (log-
 uniform), random personalities from the prior, the robot present as an agent walking to
-random goals at random speeds (humans avoid it; it avoids no one). At every sampled step,
-each subject's model inputs are built exactly as the estimator builds them, with the
+random goals at random speeds (humans avoid it; it avoids no one), or, in a share of the
+episodes (`probing_share`), a robot that probes people: it picks a person and meets them
+head-on, crosses in front of them, or stands in their path, at random speeds and sideways
+offsets, so the set shows how each personality reacts to an agent coming close (with random
+goals those encounters are rare, and the model learned no personality in its reactions). With
+`near_robot_first` the subjects of a step are the people within d_H of the robot first, then
+others at random. At every sampled step, each subject's model inputs are built exactly as the estimator builds them, with the
 intended heading either from the goal or estimated from the track (half each), and the
 label is the velocity ORCA gives it in the next step, in its ego frame.
 """
@@ -23,13 +28,14 @@ from typing import Sequence
 import numpy as np
 from personality_estimator.features import build_features, estimate_heading, facing_yaw, to_ego
 from personality_estimator.train import HEADING_ESTIMATED, HEADING_FROM_GOAL, TrainingSet
-from personality_estimator.units import T_H
+from personality_estimator.units import D_H_M, D_R_M, T_H
 from tqdm import tqdm
 
 from .errors import CrowdSimError
 from .simulation import SimConfig, Simulation
 
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
+PROBE_MODES = ("head-on", "crossing", "standing")
 
 
 @dataclass(frozen=True)
@@ -42,12 +48,16 @@ class DatasetConfig:
     max_humans: int = 100
     scenarios: tuple[str, ...] = ("room", "ring")
     seed: int = 0
+    probing_share: float = 0.0         # share of episodes whose robot probes people (the rest: random goals)
+    near_robot_first: bool = False     # subjects within d_H of the robot are sampled first
 
     def validate(self) -> None:
         if self.episodes < 1 or self.steps_per_episode <= T_H or self.sample_every_steps < 1:
             raise CrowdSimError("episodes must be >= 1, steps_per_episode > T_H and sample_every_steps >= 1")
         if not 1 <= self.min_humans <= self.max_humans:
             raise CrowdSimError(f"min_humans/max_humans: need 1 <= {self.min_humans} <= {self.max_humans}")
+        if not 0.0 <= self.probing_share <= 1.0:
+            raise CrowdSimError(f"probing_share: must be in [0, 1], got {self.probing_share}")
 
 
 class RandomGoalRobot:
@@ -68,20 +78,81 @@ class RandomGoalRobot:
         return to_goal / max(dist, 1e-9) * self.speed_mps
 
 
+class ProbingRobot:
+    """The robot of the probing episodes: picks a person in range and walks to meet them (head-on
+    or crossing in front at a sideways offset of 0-2 m, 0.3-1.5 m/s) or to stand 1-4 m in their
+    path, for 4-12 s; then another person. It avoids no one, as in the random-goal episodes."""
+
+    def __init__(self, sim: Simulation, rng: np.random.Generator) -> None:
+        self.sim, self.rng = sim, rng
+        self.fallback = RandomGoalRobot(sim, rng)
+        self.target, self.until_step = -1, 0
+
+    def _pick(self) -> None:
+        sim, rng = self.sim, self.rng
+        distance = np.linalg.norm(sim.positions[: sim.num_humans] - sim.robot_position, axis=1)
+        in_range = np.flatnonzero(distance < D_R_M)
+        self.target = int(rng.choice(in_range)) if len(in_range) else -1
+        self.mode = str(rng.choice(PROBE_MODES))
+        self.speed_mps = rng.uniform(0.3, sim.config.robot_max_speed_mps)
+        self.offset_m = rng.uniform(-2.0, 2.0)
+        self.ahead_m = rng.uniform(1.0, 4.0)
+        self.until_step = sim.step_index + int(rng.uniform(4.0, 12.0) / sim.config.dt_s)
+
+    def command(self) -> np.ndarray:
+        """Map-frame velocity (the robot never turns, so body = map frame)."""
+        sim = self.sim
+        if self.target < 0 or sim.step_index >= self.until_step:
+            self._pick()
+        if self.target < 0:
+            return self.fallback.command()
+        position, velocity = sim.positions[self.target], sim.velocities[self.target]
+        speed = float(np.linalg.norm(velocity))
+        along = velocity / speed if speed > 0.1 else np.array([np.cos(sim.facing_yaw[self.target]),
+                                                                np.sin(sim.facing_yaw[self.target])])
+        side = np.array([-along[1], along[0]])
+        if self.mode == "standing":
+            aim, top_speed = position + self.ahead_m * along, self.speed_mps
+        else:   # meet the person where they will be, offset sideways (crossing: aim ahead of them)
+            to_person = position - sim.robot_position
+            lead_s = float(np.linalg.norm(to_person)) / (self.speed_mps + max(speed, 0.1))
+            aim = position + velocity * lead_s + self.offset_m * side
+            if self.mode == "crossing":
+                aim = aim + self.ahead_m * 0.5 * along
+            top_speed = self.speed_mps
+        to_aim = aim - sim.robot_position
+        distance = float(np.linalg.norm(to_aim))
+        if self.mode == "standing" and distance < 0.3:
+            return np.zeros(2)
+        return to_aim / max(distance, 1e-9) * min(top_speed, distance / sim.config.dt_s)
+
+
+def choose_subjects(sim: Simulation, count: int, near_robot_first: bool, rng: np.random.Generator) -> np.ndarray:
+    """`count` distinct subjects (sorted): at random, or those within d_H of the robot first."""
+    n = sim.num_humans
+    if not near_robot_first:
+        return np.sort(rng.choice(n, size=count, replace=False))
+    near = np.flatnonzero(np.linalg.norm(sim.positions[:n] - sim.robot_position, axis=1) < D_H_M)
+    near = rng.permutation(near)[:count]
+    others = np.setdiff1d(np.arange(n), near)
+    return np.sort(np.concatenate([near, rng.choice(others, size=count - len(near), replace=False)]))
+
+
 def sample_episode(episode: int, config: DatasetConfig, rng: np.random.Generator) -> TrainingSet | None:
     """One episode's samples, or None when it produced none."""
     num_humans = int(np.clip(np.round(np.exp(rng.uniform(np.log(config.min_humans), np.log(config.max_humans + 0.5)))),
                              config.min_humans, config.max_humans))
     scenario = str(rng.choice(config.scenarios))
     sim = Simulation(SimConfig(scenario=scenario, num_humans=num_humans, seed=int(rng.integers(2**31))))
-    robot = RandomGoalRobot(sim, rng)
+    probing = rng.uniform() < config.probing_share if config.probing_share > 0 else False
+    robot = ProbingRobot(sim, rng) if probing else RandomGoalRobot(sim, rng)
     phi_all = np.array([h.expression.pen_expressed for h in sim.humans])
     parts = []
     for step in range(config.steps_per_episode):
         sample = step > T_H and step % config.sample_every_steps == 0
         if sample:
             count = min(num_humans, config.max_subjects_per_step)
-            subjects = np.sort(rng.choice(num_humans, size=count, replace=False))
+            subjects = choose_subjects(sim, count, config.near_robot_first, rng)
             headings = sim.goal_headings()
             source = rng.integers(0, 2, size=count)
             estimated = estimate_heading(sim.history[:, subjects], fallback=headings[subjects])
@@ -121,9 +192,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=defaults.episodes)
     parser.add_argument("--steps-per-episode", type=int, default=defaults.steps_per_episode)
     parser.add_argument("--seed", type=int, default=defaults.seed)
+    parser.add_argument("--probing-share", type=float, default=defaults.probing_share,
+                        help="share of episodes whose robot probes people (meets, crosses, stands in their path)")
+    parser.add_argument("--near-robot-first", action="store_true",
+                        help="sample the people within d_H of the robot first at every step")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
-    config = DatasetConfig(episodes=args.episodes, steps_per_episode=args.steps_per_episode, seed=args.seed)
+    config = DatasetConfig(episodes=args.episodes, steps_per_episode=args.steps_per_episode, seed=args.seed,
+                           probing_share=args.probing_share, near_robot_first=args.near_robot_first)
     try:
         data = generate(config, progress=not args.no_progress)
     except CrowdSimError as err:

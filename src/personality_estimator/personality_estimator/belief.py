@@ -99,6 +99,25 @@ def entropy(log_belief: torch.Tensor) -> torch.Tensor:
     return -terms.sum(dim=-1)
 
 
+def expected_information(log_belief: torch.Tensor, divergence: torch.Tensor) -> torch.Tensor:
+    """Expected information gain I(phi; y) in nats, shape (...,), of an observation whose law under
+    hypothesis i differs from that under j by the divergence D[..., i, j] (D_ii = 0):
+
+        I = -sum_i b_i log sum_j b_j exp(-D_ij)
+
+    the pairwise-distance estimate of a mixture's mutual information (Kolchinsky and Tracey,
+    2017; with D the KL divergence it bounds I from above, with the Bhattacharyya distance from
+    below). It lies in [0, H(b)]: an observation cannot tell more than the belief's entropy,
+    and hypotheses that predict the same thing (D = 0) leave it at 0. Equivalently, the mean
+    over the belief's own hypotheses i of log b'(i) / b(i), b' the belief after i's observation.
+    log_belief (..., M), divergence (..., M, M).
+    """
+    if divergence.shape[-2:] != (log_belief.shape[-1],) * 2:
+        raise EstimatorError(f"divergence must be (..., M, M) for M={log_belief.shape[-1]}, got {tuple(divergence.shape)}")
+    mixture = torch.logsumexp(log_belief.unsqueeze(-2) - divergence, dim=-1)        # (..., M): log sum_j b_j e^-D_ij
+    return -(log_belief.exp() * mixture).sum(dim=-1)
+
+
 def expected_personality(log_belief: torch.Tensor, grid: torch.Tensor | np.ndarray) -> torch.Tensor:
     """phi_hat = sum_j b_j phi^j, shape (..., 3), for grid (M, 3)."""
     grid_t = torch.as_tensor(grid, dtype=log_belief.dtype, device=log_belief.device)

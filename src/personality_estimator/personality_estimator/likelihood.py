@@ -134,6 +134,35 @@ def named_log_likelihood(name: str, observed: torch.Tensor | np.ndarray, predict
     raise EstimatorError(f"unknown likelihood {name!r}")
 
 
+def pairwise_divergence(name: str, predicted: torch.Tensor, scales: dict[str, float]) -> torch.Tensor:
+    """D (..., M, M): D[..., i, j] = -log p(predicted_i | phi^j), the likelihood called `name` scoring
+    hypothesis i's noise-free action under hypothesis j (0 on the diagonal).
+
+    For the Gaussian scores this is the KL divergence between the two hypotheses' observation
+    laws; the planner turns it into an expected information gain (`belief.expected_information`).
+    Computed from speeds and unit vectors (one batched matrix product), not M copies of the
+    likelihood; the same rules as the scores (a slow observed action shows no heading, a
+    vanishing predicted one has cos = 0). predicted (..., M, 2) m/s, any frame.
+    """
+    predicted = torch.as_tensor(predicted)
+    speed = predicted.norm(dim=-1)                                          # (..., M)
+    speed_i, speed_j = speed.unsqueeze(-1), speed.unsqueeze(-2)
+    if name == "gaussian":
+        squared = (speed_i.square() + speed_j.square() - 2.0 * predicted @ predicted.transpose(-1, -2)).clamp(min=0.0)
+        return squared / (2.0 * scales["sigma_mps"] ** 2)
+    unit = predicted / speed.clamp(min=1e-12).unsqueeze(-1)
+    unit = torch.where((speed >= MIN_PREDICTED_SPEED_MPS).unsqueeze(-1), unit, torch.zeros_like(unit))
+    cosine = (unit @ unit.transpose(-1, -2)).clamp(-1.0, 1.0)
+    heading = (scales["alpha"] * (speed_i >= MIN_FACING_SPEED_MPS)) * (1.0 - cosine)
+    if name == "cosine":
+        return heading
+    if name == "speed_heading":
+        return (speed_i - speed_j).square() / (2.0 * scales["sigma_speed_mps"] ** 2) + heading
+    if name == "robust":
+        return scales["weight"] * torch.log1p(((speed_i - speed_j) / scales["robust_speed_scale_mps"]).square()) + heading
+    raise EstimatorError(f"unknown likelihood {name!r}")
+
+
 def cauchy_scale(errors: np.ndarray, iterations: int = 60) -> float:
     """Maximum-likelihood scale s of a zero-centred Cauchy law for `errors` (bisection on log s).
 

@@ -1,0 +1,178 @@
+"""Paired closed loops: does the active robot learn more about the crowd than the inactive one?
+
+    python benchmarks/bench_closed_loop.py [--steps 1000] [--seeds 5] [--humans learned,orca]
+        [--scenarios room,ring] [--sizes 1,5,10,30] [--jobs 2] [--set rollout.information=plugin]
+
+Each cell (scenario, N, humans) runs the same seeds in both modes: the same crowd, the same
+personalities, the same noise, so the difference active - inactive of a seed is a paired
+sample. Everything runs in-process (simulator, estimator, planner on one torch thread each;
+`--jobs` runs at a time), with the metrics of `crowd_sim_node.evaluate`: PE and BE at the
+last step over every human of the crowd (a human never observed counts with the uniform
+belief), #Itr = pair-steps closer than 0.3 d_H among the robot and the humans it tracks,
+collisions = robot-human contact onsets. Rows: one per run, one per cell (mean paired
+difference with its 95 % t-interval, reductions as in RESULTS.md), and the mean over cells.
+Results do not depend on compute speed (no deadline: the planner always finishes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import itertools
+import math
+import multiprocessing
+import time
+from typing import Any
+
+import numpy as np
+import torch
+from _common import print_table, write_result
+from active_planner.planner import CostConfig, PlannerConfig
+from active_planner.rollout import RolloutConfig
+from bench_planner import Loop, shipped
+from personality_estimator import belief
+from personality_estimator.metrics import (mean_ci, observed_interactions, onsets, paired_reduction,
+                                           prediction_error, in_contact)
+from tqdm import tqdm
+
+CONFIGS = {"planner": PlannerConfig, "costs": CostConfig, "rollout": RolloutConfig}
+
+
+def parse_overrides(pairs: list[str]) -> dict[str, dict[str, Any]]:
+    """{'planner'|'costs'|'rollout': {field: value}} from 'section.field=value' strings."""
+    overrides: dict[str, dict[str, Any]] = {name: {} for name in CONFIGS}
+    for pair in pairs:
+        key, _, text = pair.partition("=")
+        section, _, name = key.partition(".")
+        if section not in CONFIGS or name not in {f.name for f in dataclasses.fields(CONFIGS[section])}:
+            raise SystemExit(f"--set {pair}: unknown parameter (sections: {', '.join(CONFIGS)})")
+        kind = type(getattr(CONFIGS[section](), name))
+        overrides[section][name] = (text.lower() in ("1", "true", "yes")) if kind is bool else kind(text)
+    return overrides
+
+
+def run_one(job: tuple[str, int, str, int, str, int, dict[str, dict[str, Any]], str | None]) -> dict[str, Any]:
+    scenario, n, humans, seed, mode, steps, overrides, model_path = job
+    torch.set_num_threads(1)
+    model, metadata, _ = shipped(model_path)
+    planner_config = PlannerConfig(mode=mode, seed=seed, **overrides["planner"])
+    loop = Loop(scenario, n, model, metadata, planner_config, RolloutConfig(**overrides["rollout"]), seed=seed,
+                learned_humans=humans == "learned", costs=CostConfig(**overrides["costs"]))
+    interactions, contacts, walls = 0, [], []
+    started = time.perf_counter()
+    for _ in range(steps):
+        result, wall, _ = loop.step()
+        walls.append(wall)
+        sim = loop.sim
+        visible = np.zeros(n, dtype=bool)
+        visible[sim.visible_humans()] = True
+        interactions += observed_interactions(sim.robot_position, sim.positions[:n], visible)
+        contacts.append(in_contact(sim.robot_position, sim.positions[:n]))
+    snapshot = loop.estimator.tracks.snapshot()
+    grid = loop.estimator.grid
+    log_b = belief.uniform(n, len(grid)).numpy()
+    rows = {int(i): k for k, i in enumerate(snapshot.ids)}
+    seen = np.zeros(n, dtype=bool)
+    for human in range(n):
+        if human in rows and snapshot.num_updates[rows[human]] > 0:
+            log_b[human], seen[human] = snapshot.log_beliefs[rows[human]], True
+    log_b_t = torch.as_tensor(log_b)
+    expected = belief.expected_personality(log_b_t, grid).numpy()
+    truth = np.array([h.expression.pen_expressed for h in loop.sim.humans])
+    return dict(scenario=scenario, N=n, humans=humans, seed=seed, mode=mode, steps=steps,
+                PE=float(prediction_error(expected, truth).mean()), BE=float(belief.entropy(log_b_t).mean()),
+                itr=interactions, collisions=int(onsets(np.array(contacts)).sum()), seen=float(seen.mean()),
+                planner_p50_ms=float(np.median(walls) * 1e3), wall_s=time.perf_counter() - started)
+
+
+def cell_rows(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per cell: mean paired difference active - inactive (95 % t-interval) and the reductions."""
+    rows = []
+    cells = sorted({(r["scenario"], r["N"], r["humans"]) for r in runs})
+    for scenario, n, humans in cells:
+        by_mode = {mode: {r["seed"]: r for r in runs if (r["scenario"], r["N"], r["humans"], r["mode"]) ==
+                          (scenario, n, humans, mode)} for mode in ("active", "inactive")}
+        seeds = sorted(set(by_mode["active"]) & set(by_mode["inactive"]))
+        row: dict[str, Any] = dict(scenario=scenario, N=n, humans=humans, pairs=len(seeds))
+        for metric in ("PE", "BE", "itr", "seen"):
+            active = np.array([by_mode["active"][s][metric] for s in seeds], dtype=float)
+            inactive = np.array([by_mode["inactive"][s][metric] for s in seeds], dtype=float)
+            mean, low, high, _ = mean_ci(active - inactive)
+            row[f"d{metric}"] = mean
+            row[f"d{metric}_ci"] = f"[{low:.3f}, {high:.3f}]"
+            if metric in ("PE", "BE"):
+                reduction, r_low, r_high, _ = paired_reduction(active, inactive)
+                row[f"{metric}_reduction_pct"] = 100 * reduction
+                row[f"{metric}_reduction_ci"] = f"[{100 * r_low:.1f}, {100 * r_high:.1f}]"
+            if metric == "itr":
+                row["itr_active"], row["itr_inactive"] = float(active.mean()), float(inactive.mean())
+        row["collisions"] = sum(by_mode[m][s]["collisions"] for m in by_mode for s in seeds)
+        row["planner_p50_ms_active"] = float(np.median([by_mode["active"][s]["planner_p50_ms"] for s in seeds]))
+        rows.append(row)
+    return rows
+
+
+def summary_rows(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The mean over cells of each cell's paired difference and reduction, t-interval over cells."""
+    rows = []
+    for humans in sorted({c["humans"] for c in cells}):
+        mine = [c for c in cells if c["humans"] == humans]
+        row: dict[str, Any] = dict(humans=humans, cells=len(mine))
+        for key in ("dPE", "dBE", "PE_reduction_pct", "BE_reduction_pct", "ditr", "dseen"):
+            mean, low, high, _ = mean_ci(np.array([c[key] for c in mine]))
+            row[key] = mean
+            row[f"{key}_ci"] = f"[{low:.3f}, {high:.3f}]"
+        row["cells_PE_lower_excl0"] = sum(1 for c in mine if _upper(c["dPE_ci"]) < 0)
+        row["cells_BE_lower_excl0"] = sum(1 for c in mine if _upper(c["dBE_ci"]) < 0)
+        row["cells_itr_higher"] = sum(1 for c in mine if c["itr_active"] > c["itr_inactive"])
+        row["collisions"] = sum(c["collisions"] for c in mine)
+        rows.append(row)
+    return rows
+
+
+def _upper(interval: str) -> float:
+    high = float(interval.strip("[]").split(",")[1])
+    return high if math.isfinite(high) else math.inf
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--steps", type=int, default=1000)
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--humans", default="learned", help="learned (the paper's, heading noise pi/6), orca, or both")
+    parser.add_argument("--scenarios", default="room,ring")
+    parser.add_argument("--sizes", default="1,5,10,30")
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--model", default=None, help="behaviour-model file (default: the shipped one)")
+    parser.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                        help="override a planner / costs / rollout parameter in both modes")
+    parser.add_argument("--name", default="closed_loop", help="results file name under benchmarks/results/")
+    args = parser.parse_args()
+    overrides = parse_overrides(args.set)
+    jobs = [(scenario, int(n), humans, seed, mode, args.steps, overrides, args.model)
+            for scenario, n, humans in itertools.product(args.scenarios.split(","), args.sizes.split(","),
+                                                         args.humans.split(","))
+            for seed in range(args.seeds) for mode in ("active", "inactive")]
+    jobs.sort(key=lambda job: -job[1])     # the big crowds first, so the last minutes are not one long run
+    started = time.perf_counter()
+    with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
+        runs = list(tqdm(pool.imap_unordered(run_one, jobs), total=len(jobs), desc="closed loops"))
+    runs.sort(key=lambda r: (r["humans"], r["scenario"], r["N"], r["seed"], r["mode"]))
+    cells = cell_rows(runs)
+    summary = summary_rows(cells)
+    print("\n== cells (active - inactive, paired)")
+    print_table(cells)
+    print("\n== mean over cells")
+    print_table(summary)
+    rows = ([{"section": "run", **r} for r in runs] + [{"section": "cell", **c} for c in cells]
+            + [{"section": "summary", **s} for s in summary])
+    meta = dict(steps=args.steps, seeds=args.seeds, overrides=overrides, model=args.model or "shipped",
+                jobs=args.jobs, duration_s=time.perf_counter() - started,
+                planner=PlannerConfig(**overrides["planner"]).__dict__, costs=CostConfig(**overrides["costs"]).__dict__,
+                rollout=RolloutConfig(**overrides["rollout"]).__dict__)
+    path = write_result(args.name, rows, meta)
+    print(f"\nwrote {path}")
+
+
+if __name__ == "__main__":
+    main()
