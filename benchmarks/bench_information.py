@@ -208,6 +208,68 @@ def orca_rows(model, metadata, grid: np.ndarray) -> list[dict[str, Any]]:
     return rows
 
 
+def spread_rows(model, metadata, grid: np.ndarray) -> list[dict[str, Any]]:
+    """In realistic states: a room of 20 ORCA humans and the training set's probing robot. At
+    every 4th step, for each person within d_H of the robot, ORCA's next velocity for each of the
+    M personalities in the same state (`dataset.counterfactual_velocities`) against the model's
+    M predictions from the same inputs; the one-step expected information of a stranger from
+    each, by the robot's distance and bearing (ahead: within 45 degrees of the person's heading)."""
+    from crowd_sim_node.dataset import ProbingRobot, counterfactual_velocities
+    from crowd_sim_node.simulation import SimConfig, Simulation
+    from personality_estimator import personality
+    from personality_estimator.features import build_features, estimate_heading, facing_yaw, to_ego
+    from personality_estimator.likelihood import pairwise_divergence
+
+    crowd = crowd_for(model, metadata, grid)
+    expressions = [personality.express(pen) for pen in grid]
+    parameters = np.array([e.parameters for e in expressions])
+    max_neighbors = np.array([e.max_neighbors for e in expressions])
+    bound = INFORMATION_BOUNDS[crowd.config.information_bound]
+    samples: list[tuple[float, bool, float, float]] = []
+    for seed in range(3):
+        sim = Simulation(SimConfig(scenario="room", num_humans=20, seed=seed))
+        robot = ProbingRobot(sim, np.random.default_rng(seed))
+        for step in range(240):
+            if step > T_H and step % 4 == 0:
+                offset = sim.positions[:-1] - sim.robot_position
+                near = np.flatnonzero(np.linalg.norm(offset, axis=1) < 6.0)
+                if len(near):
+                    headings = estimate_heading(sim.history[:, near], fallback=sim.goal_headings()[near])
+                    all_headings = sim.goal_headings()
+                    all_headings[near] = headings
+                    yaw = facing_yaw(sim.velocities[near], headings)
+                    features = build_features(sim.history, sim.velocities, all_headings, near, sim.agent_rays(near, yaw))
+                    truth = np.stack([counterfactual_velocities(sim, near, np.repeat(parameters[j][None], len(near), 0),
+                                                                np.full(len(near), max_neighbors[j]))
+                                      for j in range(len(grid))], axis=1)                  # (S, M, 2) map frame
+                    with torch.inference_mode():
+                        _, predicted = model.predict_all(features, torch.as_tensor(grid, dtype=torch.float32))
+                    truth_ego = to_ego(truth.reshape(-1, 2), np.repeat(features.facing_yaw.astype(float), len(grid)))
+                    log_b = belief.uniform(len(near), len(grid))
+                    for name, actions in (("orca", torch.as_tensor(truth_ego.reshape(len(near), len(grid), 2),
+                                                                   dtype=torch.float32)), ("model", predicted)):
+                        divergence = pairwise_divergence(crowd.config.likelihood, actions, crowd.scales).double()
+                        information = belief.expected_information(log_b, bound * divergence).numpy()
+                        for row, person in enumerate(near):
+                            distance = float(np.linalg.norm(offset[person]))
+                            bearing = math.atan2(-offset[person, 1], -offset[person, 0]) - float(yaw[row])
+                            ahead = abs(math.atan2(math.sin(bearing), math.cos(bearing))) < math.pi / 4
+                            samples.append((distance, ahead, float(information[row]), 0.0 if name == "orca" else 1.0))
+            sim.step(robot.command(), 0.0)
+    data = np.array(samples)
+    rows = []
+    for low, high in ((0.6, 1.2), (1.2, 1.8), (1.8, 3.0), (3.0, 6.0)):
+        for ahead in (True, False):
+            inside = (data[:, 0] >= low) & (data[:, 0] < high) & (data[:, 1] == ahead)
+            orca, learned = inside & (data[:, 3] == 0), inside & (data[:, 3] == 1)
+            if orca.any():
+                rows.append(dict(robot_m=f"{low:.1f}-{high:.1f}", robot_bearing="ahead" if ahead else "side/behind",
+                                 samples=int(orca.sum()), orca_nats=float(data[orca, 2].mean()),
+                                 model_nats=float(data[learned, 2].mean()),
+                                 model_over_orca=float(data[learned, 2].mean() / data[orca, 2].mean())))
+    return rows
+
+
 def stranger_rows(model, metadata, grid: np.ndarray) -> list[dict[str, Any]]:
     """Two walkers mirror-imaged about the robot's line; the robot can swing toward either."""
     crowd = crowd_for(model, metadata, grid)
@@ -244,13 +306,13 @@ def stranger_rows(model, metadata, grid: np.ndarray) -> list[dict[str, Any]]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--sections", default="approach,orca,stranger")
+    parser.add_argument("--sections", default="approach,orca,spread,stranger")
     parser.add_argument("--model", default=None, help="behaviour-model file (default: the shipped one)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     model, metadata, model_label = shipped(args.model)
     grid, _ = make_grid(EstimatorConfig())
-    builders = {"approach": approach_rows, "orca": orca_rows, "stranger": stranger_rows}
+    builders = {"approach": approach_rows, "orca": orca_rows, "spread": spread_rows, "stranger": stranger_rows}
     rows: list[dict[str, Any]] = []
     for section in args.sections.split(","):
         section_rows = [{"section": section, **row} for row in builders[section](model, metadata, grid)]

@@ -107,9 +107,10 @@ def test_model_ops_reproduce_the_model() -> None:
 
 
 # ---- the rollout -----------------------------------------------------------------------------
-def naive_rollout(model, grid, world, robot_paths, score, walls, bound: float = 0.25):
+def naive_rollout(model, grid, world, robot_paths, score, walls, bound: float = 0.25, sensing_range_m: float = 12.0):
     """Every candidate on its own, every human with the estimator's own inputs, one update per step;
-    the expected information from each hypothesis' prediction scored, step by step, under every other."""
+    the expected information from each hypothesis' prediction scored, step by step, under every other
+    while the person is within the sensing range of the robot."""
     n, m = world.num_humans, len(grid)
     phi_hat = expected_personality(world.log_beliefs, grid).float()
     paths, beliefs, informations = [], [], []
@@ -122,14 +123,15 @@ def naive_rollout(model, grid, world, robot_paths, score, walls, bound: float = 
             with torch.inference_mode():
                 _, mu = model(features, phi_hat)
                 _, mu_all = model.predict_all(features, grid.float())
-            for i in range(m):
-                divergence[:, i] -= score(mu_all[:, i], mu_all).double()
+            step_divergence = torch.stack([-score(mu_all[:, i], mu_all).double() for i in range(m)], dim=1)
             log_b = update(log_b, score(mu, mu_all))
             mu = mu * torch.clamp(2.75 / mu.norm(dim=-1, keepdim=True), max=1.0)
             v = to_world(mu.double().numpy(), features.facing_yaw.astype(float))
             now = hist[-1].copy()
             now[:n] += v * DT_S
             now[n] = robot[t + 1]
+            seen = np.linalg.norm(now[:n] - robot[t + 1], axis=1) <= sensing_range_m
+            divergence += torch.as_tensor(seen, dtype=torch.float64)[:, None, None] * step_divergence
             velocities = np.vstack([v, (robot[t + 1] - robot[t]) / DT_S])
             hist = np.concatenate([hist[1:], now[None]])
             path.append(now[:n])

@@ -47,7 +47,7 @@ from personality_estimator.features import MIN_FACING_SPEED_MPS, NEIGHBOUR_CHANN
 from personality_estimator.likelihood import LIKELIHOOD_SCALES, named_log_likelihood, pairwise_divergence
 from personality_estimator.model import BehaviourModel, Encoding
 from personality_estimator.scenarios import Scenario
-from personality_estimator.units import BODY_RADIUS_M, D_H_M, DT_S, MAX_NEIGHBOURS, T_H
+from personality_estimator.units import BODY_RADIUS_M, D_H_M, D_R_M, DT_S, MAX_NEIGHBOURS, T_H
 
 from .crowd_features import FeatureBuilder, SubjectInputs, WallSet, rotate_to_ego, rotate_to_world
 from .errors import PlannerError
@@ -69,6 +69,7 @@ class RolloutConfig:
     code_reuse_tolerance_mps: float = param(0.0, "reuse a robot-free human-human pair code in a candidate while both people's predicted velocities stay this close to their robot-free ones (m/s); 0 = exact")
     belief_scoring: str = param("exact", "tentative beliefs: 'exact' (all M personalities through the head) or 'linear' (d mu / d phi, 3 passes, Gaussian in phi)")
     information: str = param("expected", "C_active's measure: 'expected' (the expected information gain about each person's personality from the predicted actions, under the likelihood's noise, averaged over the belief's own hypotheses) or 'plugin' (the paper's: the entropy change after one noise-free observation at phi_hat)")
+    sensing_range_m: float = param(D_R_M, "the expected information counts a person's predicted action only while they are this close to the candidate's robot (m): people who leave the sensor's range tell nothing")
     information_bound: str = param("lower", "expected information from the pairwise Bhattacharyya distances ('lower' bound) or KL divergences ('upper' bound) between the hypotheses' predictions")
     belief_stride: int = param(1, "score the tentative beliefs every this many rollout steps (1 = every step)")
     max_human_speed_mps: float = param(2.75, "predicted human speeds are capped here (the study's fastest ORCA agent, m/s)")
@@ -87,7 +88,7 @@ class RolloutConfig:
             raise PlannerError(f"information_bound: {self.information_bound!r} is not one of {', '.join(INFORMATION_BOUNDS)}")
         if self.belief_stride < 1:
             raise PlannerError(f"belief_stride: must be >= 1, got {self.belief_stride}")
-        for name in ("reach_radius_m", "max_human_speed_mps"):
+        for name in ("reach_radius_m", "max_human_speed_mps", "sensing_range_m"):
             if not getattr(self, name) > 0:
                 raise PlannerError(f"{name}: must be > 0, got {getattr(self, name)}")
         for name in ("code_reuse_tolerance_mps", "sigma_mps", "alpha"):
@@ -288,10 +289,13 @@ class LearnedCrowd:
         pair_sum = torch.zeros(k, n, m, dtype=torch.float64)
         information = torch.zeros(k, n, 3, 3, dtype=torch.float64) if config.belief_scoring == "linear" else None
         # The expected information: divergences D_ij between the personalities' predicted actions,
-        # summed over the steps like the log-likelihoods (independent observations add their KL).
+        # summed over the steps a candidate's robot can see the person (independent observations
+        # add their KL); the nominal's per step, a pair's own from its t0 on.
         expected = config.information == "expected"
-        nominal_divergence = torch.zeros(n, m, m) if expected else None
+        nominal_divergence = torch.zeros(steps, n, m, m) if expected else None
         pair_divergence = torch.zeros(k, n, m, m) if expected else None
+        visible = torch.zeros(k, steps, n, dtype=torch.bool)
+        information_seen = torch.zeros(k, n, 3, 3, dtype=torch.float64) if information is not None and expected else None
         first = torch.full((k, n), steps)                 # step from which (candidate, human) has its own world
         deviation = torch.zeros(k, n)                      # running max |v - v_nominal| (m/s)
         steps_done = steps
@@ -306,8 +310,6 @@ class LearnedCrowd:
                 if bool(starting.any()):
                     first[starting] = t
                     pair_sum[starting] = nominal_sum.expand(k, n, m)[starting]
-                    if pair_divergence is not None:
-                        pair_divergence[starting] = nominal_divergence.expand(k, n, m, m)[starting]
             cw, ci = (first <= t).nonzero(as_tuple=True)
             w, i = torch.cat([nominal_rows, cw + 1]), torch.cat([everyone, ci])
             velocity = (worlds[w, T_H + t, i] - worlds[w, T_H + t - 1, i]) / DT_S if t else world.velocities[:n]
@@ -320,6 +322,7 @@ class LearnedCrowd:
             worlds[w[n:], T_H + t + 1, i[n:]] = moved[n:]
             step_velocity = worlds[:, T_H + t + 1, :n] - worlds[:, T_H + t, :n]
             deviation = torch.maximum(deviation, (step_velocity[1:] - step_velocity[:1]).norm(dim=-1) / DT_S)
+            visible[:, t] = (worlds[1:, T_H + t + 1, :n] - robot[:, t + 1, None]).norm(dim=-1) <= config.sensing_range_m
             timer.lap("model")
 
             scored = ((t - first[cw, ci]) % config.belief_stride == 0).nonzero(as_tuple=True)[0]
@@ -328,26 +331,30 @@ class LearnedCrowd:
                 log_likelihood, divergence = self._scores(_rows(terms, torch.cat([everyone, n + scored])), expected)
                 pair_sum[pairs] += weight * log_likelihood[n:]
                 if pair_divergence is not None:
-                    pair_divergence[pairs] += weight * divergence[n:]
+                    pair_divergence[pairs] += (weight * visible[:, t][pairs])[:, None, None] * divergence[n:]
             else:
                 log_likelihood, divergence = self._scores(_rows(terms, everyone), expected)
-                information[pairs] += weight * self._information(_rows(terms, n + scored), phi_term[ci[scored]])
+                step_information = weight * self._information(_rows(terms, n + scored), phi_term[ci[scored]])
+                information[pairs] += step_information
+                if information_seen is not None:
+                    information_seen[pairs] += visible[:, t][pairs][:, None, None] * step_information
             nominal_sum += log_likelihood[:n]
             if nominal_divergence is not None:
-                nominal_divergence += divergence[:n]
+                nominal_divergence[t] = divergence[:n]
             timer.lap("score")
         affected = first < steps
         if information is not None:
             offset = self.grid.double()[None] - phi_hat.double()[:, None]                       # (N, M, 3)
             pair_sum -= 0.5 * torch.einsum("nmx,knxy,nmy->knm", offset, information, offset)
-            if pair_divergence is not None:   # the linearised law: D_ij = 1/2 (phi_i - phi_j)^T F (phi_i - phi_j)
+            if information_seen is not None:   # the linearised law: D_ij = 1/2 (phi_i - phi_j)^T F (phi_i - phi_j)
                 apart = self.grid.double()[:, None] - self.grid.double()[None]                  # (M, M, 3)
-                pair_divergence += 0.5 * torch.einsum("ijx,knxy,ijy->knij", apart, information, apart).float()
+                pair_divergence += 0.5 * torch.einsum("ijx,knxy,ijy->knij", apart, information_seen, apart).float()
         summed = torch.where(affected[..., None], pair_sum, nominal_sum.expand(k, n, m))
         tentative = belief.update(world.log_beliefs.expand(k, n, m), summed)
         expected_information = None
         if pair_divergence is not None:
-            divergence = torch.where(affected[..., None, None], pair_divergence, nominal_divergence.expand(k, n, m, m))
+            before = visible & (torch.arange(steps)[None, :, None] < first[:, None, :])       # (K, T, N) nominal steps seen
+            divergence = pair_divergence + torch.einsum("ktn,tnij->knij", before.float(), nominal_divergence)
             expected_information = belief.expected_information(
                 world.log_beliefs.expand(k, n, m), INFORMATION_BOUNDS[config.information_bound] * divergence.double())
         timer.lap("score")

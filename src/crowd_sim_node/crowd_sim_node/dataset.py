@@ -10,7 +10,12 @@ head-on, crosses in front of them, or stands in their path, at random speeds and
 offsets, so the set shows how each personality reacts to an agent coming close (with random
 goals those encounters are rare, and the model learned no personality in its reactions). With
 `near_robot_first` the subjects of a step are the people within d_H of the robot first, then
-others at random. At every sampled step, each subject's model inputs are built exactly as the estimator builds them, with the
+others at random. With `counterfactuals` c > 0 every sampled subject also gets c labels for
+other personalities from the prior: the velocity ORCA would give the same person, in the same
+state, with that personality's parameters. In the plain samples a person's own track already
+tells their speed, so a model can predict from the track and learn little of phi; at a fixed
+state only phi changes the label, which is how the estimator uses the model (one step, the
+track given, M personalities scored). At every sampled step, each subject's model inputs are built exactly as the estimator builds them, with the
 intended heading either from the goal or estimated from the track (half each), and the
 label is the velocity ORCA gives it in the next step, in its ego frame.
 """
@@ -25,13 +30,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
+import dataclasses
+
 import numpy as np
+from personality_estimator import personality
 from personality_estimator.features import build_features, estimate_heading, facing_yaw, to_ego
 from personality_estimator.train import HEADING_ESTIMATED, HEADING_FROM_GOAL, TrainingSet
 from personality_estimator.units import D_H_M, D_R_M, T_H
 from tqdm import tqdm
 
 from .errors import CrowdSimError
+from .orca import orca_velocities
 from .simulation import SimConfig, Simulation
 
 GENERATOR_VERSION = 2
@@ -50,12 +59,15 @@ class DatasetConfig:
     seed: int = 0
     probing_share: float = 0.0         # share of episodes whose robot probes people (the rest: random goals)
     near_robot_first: bool = False     # subjects within d_H of the robot are sampled first
+    counterfactuals: int = 0           # extra labels per subject: ORCA's velocity with another personality
 
     def validate(self) -> None:
         if self.episodes < 1 or self.steps_per_episode <= T_H or self.sample_every_steps < 1:
             raise CrowdSimError("episodes must be >= 1, steps_per_episode > T_H and sample_every_steps >= 1")
         if not 1 <= self.min_humans <= self.max_humans:
             raise CrowdSimError(f"min_humans/max_humans: need 1 <= {self.min_humans} <= {self.max_humans}")
+        if self.counterfactuals < 0:
+            raise CrowdSimError(f"counterfactuals: must be >= 0, got {self.counterfactuals}")
         if not 0.0 <= self.probing_share <= 1.0:
             raise CrowdSimError(f"probing_share: must be in [0, 1], got {self.probing_share}")
 
@@ -127,6 +139,28 @@ class ProbingRobot:
         return to_aim / max(distance, 1e-9) * min(top_speed, distance / sim.config.dt_s)
 
 
+def counterfactual_velocities(sim: Simulation, subjects: np.ndarray, parameters: np.ndarray,
+                              max_neighbors: np.ndarray) -> np.ndarray:
+    """Map-frame velocities (S, 2) that ORCA gives `subjects` in the present state if they had the
+    ORCA `parameters` (S, 5; personality.PARAMETER_NAMES order) and `max_neighbors` (S,) instead of
+    their own; everyone else keeps theirs. Preferred velocities without RVO2's jitter (the
+    simulator's random stream is left alone). The sim is not changed."""
+    agents, config, n = sim.orca_agents, sim.config, sim.num_humans
+    radius, max_speed = agents.radius_m.copy(), agents.max_speed_mps.copy()
+    neighbor_dist, neighbors, horizon = agents.neighbor_dist_m.copy(), agents.max_neighbors.copy(), agents.time_horizon_s.copy()
+    neighbor_dist[subjects], neighbors[subjects] = parameters[:, 0], max_neighbors
+    horizon[subjects], radius[subjects] = parameters[:, 2], parameters[:, 3]
+    max_speed[subjects] = parameters[:, 4] * config.max_speed_ratio
+    changed = dataclasses.replace(agents, radius_m=radius, max_speed_mps=max_speed, neighbor_dist_m=neighbor_dist,
+                                  max_neighbors=neighbors, time_horizon_s=horizon)
+    to_goal = sim.goals - sim.positions[:n]
+    distance = np.linalg.norm(to_goal, axis=1, keepdims=True)
+    speed = max_speed[:n, None] / config.max_speed_ratio
+    preferred = to_goal * np.minimum(speed / np.maximum(distance, 1e-9), 1.0 / config.dt_s)
+    preferred = np.concatenate([preferred, sim.velocities[-1:]])
+    return orca_velocities(sim.positions, sim.velocities, preferred, changed, sim.obstacles, config.dt_s)[subjects]
+
+
 def choose_subjects(sim: Simulation, count: int, near_robot_first: bool, rng: np.random.Generator) -> np.ndarray:
     """`count` distinct subjects (sorted): at random, or those within d_H of the robot first."""
     n = sim.num_humans
@@ -160,11 +194,18 @@ def sample_episode(episode: int, config: DatasetConfig, rng: np.random.Generator
             yaw = facing_yaw(sim.velocities[subjects], headings[subjects])
             rays = sim.agent_rays(subjects, yaw)
             features = build_features(sim.history, sim.velocities, headings, subjects, rays)
+            sources = np.where(source, HEADING_ESTIMATED, HEADING_FROM_GOAL)
+            for _ in range(config.counterfactuals):
+                expressions = [personality.express(pen) for pen in personality.sample_prior_pen(count, rng)]
+                velocity = counterfactual_velocities(sim, subjects, np.array([e.parameters for e in expressions]),
+                                                     np.array([e.max_neighbors for e in expressions]))
+                parts.append(TrainingSet.from_features(
+                    features, np.array([e.pen_expressed for e in expressions]),
+                    to_ego(velocity, features.facing_yaw.astype(float)), np.full(count, episode), sources))
         sim.step(robot.command(), 0.0)
         if sample:
             target = to_ego(sim.velocities[subjects], features.facing_yaw.astype(float))
-            parts.append(TrainingSet.from_features(
-                features, phi_all[subjects], target, np.full(count, episode), np.where(source, HEADING_ESTIMATED, HEADING_FROM_GOAL)))
+            parts.append(TrainingSet.from_features(features, phi_all[subjects], target, np.full(count, episode), sources))
     return TrainingSet.concatenate(parts, {}) if parts else None
 
 
@@ -196,10 +237,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="share of episodes whose robot probes people (meets, crosses, stands in their path)")
     parser.add_argument("--near-robot-first", action="store_true",
                         help="sample the people within d_H of the robot first at every step")
+    parser.add_argument("--counterfactuals", type=int, default=defaults.counterfactuals,
+                        help="extra labels per subject: ORCA's velocity in the same state with another personality")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     config = DatasetConfig(episodes=args.episodes, steps_per_episode=args.steps_per_episode, seed=args.seed,
-                           probing_share=args.probing_share, near_robot_first=args.near_robot_first)
+                           probing_share=args.probing_share, near_robot_first=args.near_robot_first,
+                           counterfactuals=args.counterfactuals)
     try:
         data = generate(config, progress=not args.no_progress)
     except CrowdSimError as err:

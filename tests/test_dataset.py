@@ -1,0 +1,73 @@
+"""The training-set generator: counterfactual labels are ORCA's own answer, the probing robot
+goes to people, and the options keep the plain set as it was."""
+
+import numpy as np
+import pytest
+from crowd_sim_node.dataset import (DatasetConfig, ProbingRobot, choose_subjects, counterfactual_velocities, generate)
+from crowd_sim_node.errors import CrowdSimError
+from crowd_sim_node.simulation import SimConfig, Simulation
+from personality_estimator import personality
+
+
+def own_parameters(sim: Simulation, subjects: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    expressions = [sim.humans[int(i)].expression for i in subjects]
+    return np.array([e.parameters for e in expressions]), np.array([e.max_neighbors for e in expressions])
+
+
+def test_counterfactual_with_the_own_personality_is_the_next_velocity() -> None:
+    sim = Simulation(SimConfig(scenario="room", num_humans=12, seed=4, pref_velocity_jitter_mps=0.0))
+    for _ in range(20):
+        sim.step(np.array([0.6, 0.0]), 0.0)
+    subjects = np.arange(12)
+    predicted = counterfactual_velocities(sim, subjects, *own_parameters(sim, subjects))
+    positions = sim.positions.copy()
+    sim.step(np.array([0.6, 0.0]), 0.0)
+    np.testing.assert_allclose(predicted, sim.velocities[:12], atol=1e-6)
+    np.testing.assert_allclose(sim.positions[:12], positions[:12] + predicted * sim.config.dt_s, atol=1e-6)
+
+
+def test_counterfactual_changes_only_with_the_personality() -> None:
+    sim = Simulation(SimConfig(scenario="room", num_humans=6, seed=5))
+    for _ in range(10):
+        sim.step(np.zeros(2), 0.0)
+    before = (sim.positions.copy(), sim.velocities.copy(), sim.rng.bit_generator.state)
+    slow, fast = (personality.express(np.array(pen)) for pen in ([-0.4, -0.4, 0.4], [0.4, 0.4, -0.4]))
+    speeds = []
+    for expression in (slow, fast):
+        velocity = counterfactual_velocities(sim, np.array([2]), expression.parameters[None],
+                                             np.array([expression.max_neighbors]))
+        speeds.append(float(np.linalg.norm(velocity)))
+    assert speeds[1] > speeds[0] + 0.1                 # a faster preferred speed shows at once
+    np.testing.assert_array_equal(sim.positions, before[0])   # the simulation is untouched
+    np.testing.assert_array_equal(sim.velocities, before[1])
+    assert sim.rng.bit_generator.state == before[2]
+
+
+def test_probing_robot_goes_to_a_person() -> None:
+    sim = Simulation(SimConfig(scenario="room", num_humans=3, seed=1))
+    robot = ProbingRobot(sim, np.random.default_rng(0))
+    closest = []
+    for _ in range(120):
+        sim.step(robot.command(), 0.0)
+        closest.append(float(np.linalg.norm(sim.positions[:3] - sim.robot_position, axis=1).min()))
+    assert min(closest) < 2.5 < closest[0]
+
+
+def test_near_robot_subjects_come_first() -> None:
+    sim = Simulation(SimConfig(scenario="room", num_humans=30, seed=2))
+    near = np.flatnonzero(np.linalg.norm(sim.positions[:30] - sim.robot_position, axis=1) < 6.0)
+    chosen = choose_subjects(sim, max(len(near), 1), True, np.random.default_rng(0))
+    assert set(near) <= set(chosen.tolist())
+
+
+def test_counterfactuals_add_labels_for_the_same_inputs() -> None:
+    config = DatasetConfig(episodes=1, steps_per_episode=20, max_humans=4, seed=7, counterfactuals=2)
+    augmented = generate(config, progress=False)
+    inputs = np.concatenate([augmented.state, augmented.neighbours.reshape(len(augmented), -1)], axis=1)
+    _, index, counts = np.unique(inputs, axis=0, return_inverse=True, return_counts=True)
+    assert set(counts.tolist()) == {3}                  # every input: its own label and two others
+    for group in range(3):
+        rows = np.flatnonzero(index.ravel() == group)
+        assert len(np.unique(augmented.phi[rows], axis=0)) == 3
+    with pytest.raises(CrowdSimError, match="counterfactuals"):
+        DatasetConfig(counterfactuals=-1).validate()
