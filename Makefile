@@ -32,18 +32,25 @@ bench: setup
 
 # Reproduces the shipped behaviour model: ORCA training and held-out sets, training with the
 # squared error (the model predicts the mean velocity), a fine-tuning with the error length
-# (L1: the median velocity, which free walkers keep to), then the likelihood calibration on
-# the held-out set. About 11 minutes on 2 cores.
+# (L1: the median velocity, which free walkers keep to), a second fine-tuning on a set with a
+# probing robot and counterfactual labels (ORCA's velocity for the same person in the same
+# state with two other personalities: what makes the model's predictions depend on phi at a
+# given state), then the likelihood calibration on the held-out set. About 20 minutes on 2 cores.
 MODEL ?= src/personality_estimator/personality_estimator/models/behaviour.pt
 DATA_DIR ?= data
 train: setup
 	@$(IN_ENV) python -m crowd_sim_node.dataset --out $(DATA_DIR)/orca_train.npz --episodes 160 --seed 0 && \
 	  python -m crowd_sim_node.dataset --out $(DATA_DIR)/orca_heldout.npz --episodes 30 --seed 1 && \
+	  python -m crowd_sim_node.dataset --out $(DATA_DIR)/orca_counterfactual.npz --episodes 160 --seed 3 \
+	    --probing-share 0.5 --near-robot-first --counterfactuals 2 && \
 	  python -m personality_estimator.train --data $(DATA_DIR)/orca_train.npz --out $(DATA_DIR)/behaviour_l2.pt \
 	    --max-epochs 60 --patience-epochs 8 --batch-size 1024 --learning-rate 2e-3 $(ARGS) && \
-	  python -m personality_estimator.train --data $(DATA_DIR)/orca_train.npz --out $(MODEL) \
+	  python -m personality_estimator.train --data $(DATA_DIR)/orca_train.npz --out $(DATA_DIR)/behaviour_l1.pt \
 	    --init $(DATA_DIR)/behaviour_l2.pt --loss l1 --max-epochs 6 --patience-epochs 8 --batch-size 1024 \
 	    --learning-rate 5e-4 $(ARGS) && \
+	  python -m personality_estimator.train --data $(DATA_DIR)/orca_counterfactual.npz --out $(MODEL) \
+	    --init $(DATA_DIR)/behaviour_l1.pt --loss l1 --max-epochs 8 --patience-epochs 3 --batch-size 1024 \
+	    --learning-rate 1e-3 --num-threads 2 $(ARGS) && \
 	  python -m crowd_sim_node.calibrate --model $(MODEL) --data $(DATA_DIR)/orca_heldout.npz
 
 # The paper's simulation experiments through the orchestrator, evaluated from the bags into

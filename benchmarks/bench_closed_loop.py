@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 import torch
 from _common import print_table, write_result
+from active_planner.coverage import CoverageConfig
 from active_planner.planner import CostConfig, PlannerConfig
 from active_planner.rollout import RolloutConfig
 from bench_planner import Loop, shipped
@@ -35,7 +36,7 @@ from personality_estimator.metrics import (mean_ci, observed_interactions, onset
                                            prediction_error, in_contact)
 from tqdm import tqdm
 
-CONFIGS = {"planner": PlannerConfig, "costs": CostConfig, "rollout": RolloutConfig}
+CONFIGS = {"planner": PlannerConfig, "costs": CostConfig, "rollout": RolloutConfig, "coverage": CoverageConfig}
 
 
 def parse_overrides(pairs: list[str]) -> dict[str, dict[str, Any]]:
@@ -57,7 +58,8 @@ def run_one(job: tuple[str, int, str, int, str, int, dict[str, dict[str, Any]], 
     model, metadata, _ = shipped(model_path)
     planner_config = PlannerConfig(mode=mode, seed=seed, **overrides["planner"])
     loop = Loop(scenario, n, model, metadata, planner_config, RolloutConfig(**overrides["rollout"]), seed=seed,
-                learned_humans=humans == "learned", costs=CostConfig(**overrides["costs"]))
+                learned_humans=humans == "learned", costs=CostConfig(**overrides["costs"]),
+                coverage=CoverageConfig(**overrides["coverage"]))
     interactions, contacts, walls = 0, [], []
     started = time.perf_counter()
     for _ in range(steps):
@@ -145,7 +147,7 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--model", default=None, help="behaviour-model file (default: the shipped one)")
     parser.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
-                        help="override a planner / costs / rollout parameter in both modes")
+                        help="override a planner / costs / rollout / coverage parameter in both modes")
     parser.add_argument("--name", default="closed_loop", help="results file name under benchmarks/results/")
     args = parser.parse_args()
     overrides = parse_overrides(args.set)
@@ -169,7 +171,8 @@ def main() -> None:
     meta = dict(steps=args.steps, seeds=args.seeds, overrides=overrides, model=args.model or "shipped",
                 jobs=args.jobs, duration_s=time.perf_counter() - started,
                 planner=PlannerConfig(**overrides["planner"]).__dict__, costs=CostConfig(**overrides["costs"]).__dict__,
-                rollout=RolloutConfig(**overrides["rollout"]).__dict__)
+                rollout=RolloutConfig(**overrides["rollout"]).__dict__,
+                coverage=CoverageConfig(**overrides["coverage"]).__dict__)
     path = write_result(args.name, rows, meta)
     print(f"\nwrote {path}")
 

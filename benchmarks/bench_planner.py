@@ -25,6 +25,7 @@ import numpy as np
 import torch
 from _common import RESULTS_DIR, print_table, write_result
 from active_planner.comfort import ComfortConfig
+from active_planner.coverage import CoverageConfig
 from active_planner.planner import ActivePlanner, CostConfig, PlannerConfig, PlannerObservation, body_command
 from active_planner.rollout import CrowdWorld, RolloutConfig, make_learned_crowd
 from crowd_sim_node.motion import LearnedMotion
@@ -68,14 +69,14 @@ class Loop:
 
     def __init__(self, scenario: str, num_humans: int, model: BehaviourModel, metadata: dict[str, Any],
                  planner_config: PlannerConfig, rollout: RolloutConfig, seed: int = 0, learned_humans: bool = False,
-                 costs: CostConfig = CostConfig()) -> None:
+                 costs: CostConfig = CostConfig(), coverage: CoverageConfig = CoverageConfig()) -> None:
         config = SimConfig(scenario=scenario, num_humans=num_humans, seed=seed,
                            motion_model="learned" if learned_humans else "orca")
         self.sim = Simulation(config, LearnedMotion(model, config.heading_noise_rad, seed) if learned_humans else None)
         self.estimator = PersonalityEstimator(EstimatorConfig(scenario=scenario), model=model, metadata=metadata)
         scene = make_scenario(scenario)
         crowd = make_learned_crowd(model, metadata, torch.as_tensor(self.estimator.grid), scene, rollout)
-        self.planner = ActivePlanner(planner_config, costs, ComfortConfig(), scene, crowd)
+        self.planner = ActivePlanner(planner_config, costs, ComfortConfig(), scene, crowd, coverage)
         self.last: PlannerObservation | None = None
 
     def step(self) -> tuple[Any, float, float]:

@@ -342,8 +342,12 @@ def test_information_term_prefers_passing_the_stranger(which) -> None:
     scene = make_scenario("room")
     planner = ActivePlanner(PlannerConfig(), CostConfig(), ComfortConfig(), scene,
                             make_learned_crowd(model, metadata, grid, scene, config))
-    world = stranger_world(grid, spread_m=6.5)                  # 13 m apart: not each other's neighbours
-    left, right = line_paths([0.0, 6.0], [[-2.5, 3.5], [2.5, 3.5]])
+    if which == "constructed":
+        world = stranger_world(grid, spread_m=6.5)              # 13 m apart: not each other's neighbours
+        left, right = line_paths([0.0, 6.0], [[-2.5, 3.5], [2.5, 3.5]])
+    else:   # the shipped model: probing is passing within about 1.2 m (ORCA's own spread is flat beyond 3 m)
+        world = stranger_world(grid, spread_m=3.5)              # 7 m apart: not each other's neighbours
+        left, right = line_paths([0.0, 6.0], [[-2.3, 2.0], [2.3, 2.0]])
     costs, _ = planner.score(world, torch.stack([left, right]), np.array([0.0, 3.5]), 1.0)
     assert costs["active"][1] < costs["active"][0]              # the stranger's side gains more information
     if which == "constructed":

@@ -5,6 +5,7 @@
     C_active = w_active * sum_i [H(b_{t+T_R}(phi_i)) - H(b_t(phi_i))]   (plug-in: the paper's)
              = -w_active * sum_i I(phi_i; predicted actions)           (expected: the default)
     C_walls  = w_walls  * (steps with the robot closer than `margin_m` to a wall)
+    C_cover  = -w_active * w_coverage * (unseen information along the coarse extension, `coverage`)
 
 Settled constants (SI; paper units converted through personality_estimator.units, r = 0.3 m):
 
@@ -60,6 +61,7 @@ class CostInputs:
     goal: torch.Tensor                   # (2,) the carrot g
     constant_velocity_paths: torch.Tensor | None = None   # (T+1, N, 2) everyone keeps its velocity (model-free)
     expected_information: torch.Tensor | None = None      # (K, N) nats, I(phi_i; actions) along each candidate
+    unseen_information: torch.Tensor | None = None        # (K,) nats about people not in view (coverage.CoverageMap)
 
 
 class CostTerm(Protocol):
@@ -175,6 +177,23 @@ class InformationGainCost:
         now = belief.entropy(inputs.log_beliefs.double())                   # (N,)
         later = belief.entropy(inputs.tentative_log_beliefs.double())       # (K, N)
         return self.weight * (later - now).sum(dim=-1)
+
+
+@dataclass(frozen=True)
+class CoverageCost:
+    """C_cover: minus the information expected from finding people not in view (the coarse layer)."""
+
+    weight: float
+    enabled: bool = True
+    name: str = "coverage"
+
+    def __post_init__(self) -> None:
+        _check_weight("w_coverage", self.weight)
+
+    def __call__(self, inputs: CostInputs) -> torch.Tensor:
+        if inputs.unseen_information is None:
+            return torch.zeros(inputs.robot_paths.shape[0], dtype=torch.float64)
+        return -self.weight * inputs.unseen_information.double()
 
 
 @dataclass(frozen=True)

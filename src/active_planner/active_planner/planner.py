@@ -32,7 +32,9 @@ from personality_estimator.units import (BODY_RADIUS_M, COLLISION_DISTANCE_M, D_
 
 from .bezier import BRAKE_ROW, STRAIGHT_ROW, WARM_START_ROW, BezierSampler
 from .comfort import ComfortConfig, ComfortSchedule
-from .costs import CollisionCost, CostInputs, CostTerm, GoalCost, InformationGainCost, WallCost, evaluate_terms
+from .costs import (CollisionCost, CostInputs, CostTerm, CoverageCost, GoalCost, InformationGainCost, WallCost,
+                    evaluate_terms)
+from .coverage import CoverageConfig, CoverageMap
 from .errors import PlannerError
 from .patrol import WaypointLoop
 from .rollout import CrowdModel, CrowdPrediction, CrowdWorld
@@ -107,6 +109,7 @@ class CostConfig:
                           self.collision_penetration_gain),
             InformationGainCost(self.w_active),
             WallCost(self.w_walls, self.wall_margin_m, scenario.contains),
+            CoverageCost(0.0),   # weight set per step: w_active (of the mode) * w_coverage
         ]
 
 
@@ -195,8 +198,9 @@ class ActivePlanner:
     """Sampling MPC with predicted tentative beliefs (shapes: K candidates, T steps, N humans, M personalities)."""
 
     def __init__(self, config: PlannerConfig, costs: CostConfig, comfort: ComfortConfig, scenario: Scenario,
-                 crowd: CrowdModel) -> None:
+                 crowd: CrowdModel, coverage: CoverageConfig = CoverageConfig()) -> None:
         config.validate()
+        self.coverage = CoverageMap(scenario, coverage)
         self.config = config
         self.cost_config = costs
         self.terms = costs.terms(scenario)
@@ -216,6 +220,7 @@ class ActivePlanner:
         self.previous, self._stamp = None, -math.inf
         self.histories = TrackHistories(self.config.max_gap_s)
         self.comfort.reset()
+        self.coverage.reset()
 
     # ---- one step --------------------------------------------------------------------------
     def plan(self, obs: PlannerObservation, deadline: float | None = None) -> PlanResult:
@@ -227,6 +232,7 @@ class ActivePlanner:
         ids = self._check(obs)
         self.histories.update(obs.stamp_s, ids, np.asarray(obs.positions, dtype=float), np.asarray(obs.robot_position, dtype=float))
         self._stamp = obs.stamp_s
+        self.coverage.update(obs.stamp_s, np.asarray(obs.robot_position, dtype=float), obs.positions, obs.velocities)
         hist, velocities = self.histories.arrays(ids, np.asarray(obs.velocities, dtype=float).reshape(-1, 2),
                                                  np.asarray(obs.robot_velocity, dtype=float))
         world = CrowdWorld(torch.as_tensor(hist, dtype=torch.float32), torch.as_tensor(velocities, dtype=torch.float32),
@@ -287,9 +293,11 @@ class ActivePlanner:
         offsets = torch.arange(steps + 1, dtype=torch.float64)[:, None, None] * DT_S
         walking_on = world.hist[-1, :n].double() + offsets * world.velocities[:n].double()        # (T+1, N, 2)
         goal_t = torch.as_tensor(goal, dtype=torch.float64)
-        terms = [replace(t, weight=w_active) if isinstance(t, InformationGainCost) else t for t in self.terms]
+        terms = [self._weighted(t, w_active) for t in self.terms]
+        unseen = (self.coverage.value(robot_paths, world.log_beliefs.shape[-1])
+                  if w_active > 0 and self.coverage.config.w_coverage > 0 else None)
         mark = time.perf_counter()
-        model_free, rows = self.finalist_rows(world, robot_paths, goal_t, walking_on, w_active)
+        model_free, rows = self.finalist_rows(world, robot_paths, goal_t, walking_on, w_active, unseen)
         timings["screen"] = time.perf_counter() - mark
         costs = {t.name: torch.full((k,), torch.inf, dtype=torch.float64) for t in terms if t.enabled}
         rolled = torch.zeros(k, dtype=torch.bool)
@@ -303,7 +311,8 @@ class ActivePlanner:
                 timings[f"rollout.{name}"] = timings.get(f"rollout.{name}", 0.0) + value
             mark = time.perf_counter()
             inputs = CostInputs(robot_paths[rows], prediction.paths, world.log_beliefs,
-                                prediction.tentative_log_beliefs, goal_t, walking_on, prediction.expected_information)
+                                prediction.tentative_log_beliefs, goal_t, walking_on, prediction.expected_information,
+                                None if unseen is None else unseen[rows])
             for name, value in evaluate_terms(terms, inputs).items():
                 costs[name][rows] = value.double()
             rolled[rows] = True
@@ -314,8 +323,17 @@ class ActivePlanner:
         timings["batches"] = float(len(batches))
         return costs, _merge(batches)
 
+    def _weighted(self, term: CostTerm, w_active: float) -> CostTerm:
+        """The term with this step's weight: C_active at w_active, C_cover at w_active * w_coverage."""
+        if isinstance(term, InformationGainCost):
+            return replace(term, weight=w_active)
+        if isinstance(term, CoverageCost):
+            return replace(term, weight=w_active * self.coverage.config.w_coverage)
+        return term
+
     def finalist_rows(self, world: CrowdWorld, robot_paths: torch.Tensor, goal: torch.Tensor,
-                      walking_on: torch.Tensor, w_active: float) -> tuple[torch.Tensor, torch.Tensor]:
+                      walking_on: torch.Tensor, w_active: float,
+                      unseen: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """(model-free cost (K,), rows (sorted) of the rollout's first batch): all, or the fixed three,
         then the lowest model-free costs, then the lowest bounds (the share `finalists_by_bound`).
 
@@ -331,10 +349,10 @@ class ActivePlanner:
         if not 0 < config.finalists < k:
             return torch.zeros(k, dtype=torch.float64), torch.arange(k)
         inputs = CostInputs(robot_paths, walking_on.expand(k, -1, -1, -1), world.log_beliefs,
-                            world.log_beliefs.expand(k, n, -1), goal, walking_on)
-        model_free = torch.nan_to_num(
-            sum(evaluate_terms([t for t in self.terms if not isinstance(t, InformationGainCost)], inputs).values()),  # type: ignore[arg-type]
-            nan=torch.inf)
+                            world.log_beliefs.expand(k, n, -1), goal, walking_on, unseen_information=unseen)
+        model_free_terms = [self._weighted(t, w_active) for t in self.terms if not isinstance(t, InformationGainCost)]
+        model_free = torch.nan_to_num(sum(evaluate_terms(model_free_terms, inputs).values()),  # type: ignore[arg-type]
+                                      nan=torch.inf)
         bound = model_free
         if n and w_active > 0:
             gap = (robot_paths[:, 1:, None].double() - walking_on[None, 1:]).norm(dim=-1)        # (K, T, N)

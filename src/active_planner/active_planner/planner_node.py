@@ -38,6 +38,7 @@ from visualization_msgs.msg import MarkerArray
 
 from . import conversions
 from .comfort import ComfortConfig
+from .coverage import CoverageConfig
 from .errors import PlannerError
 from .planner import ActivePlanner, CostConfig, PlannerConfig, PlanResult, body_command
 from .rollout import ConstantVelocityCrowd, RolloutConfig, make_learned_crowd
@@ -88,10 +89,11 @@ class PlannerNode(Node):
         config = declare_config(self, PlannerConfig())
         costs = declare_config(self, CostConfig())
         comfort = declare_config(self, ComfortConfig())
+        coverage = declare_config(self, CoverageConfig())
         torch.set_num_threads(self.settings.torch_threads)
         self.model, self.metadata = load_model(self.settings.model_path or SHIPPED_MODEL)
         self.scenario = make_scenario(self.settings.scenario)
-        self.planner = ActivePlanner(config, costs, comfort, self.scenario, ConstantVelocityCrowd())
+        self.planner = ActivePlanner(config, costs, comfort, self.scenario, ConstantVelocityCrowd(), coverage)
         self.num_personalities = 1
         self.pending: OrderedDict[float, tuple[Odometry, float]] = OrderedDict()   # stamp -> (odometry, wall arrival)
         self.tracks: OrderedDict[float, TrackedAgentArray] = OrderedDict()

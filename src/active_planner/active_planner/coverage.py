@@ -1,0 +1,126 @@
+"""The coarse information layer: where people may be whom the robot has not seen or has lost.
+
+The rollout values what the robot learns about the people in view over 2.5 s. A person never
+seen counts in BE and PE at the prior's entropy, so finding people is information too, but
+only over tens of seconds. `CoverageMap` keeps, for cells of the map's free space, when the
+robot last had them in sensing range, in the crowd's frame: for a crowd that circulates (the
+ring) the cells turn with it, at the rotation rate fitted from the tracks, so walking with the
+flow does not look like new ground (in the room the fit stays near 0 and the frame is fixed).
+
+A cell's expected unseen information is density * area * log M * (1 - exp(-age / forget_s))
+(never seen: age infinite): the people per square metre that the tracks show, at the prior's
+entropy, discounted where the robot looked recently. A candidate's value is the sum over the
+cells its robot would have in range along a coarse extension of its end (its velocity
+(mean velocity) held for `lookahead_s`, stopping at the walls), each cell counted once (diminishing returns:
+two looks at the same cell are worth one). Shapes: C cells, K candidates, S extension samples.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from personality_estimator.config import param
+from personality_estimator.scenarios import Scenario
+from personality_estimator.units import D_R_M, DT_S
+
+from .errors import PlannerError
+
+FLOW_SMOOTHING = 0.1     # weight of a step's rotation-rate fit in its running mean
+
+
+@dataclass(frozen=True)
+class CoverageConfig:
+    """The coarse layer (field names double as planner-node ROS parameters)."""
+
+    w_coverage: float = param(0.0, "weight of C_cover (per nat of expected information about people not in view), times w_active; 0 = off (the default: in paired closed loops it slowed the robot and it saw less of the crowd)")
+    cell_m: float = param(2.0, "cell size of the coverage map (m)")
+    forget_s: float = param(60.0, "a cell looked at this long ago is worth 1 - 1/e of an unseen one again: people walk in and out (s)")
+    lookahead_s: float = param(20.0, "the coarse horizon: each candidate's mean velocity held this long past its end (s)")
+    lookahead_samples: int = param(6, "points along the coarse extension at which the sensing disc is placed")
+    flow_frame: bool = param(True, "keep the map in the crowd's rotating frame about the map centre (rate fitted from the tracks)")
+
+    def validate(self) -> None:
+        for name in ("w_coverage",):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise PlannerError(f"{name}: must be finite and >= 0, got {getattr(self, name)}")
+        for name in ("cell_m", "forget_s", "lookahead_s"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise PlannerError(f"{name}: must be finite and > 0, got {getattr(self, name)}")
+        if self.lookahead_samples < 1:
+            raise PlannerError(f"lookahead_samples: must be >= 1, got {self.lookahead_samples}")
+
+
+class CoverageMap:
+    """When each free cell was last in sensing range, in the crowd's frame, and what finding people there is worth."""
+
+    def __init__(self, scenario: Scenario, config: CoverageConfig, sensing_range_m: float = D_R_M) -> None:
+        config.validate()
+        self.config, self.scenario, self.sensing_range_m = config, scenario, sensing_range_m
+        half = scenario.half_size_m
+        axis = np.arange(-half + config.cell_m / 2, half, config.cell_m)
+        centres = np.stack(np.meshgrid(axis, axis, indexing="ij"), axis=-1).reshape(-1, 2)
+        self.centres = centres[scenario.contains(centres, 0.0)]              # (C, 2) in the crowd frame at t = 0
+        self.cell_area_m2 = config.cell_m ** 2
+        self.reset()
+
+    def reset(self) -> None:
+        """Nothing seen yet (a new run)."""
+        self.last_seen_s = np.full(len(self.centres), -np.inf)
+        self.rotation_rad, self.rate_rps, self.density_per_m2 = 0.0, 0.0, 0.0
+        self.stamp_s: float | None = None
+
+    def cells_now(self, ahead_s: float = 0.0) -> np.ndarray:
+        """World positions (C, 2) of the cells `ahead_s` from now (the crowd frame turns at the fitted rate)."""
+        angle = self.rotation_rad + self.rate_rps * ahead_s
+        c, s = math.cos(angle), math.sin(angle)
+        return self.centres @ np.array([[c, s], [-s, c]])
+
+    def update(self, stamp_s: float, robot_position: np.ndarray, positions: np.ndarray, velocities: np.ndarray) -> None:
+        """One observation: the tracked people (N, 2) m and (N, 2) m/s and the robot's position (2,)."""
+        if self.stamp_s is not None and self.config.flow_frame:
+            self.rotation_rad += self.rate_rps * max(stamp_s - self.stamp_s, 0.0)
+        self.stamp_s = stamp_s
+        positions, velocities = np.asarray(positions, float).reshape(-1, 2), np.asarray(velocities, float).reshape(-1, 2)
+        if self.config.flow_frame and len(positions):
+            # least squares of v_tangential = rate * r: rate = sum (x v_y - y v_x) / sum r^2
+            radius_sq = np.square(positions).sum(axis=1)
+            angular = positions[:, 0] * velocities[:, 1] - positions[:, 1] * velocities[:, 0]
+            fit = float(angular.sum() / max(radius_sq.sum(), 1e-9))
+            self.rate_rps += FLOW_SMOOTHING * (fit - self.rate_rps)
+        in_range = np.linalg.norm(self.cells_now() - np.asarray(robot_position, float), axis=1) <= self.sensing_range_m
+        self.last_seen_s[in_range] = stamp_s
+        if in_range.any():
+            seen_density = len(positions) / (in_range.sum() * self.cell_area_m2)
+            self.density_per_m2 += FLOW_SMOOTHING * (seen_density - self.density_per_m2)
+
+    def unseen_information(self, num_personalities: int) -> np.ndarray:
+        """(C,) nats expected from people in each cell whom the robot is not tracking now (M personalities)."""
+        if self.stamp_s is None:
+            return np.zeros(len(self.centres))
+        age = self.stamp_s - self.last_seen_s
+        stale = 1.0 - np.exp(-age / self.config.forget_s)                     # 1 for never seen (age inf)
+        return self.density_per_m2 * self.cell_area_m2 * math.log(max(num_personalities, 1)) * stale
+
+    def value(self, robot_paths: torch.Tensor, num_personalities: int) -> torch.Tensor:
+        """(K,) nats: the unseen information within sensing range along each candidate's coarse extension."""
+        paths = robot_paths.detach().double().cpu().numpy()
+        worth = self.unseen_information(num_personalities)
+        if len(paths) == 0 or not worth.any():
+            return torch.zeros(len(paths), dtype=torch.float64)
+        # the candidate's mean velocity, not its last step's: a curve that starts slow and ends fast
+        # toward new ground must not earn that ground while the robot crawls
+        end, velocity = paths[:, -1], (paths[:, -1] - paths[:, 0]) / (DT_S * max(paths.shape[1] - 1, 1))
+        ahead = np.linspace(0.0, self.config.lookahead_s, self.config.lookahead_samples)
+        covered = np.zeros((len(paths), len(self.centres)), dtype=bool)
+        position = end.copy()
+        for step, ahead_s in enumerate(ahead):
+            if step:   # hold the last velocity; a point that would leave the free space stays where it was
+                moved = end + velocity * ahead_s
+                inside = self.scenario.contains(moved, 0.0)
+                position[inside] = moved[inside]
+            cells = self.cells_now(ahead_s)
+            covered |= np.linalg.norm(cells[None] - position[:, None], axis=-1) <= self.sensing_range_m
+        return torch.as_tensor(covered.astype(float) @ worth, dtype=torch.float64)

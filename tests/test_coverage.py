@@ -1,0 +1,89 @@
+"""The coarse layer: unseen cells are worth the prior's entropy per expected person, looked-at
+cells less, the frame turns with a circulating crowd, and the planner weighs it only when active."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from active_planner.comfort import ComfortConfig
+from active_planner.coverage import CoverageConfig, CoverageMap
+from active_planner.errors import PlannerError
+from active_planner.planner import ActivePlanner, CostConfig, PlannerConfig, PlannerObservation
+from active_planner.rollout import ConstantVelocityCrowd, CrowdWorld
+from personality_estimator.scenarios import make_scenario
+from personality_estimator.units import DT_S
+
+
+def line(start, velocity, steps: int = 10) -> torch.Tensor:
+    times = torch.arange(steps + 1, dtype=torch.float64)[:, None] * DT_S
+    return torch.as_tensor(start, dtype=torch.float64) + times * torch.as_tensor(velocity, dtype=torch.float64)
+
+
+def test_unseen_cells_hold_the_prior_entropy_of_the_people_expected_there() -> None:
+    room = make_scenario("room")
+    coverage = CoverageMap(room, CoverageConfig(cell_m=2.0, forget_s=60.0))
+    people = np.array([[1.0, 1.0], [-2.0, 3.0], [4.0, -1.0]])
+    coverage.update(0.0, np.zeros(2), people, np.zeros((3, 2)))
+    worth = coverage.unseen_information(27)
+    seen = np.linalg.norm(coverage.centres, axis=1) <= 12.0
+    assert np.all(worth[seen] == 0.0)
+    density = coverage.density_per_m2
+    np.testing.assert_allclose(worth[~seen], density * 4.0 * math.log(27))
+    coverage.update(30.0, np.array([15.0, 15.0]), people, np.zeros((3, 2)))   # 30 s later, elsewhere
+    worth = coverage.unseen_information(27)
+    looked_at_early = seen & (np.linalg.norm(coverage.centres - [15.0, 15.0], axis=1) > 12.0)
+    ratio = worth[looked_at_early] / (coverage.density_per_m2 * 4.0 * math.log(27))
+    np.testing.assert_allclose(ratio, 1.0 - math.exp(-0.5))
+
+
+def test_heading_to_unexplored_ground_is_worth_more_and_each_cell_counts_once() -> None:
+    room = make_scenario("room")
+    coverage = CoverageMap(room, CoverageConfig(w_coverage=1.0))
+    coverage.update(0.0, np.array([-10.0, 0.0]), np.array([[-8.0, 1.0]]), np.zeros((1, 2)))
+    coverage.update(0.25, np.array([-10.0, 0.0]), np.array([[-8.0, 1.0]]), np.zeros((1, 2)))
+    paths = torch.stack([line([-10.0, 0.0], [1.2, 0.0]), line([-10.0, 0.0], [-1.2, 0.0]), line([-10.0, 0.0], [0.0, 0.0])])
+    value = coverage.value(paths, 27)
+    assert value[0] > value[1] > 0.0            # toward the unexplored east, then the west strip behind the robot
+    assert float(value[2]) == 0.0               # standing still finds nobody new
+    total = float(coverage.unseen_information(27).sum())
+    assert float(value.max()) <= total + 1e-9   # a cell is counted once however many looks
+
+
+def test_the_map_turns_with_a_circulating_crowd() -> None:
+    ring = make_scenario("ring")
+    rate = 0.08                                                    # rad/s counter-clockwise
+    angles = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    people = 16.0 * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    velocities = rate * np.stack([-people[:, 1], people[:, 0]], axis=1)
+    maps = {flow: CoverageMap(ring, CoverageConfig(flow_frame=flow)) for flow in (True, False)}
+    robot = np.array([16.0, 0.0])
+    for step in range(200):   # the robot walks with the crowd, at its rate
+        angle = rate * step * DT_S
+        turn = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
+        for coverage in maps.values():
+            coverage.update(step * DT_S, turn @ robot, people @ turn.T, velocities @ turn.T)
+    assert maps[True].rate_rps == pytest.approx(rate, rel=0.05)
+    seen_share = {flow: float(np.isfinite(m.last_seen_s).mean()) for flow, m in maps.items()}
+    assert seen_share[True] < 0.6 < seen_share[False]             # with the flow, little new ground in the crowd's frame
+
+
+def test_planner_weighs_coverage_only_when_active() -> None:
+    room = make_scenario("room")
+    observation = PlannerObservation(0.0, np.array([-10.0, 0.0]), np.zeros(2), 0.0, np.array([0]),
+                                     np.array([[-8.0, 1.0]]), np.zeros((1, 2)), np.full((1, 27), -math.log(27)))
+    paths = torch.stack([line([-10.0, 0.0], [1.2, 0.0]), line([-10.0, 0.0], [-1.2, 0.0])])
+    world = CrowdWorld(torch.zeros(6, 2, 2), torch.zeros(2, 2), torch.full((1, 27), -math.log(27), dtype=torch.float64))
+    costs = {}
+    for mode, w_active in (("active", 1.0), ("inactive", 0.0)):   # the w_active each mode plans with
+        planner = ActivePlanner(PlannerConfig(mode=mode), CostConfig(), ComfortConfig(), room, ConstantVelocityCrowd(),
+                                CoverageConfig(w_coverage=1.0))
+        planner.plan(observation)
+        costs[mode], _ = planner.score(world, paths, np.array([-7.5, 0.0]), w_active)
+    assert costs["active"]["coverage"][0] < costs["active"]["coverage"][1] < 0.0
+    assert bool((costs["inactive"]["coverage"] == 0).all())
+
+
+def test_bad_coverage_parameters_are_refused() -> None:
+    with pytest.raises(PlannerError, match="forget_s"):
+        CoverageMap(make_scenario("room"), CoverageConfig(forget_s=0.0))
