@@ -117,15 +117,17 @@ def latency_rows(model, metadata, quick: bool) -> list[dict[str, Any]]:
     warm, measured = (20, 15) if quick else (40, 40)
     rows = []
     default = PlannerConfig()
-    runs = [(scenario, n, default.finalists) for scenario in ("room", "ring") for n in (1, 10, 30, 100)]
-    runs += [("room", 30, 0), ("room", 100, 0)]          # the baseline: every candidate rolled out
-    for scenario, n, finalists in runs:
-        loop = Loop(scenario, n, model, metadata, PlannerConfig(finalists=finalists), RolloutConfig())
+    information = RolloutConfig().information
+    runs = [(scenario, n, default.finalists, information) for scenario in ("room", "ring") for n in (1, 10, 30, 100)]
+    runs += [("room", 30, 0, information), ("room", 100, 0, information)]   # the baseline: every candidate rolled out
+    runs += [("room", 30, default.finalists, "plugin"), ("room", 100, default.finalists, "plugin")]  # the paper's C_active
+    for scenario, n, finalists, measure in runs:
+        loop = Loop(scenario, n, model, metadata, PlannerConfig(finalists=finalists), RolloutConfig(information=measure))
         for _ in range(warm):
             loop.step()
         results, walls, cpus = zip(*(loop.step() for _ in range(measured)))
-        rows.append(summarise(dict(world=scenario, N=n, K=default.num_samples, K_f=finalists or default.num_samples),
-                              list(results), list(walls), list(cpus)))
+        rows.append(summarise(dict(world=scenario, N=n, K=default.num_samples, K_f=finalists or default.num_samples,
+                                   information=measure), list(results), list(walls), list(cpus)))
     rows += crowd_in_view_rows(model, metadata, measured)
     return rows
 
