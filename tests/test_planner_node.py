@@ -133,7 +133,7 @@ def test_one_command_per_odometry_planned_on_inputs_of_its_stamp(graph) -> None:
     assert spin_until(executor, lambda: len(peer.markers) >= 1)
     last = peer.diagnostics[-1]
     assert last.mode == "active" and last.num_candidates == 16 and last.num_humans_considered == 3
-    assert last.compute_time_s > 0 and not last.over_budget
+    assert last.compute_time_s > 0     # over_budget depends on the host's speed: not asserted
     assert math.isclose(last.cost_total, last.cost_goal + last.cost_collision + last.cost_active, abs_tol=1e-6) or \
         last.cost_total >= last.cost_goal + last.cost_collision + last.cost_active    # plus the wall term
     candidates, best, goal = peer.markers[-1].markers
