@@ -96,9 +96,7 @@ class Preset:
 
 
 PRESETS = {
-    # quick: long enough for the active robot's information to show (at 150 steps the robot has
-    # not yet seen the whole crowd and coverage decides BE), small enough for about 25 minutes
-    'quick': Preset('quick', steps=600, seeds=(0, 1, 2), grid_humans=(5, 10), side_humans=10,
+    'quick': Preset('quick', steps=150, seeds=(0, 1, 2), grid_humans=(1, 5, 10), side_humans=10,
                     side_seeds=(0,), crowd_humans=30, timeout_s=600.0, lockstep_timeout_s=10.0),
     'full': Preset('full', steps=2000, seeds=(0, 1, 2), grid_humans=(1, 5, 10, 30, 100), side_humans=30,
                    side_seeds=(0, 1, 2), crowd_humans=100, timeout_s=7200.0,
