@@ -36,9 +36,31 @@ def git_commit() -> str:
     return result.stdout.strip() or "uncommitted"
 
 
+def git_dirty() -> bool | None:
+    """Whether the checkout has uncommitted changes to tracked files (None when git cannot say)."""
+    try:
+        result = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO_ROOT,
+                                capture_output=True, text=True, check=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return bool(result.stdout.strip())
+
+
+def cpu_model() -> str:
+    """The CPU's model name (hosts of one machine kind differ by several times)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def machine_info() -> dict[str, Any]:
     return {
         "node": platform.node(),
+        "cpu_model": cpu_model(),
         "processor": platform.processor() or platform.machine(),
         "machine": platform.machine(),
         "cpu_count": os.cpu_count(),
@@ -57,6 +79,7 @@ def write_result(name: str, rows: list[dict[str, Any]], meta: dict[str, Any] | N
         "date_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "machine": machine_info(),
         "git_commit": git_commit(),
+        "git_dirty": git_dirty(),
         "meta": meta or {},
         "rows": rows,
     }
