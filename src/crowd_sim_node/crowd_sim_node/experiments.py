@@ -96,7 +96,9 @@ class Preset:
 
 
 PRESETS = {
-    'quick': Preset('quick', steps=150, seeds=(0, 1, 2), grid_humans=(1, 5, 10), side_humans=10,
+    # quick: long enough for the whole crowd to be seen by both robots (at 150 steps coverage
+    # decided BE), short enough for about half an hour
+    'quick': Preset('quick', steps=600, seeds=(0, 1, 2), grid_humans=(5, 10), side_humans=10,
                     side_seeds=(0,), crowd_humans=30, timeout_s=600.0, lockstep_timeout_s=10.0),
     'full': Preset('full', steps=2000, seeds=(0, 1, 2), grid_humans=(1, 5, 10, 30, 100), side_humans=30,
                    side_seeds=(0, 1, 2), crowd_humans=100, timeout_s=7200.0,
