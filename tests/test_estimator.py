@@ -156,8 +156,8 @@ def test_learned_model_humans_are_mostly_recognised_despite_heading_noise():
     report = walk(sim, est, 300)
     truth = np.array([personality.CATEGORY_NAMES.index(h.category) for h in sim.humans])
     accuracy = np.mean(report.probabilities.argmax(axis=1) == truth)
-    # measured 0.67 here (0.53-0.80 at N = 15): the counterfactual-trained model reacts to the heading
-    # input as ORCA does, and the simulator's humans head for their goals, the estimator's for a
-    # heading estimated from the noisy track (the history-driven model before it: 0.73-0.97)
+    # measured 0.67 here (0.53-0.80 at N = 15; the history-driven model before: 0.73-0.97). Probably
+    # (not yet measured) because the counterfactual-trained model reacts to its heading input as ORCA
+    # does, and the simulator gives its humans the goal heading, the estimator one from the noisy track
     assert accuracy >= 0.6, f"category accuracy {accuracy:.2f}"
     assert report.entropy_nats.mean() < 0.6 * math.log(3)  # well below the uniform belief
