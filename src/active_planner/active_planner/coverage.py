@@ -43,9 +43,8 @@ class CoverageConfig:
     flow_frame: bool = param(True, "keep the map in the crowd's rotating frame about the map centre (rate fitted from the tracks)")
 
     def validate(self) -> None:
-        for name in ("w_coverage",):
-            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
-                raise PlannerError(f"{name}: must be finite and >= 0, got {getattr(self, name)}")
+        if not (math.isfinite(self.w_coverage) and self.w_coverage >= 0):
+            raise PlannerError(f"w_coverage: must be finite and >= 0, got {self.w_coverage}")
         for name in ("cell_m", "forget_s", "lookahead_s"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise PlannerError(f"{name}: must be finite and > 0, got {getattr(self, name)}")

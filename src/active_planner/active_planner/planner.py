@@ -232,7 +232,8 @@ class ActivePlanner:
         ids = self._check(obs)
         self.histories.update(obs.stamp_s, ids, np.asarray(obs.positions, dtype=float), np.asarray(obs.robot_position, dtype=float))
         self._stamp = obs.stamp_s
-        self.coverage.update(obs.stamp_s, np.asarray(obs.robot_position, dtype=float), obs.positions, obs.velocities)
+        if self.coverage.config.w_coverage > 0:   # off by default: no map work on the hot path
+            self.coverage.update(obs.stamp_s, np.asarray(obs.robot_position, dtype=float), obs.positions, obs.velocities)
         hist, velocities = self.histories.arrays(ids, np.asarray(obs.velocities, dtype=float).reshape(-1, 2),
                                                  np.asarray(obs.robot_velocity, dtype=float))
         world = CrowdWorld(torch.as_tensor(hist, dtype=torch.float32), torch.as_tensor(velocities, dtype=torch.float32),

@@ -294,7 +294,7 @@ class LearnedCrowd:
         expected = config.information == "expected"
         nominal_divergence = torch.zeros(steps, n, m, m) if expected else None
         pair_divergence = torch.zeros(k, n, m, m) if expected else None
-        visible = torch.zeros(k, steps, n, dtype=torch.bool)
+        visible = torch.zeros(k, steps, n, dtype=torch.bool)       # filled only for the expected information
         information_seen = torch.zeros(k, n, 3, 3, dtype=torch.float64) if information is not None and expected else None
         first = torch.full((k, n), steps)                 # step from which (candidate, human) has its own world
         deviation = torch.zeros(k, n)                      # running max |v - v_nominal| (m/s)
@@ -322,7 +322,8 @@ class LearnedCrowd:
             worlds[w[n:], T_H + t + 1, i[n:]] = moved[n:]
             step_velocity = worlds[:, T_H + t + 1, :n] - worlds[:, T_H + t, :n]
             deviation = torch.maximum(deviation, (step_velocity[1:] - step_velocity[:1]).norm(dim=-1) / DT_S)
-            visible[:, t] = (worlds[1:, T_H + t + 1, :n] - robot[:, t + 1, None]).norm(dim=-1) <= config.sensing_range_m
+            if expected:
+                visible[:, t] = (worlds[1:, T_H + t + 1, :n] - robot[:, t + 1, None]).norm(dim=-1) <= config.sensing_range_m
             timer.lap("model")
 
             scored = ((t - first[cw, ci]) % config.belief_stride == 0).nonzero(as_tuple=True)[0]

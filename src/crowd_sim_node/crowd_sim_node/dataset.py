@@ -145,7 +145,7 @@ def counterfactual_velocities(sim: Simulation, subjects: np.ndarray, parameters:
     ORCA `parameters` (S, 5; personality.PARAMETER_NAMES order) and `max_neighbors` (S,) instead of
     their own; everyone else keeps theirs. Preferred velocities without RVO2's jitter (the
     simulator's random stream is left alone). The sim is not changed."""
-    agents, config, n = sim.orca_agents, sim.config, sim.num_humans
+    agents, config = sim.orca_agents, sim.config
     radius, max_speed = agents.radius_m.copy(), agents.max_speed_mps.copy()
     neighbor_dist, neighbors, horizon = agents.neighbor_dist_m.copy(), agents.max_neighbors.copy(), agents.time_horizon_s.copy()
     neighbor_dist[subjects], neighbors[subjects] = parameters[:, 0], max_neighbors
@@ -153,11 +153,7 @@ def counterfactual_velocities(sim: Simulation, subjects: np.ndarray, parameters:
     max_speed[subjects] = parameters[:, 4] * config.max_speed_ratio
     changed = dataclasses.replace(agents, radius_m=radius, max_speed_mps=max_speed, neighbor_dist_m=neighbor_dist,
                                   max_neighbors=neighbors, time_horizon_s=horizon)
-    to_goal = sim.goals - sim.positions[:n]
-    distance = np.linalg.norm(to_goal, axis=1, keepdims=True)
-    speed = max_speed[:n, None] / config.max_speed_ratio
-    preferred = to_goal * np.minimum(speed / np.maximum(distance, 1e-9), 1.0 / config.dt_s)
-    preferred = np.concatenate([preferred, sim.velocities[-1:]])
+    preferred = np.concatenate([sim.preferred_velocities(max_speed, jitter=False), sim.velocities[-1:]])
     return orca_velocities(sim.positions, sim.velocities, preferred, changed, sim.obstacles, config.dt_s)[subjects]
 
 

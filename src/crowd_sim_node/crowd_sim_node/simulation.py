@@ -226,16 +226,23 @@ class Simulation:
     def robot_position(self) -> np.ndarray:
         return self.positions[-1]
 
-    def preferred_velocities(self) -> np.ndarray:
-        """(N, 2): toward the goal at the preferred speed, slowing to arrive, plus RVO2's jitter."""
+    def preferred_velocities(self, max_speed_mps: np.ndarray | None = None, jitter: bool = True) -> np.ndarray:
+        """(N, 2): toward the goal at the preferred speed, slowing to arrive, plus RVO2's jitter.
+
+        `max_speed_mps` (N,) replaces the agents' ORCA max speeds (a counterfactual personality);
+        without `jitter` the simulator's random stream is not used.
+        """
         n = self.num_humans
         to_goal = self.goals - self.positions[:n]
         dist = np.linalg.norm(to_goal, axis=1, keepdims=True)
-        speed = self.orca_agents.max_speed_mps[:n, None] / self.config.max_speed_ratio
+        max_speed = self.orca_agents.max_speed_mps[:n] if max_speed_mps is None else max_speed_mps[:n]
+        speed = max_speed[:, None] / self.config.max_speed_ratio
         pref = to_goal * np.minimum(speed / np.maximum(dist, 1e-9), 1.0 / self.config.dt_s)
+        if not jitter:
+            return pref
         angle = self.rng.uniform(0, 2 * np.pi, n)
-        jitter = self.rng.uniform(0, self.config.pref_velocity_jitter_mps, n)
-        return pref + jitter[:, None] * np.stack([np.cos(angle), np.sin(angle)], axis=1)
+        jitter_mps = self.rng.uniform(0, self.config.pref_velocity_jitter_mps, n)
+        return pref + jitter_mps[:, None] * np.stack([np.cos(angle), np.sin(angle)], axis=1)
 
     def step(self, robot_linear_body: np.ndarray, robot_yaw_rate_rps: float) -> None:
         """Advance one step with the robot's body-frame velocity command (m/s, rad/s).
