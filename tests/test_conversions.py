@@ -33,7 +33,7 @@ def test_the_simulators_tracks_and_odometry_read_back_as_the_world_state():
     sim = Simulation(SimConfig(num_humans=8, seed=3))
     for _ in range(3):
         sim.step(np.array([0.4, 0.1]), 0.3)
-    stamp = sim_conversions.stamp_from_seconds(sim.time_s)
+    stamp = conversions.stamp_from_seconds(sim.time_s)
     obs = conversions.observation_from_msgs(sim_conversions.tracked_agents_to_msg(sim, stamp),
                                             sim_conversions.odometry_to_msg(sim, stamp))
     visible = sim.visible_humans()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 import pytest
 
@@ -102,18 +103,20 @@ def test_estimator_node_skips_bad_messages_and_keeps_estimating(ros):
             _tracks(0.40, [1, 2], [(0.3, 0.0), (2.3, 0.0)]),           # time going backwards: skipped
             _tracks(0.75, [1, 2], [(0.4, 0.0), (math.nan, 0.0)]),      # NaN: skipped
             _tracks(1.00, [1, 1], [(0.6, 0.0), (2.6, 0.0)]),           # duplicate id: skipped
-            _tracks(1.25, [1, 2], [(0.8, 0.0), (2.8, 0.0)]),
-            _tracks(1.50, [], []),                                     # empty: fine
+            _tracks(1.25, [1, 2], [(0.8, 0.0), (2.8, 0.0)]),           # 0.75 and 1.0 s interpolated
+            _tracks(time.time() + 1e6, [1, 2], [(1.0, 0.0), (3.0, 0.0)]),  # 11.6 days ahead: skipped
+            _tracks(1.50, [], []),                                     # empty: fine, "now" did not move
         ]
         wrong_frame = _tracks(1.75, [1], [(1.0, 0.0)])
         wrong_frame.header.frame_id = "odom"                           # wrong frame: skipped
         for msg in sequence + [wrong_frame]:
             tracks.publish(msg)
-        assert spin_until(executor, lambda: len(beliefs) >= 4)
+        assert spin_until(executor, lambda: len(beliefs) >= 6)
         spin_until(executor, lambda: False, timeout_s=1.0)
         stamps = [b.header.stamp.sec + b.header.stamp.nanosec * 1e-9 for b in beliefs]
-        assert stamps == [0.25, 0.5, 1.25, 1.5]
-        for belief in beliefs[2].beliefs:
+        assert stamps == [0.25, 0.5, 0.75, 1.0, 1.25, 1.5]
+        assert [b.num_updates for b in beliefs[4].beliefs] == [4, 4]
+        for belief in beliefs[4].beliefs:
             assert abs(sum(belief.probabilities) - 1.0) < 1e-5 and math.isfinite(belief.entropy_nats)
     finally:
         executor.shutdown()

@@ -32,6 +32,7 @@ setup(
             "sim_node = crowd_sim_node.sim_node:main",
             "recorder_node = crowd_sim_node.recorder_node:main",
             "crowd_run = crowd_sim_node.orchestrate:main",
+            "replay = crowd_sim_node.replay:main",
         ],
     },
 )

@@ -31,7 +31,6 @@ setup(
     entry_points={
         "console_scripts": [
             "estimator_node = personality_estimator.estimator_node:main",
-            "replay = personality_estimator.replay:main",
             "train = personality_estimator.train:main",
         ],
     },

@@ -28,11 +28,6 @@ CATEGORY_COLOURS = {  # RGBA
 ROBOT_COLOUR = (1.0, 0.55, 0.0, 1.0)
 
 
-def stamp_from_seconds(seconds: float) -> Time:
-    sec = math.floor(seconds)
-    return Time(sec=int(sec), nanosec=int(round((seconds - sec) * 1e9)) % 1_000_000_000)
-
-
 def yaw_to_quaternion(yaw: float) -> Quaternion:
     return Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
 

@@ -16,7 +16,8 @@ latest one at or before it). The population at a step is every human of that ste
   only humans with a belief of their own.
 - PE: mean over P, E, N of the squared error of the expected PEN; BE: entropy (nats). Per
   step: mean, min and max over the population; a run's PE / BE is its last step's mean.
-- Accuracy: share whose expected PEN's nearest named category is the true one.
+- Accuracy: share of the scored humans (a belief with at least one update) whose expected
+  PEN's nearest named category is the true one; an unscored human has no category.
 - Interactions: the observed agents of a step are the robot and the humans in that step's
   ``tracked_agents``; each unordered pair of them closer than 0.3 d_H (ground-truth
   positions, odometry for the robot) is one interaction. #Itr = the sum over steps
@@ -330,7 +331,8 @@ def step_metrics(data: RunData) -> dict[str, np.ndarray]:
     pe = np.where(present, metrics.prediction_error(pen, data.true_pen[None]), np.nan)
     be = np.where(present, entropy, np.nan)
     pe_seen, be_seen = np.where(seen, pe, np.nan), np.where(seen, be, np.nan)
-    correct = np.where(np.isfinite(pen).all(-1) & present,
+    scored = data.num_updates > 0
+    correct = np.where(np.isfinite(pen).all(-1) & present & scored,
                        personality.classify(np.nan_to_num(pen)) == data.true_category[None], np.nan)
     robot_known = np.all(np.isfinite(data.robot_xy), axis=-1)
     pairs = np.array([metrics.observed_interactions(r, h[p], t[p]) if known else 0
@@ -375,8 +377,8 @@ def human_metrics(data: RunData) -> dict[str, np.ndarray]:
         'steps_tracked': data.tracked.sum(axis=0), 'num_updates': data.num_updates[-1],
         'est_p': final[:, 0], 'est_e': final[:, 1], 'est_n': final[:, 2],
         'pe': metrics.prediction_error(final, data.true_pen), 'be': entropy[-1],
-        'estimated_category': np.array([CATEGORIES[c] if np.isfinite(p).all() else '' for c, p in
-                                        zip(personality.classify(np.nan_to_num(final)), final)]),
+        'estimated_category': np.array([CATEGORIES[c] if np.isfinite(p).all() and n > 0 else '' for c, p, n in
+                                        zip(personality.classify(np.nan_to_num(final)), final, data.num_updates[-1])]),
         'true_category': np.array([CATEGORIES[c] for c in data.true_category]),
         'belief_true': data.belief_true[-1],
         'collisions': metrics.onsets(contact).sum(axis=0),

@@ -11,6 +11,7 @@ from crowd_msgs.msg import CrowdCategoryProportions, CrowdGroundTruth, TrackedAg
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from personality_estimator.config import param
+from personality_estimator.conversions import stamp_from_seconds
 from personality_estimator.errors import EstimatorError
 from personality_estimator.node_main import run_node
 from personality_estimator.ros_params import declare_config
@@ -142,7 +143,7 @@ class SimNode(Node):
             self.advance_when_ready()
 
     def current_stamp(self) -> tuple[int, int]:
-        stamp = conversions.stamp_from_seconds(self.sim.time_s)
+        stamp = stamp_from_seconds(self.sim.time_s)
         return stamp.sec, stamp.nanosec
 
     def advance_when_ready(self) -> None:
@@ -178,7 +179,7 @@ class SimNode(Node):
 
     def publish_state(self) -> None:
         sim = self.sim
-        stamp = conversions.stamp_from_seconds(sim.time_s)
+        stamp = stamp_from_seconds(sim.time_s)
         self.clock_pub.publish(Clock(clock=stamp))
         self.odom_pub.publish(conversions.odometry_to_msg(sim, stamp))
         self.scan_pub.publish(conversions.scan_to_msg(sim, stamp))

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 from crowd_msgs.msg import (CrowdCategoryProportions, Pen, PersonalityBelief, PersonalityBeliefArray,
                             PersonalityGrid)
+from builtin_interfaces.msg import Time
 from std_msgs.msg import Header
 
 from . import personality
@@ -22,6 +23,22 @@ FRAME_ID = "map"
 
 def stamp_to_seconds(stamp: Any) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
+
+
+def stamp_from_seconds(seconds: float) -> Time:
+    nanoseconds = round(seconds * 1e9)
+    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+
+
+def check_header(header: Any, frame_id: str, now_s: float, max_skew_s: float) -> str:
+    """Why a message's header cannot be used ('' when it can): another frame, or a stamp more
+    than `max_skew_s` ahead of `now_s` (0 = no check), which would move "now" for good."""
+    if header.frame_id != frame_id:
+        return f"in frame {header.frame_id!r}, expected {frame_id!r}"
+    stamp_s = stamp_to_seconds(header.stamp)
+    if max_skew_s > 0 and stamp_s - now_s > max_skew_s:
+        return f"stamped {stamp_s - now_s:.1f} s ahead of this node's clock (max_clock_skew_s {max_skew_s:g})"
+    return ""
 
 
 def tracked_agents_from_msg(msg: Any) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:

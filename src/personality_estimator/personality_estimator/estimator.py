@@ -27,9 +27,12 @@ from .features import Features, build_features, estimate_heading, facing_yaw, to
 from .geometry import Walls, cast_rays
 from .likelihood import LIKELIHOOD_SCALES, named_log_likelihood
 from .model import BehaviourModel, load_model
+from .observation import Observation, check_observation
+from .resample import TickResampler
 from .tracks import TrackBeliefs, TrackConfig
 from .units import BODY_RADIUS_M, D_H_M, DT_S, NUM_RAYS, T_H
 
+TICK_GAP_S = 1.5 * DT_S   # a prediction scores the next model step only
 SHIPPED_MODEL = Path(__file__).resolve().parent / "models" / "behaviour.pt"
 LIKELIHOODS = tuple(LIKELIHOOD_SCALES)
 GRIDS = ("prior", "categories")
@@ -48,7 +51,7 @@ class EstimatorConfig:
     forgetting: float = param(0.0, "mix each belief toward uniform by this fraction before an update (0 = static personality)")
     min_log_prob: float = param(-100.0, "floor of every log-probability after an update: keeps each personality reachable; a higher floor forgets the evidence beyond it")
     forget_after_s: float = param(0.0, "drop a track unseen for this long (s); 0 = keep every belief forever")
-    max_gap_s: float = param(1.5 * DT_S, "a track unseen longer than this restarts its history and is not scored (s)")
+    max_gap_s: float = param(1.0, "two samples of a track at most this far apart (s) are interpolated onto the model's steps; a longer gap restarts the track's history")
     scenario: str = param("room", "the map (walls) the rays are cast in: room, ring, ring3x")
     model_path: str = param("", "behaviour-model weights (.pt); empty = the model shipped with the package")
 
@@ -64,18 +67,6 @@ class EstimatorConfig:
                 raise ConfigError(f"{name}: must be finite and >= 0, got {getattr(self, name)}")
         if not self.max_gap_s > 0:
             raise ConfigError(f"max_gap_s: must be > 0, got {self.max_gap_s}")
-
-
-@dataclass(frozen=True)
-class Observation:
-    """What the robot knows at one instant (map frame, SI units)."""
-
-    stamp_s: float
-    ids: np.ndarray              # (N,) int track ids, unique
-    positions: np.ndarray        # (N, 2) m
-    velocities: np.ndarray       # (N, 2) m/s (the tracker's twist)
-    robot_position: np.ndarray | None = None   # (2,) m; None when the robot's own state is unknown
-    robot_velocity: np.ndarray | None = None   # (2,) m/s, map frame
 
 
 @dataclass(frozen=True)
@@ -145,6 +136,7 @@ class PersonalityEstimator:
         beliefs = BeliefConfig(config.forgetting, config.min_log_prob)
         self.tracks = TrackBeliefs(len(grid), TrackConfig(config.forget_after_s, beliefs))
         self.histories = TrackHistories(config.max_gap_s, config.forget_after_s)
+        self.resampler = TickResampler(config.max_gap_s)
         self._predicted: dict[int, np.ndarray] = {}       # id -> (M, 2) map-frame velocity for the next update
         self._predicted_stamp = -math.inf
         self._stamp = -math.inf
@@ -157,13 +149,22 @@ class PersonalityEstimator:
         """Track id -> (M, 2) map-frame velocity predicted for the next update, per personality."""
         return dict(self._predicted)
 
+    def observe(self, obs: Observation) -> list[BeliefReport]:
+        """A tracker's message at any rate: one report per model step it completes (see resample.py).
+
+        Raises EstimatorError (nothing changes) for non-finite values, duplicate ids, bad
+        shapes or a stamp not after the previous message.
+        """
+        return [self.update(tick) for tick in self.resampler.add(obs)]
+
     def update(self, obs: Observation) -> BeliefReport:
-        """Score, fold in and predict for one Observation.
+        """Score, fold in and predict for one model step (DT_S after the previous one; `observe`
+        puts any tracker's messages on these steps).
 
         Raises EstimatorError (nothing changes) for non-finite values, duplicate ids, bad
         shapes or a stamp not after the previous one.
         """
-        ids = self._check(obs)
+        ids = check_observation(obs, self._stamp)
         scored_rows, log_likelihood = self._score(ids, obs)
         self.tracks.observe(ids, log_likelihood, obs.stamp_s)
         self._remember(ids, obs)
@@ -171,35 +172,10 @@ class PersonalityEstimator:
         return self._report(ids, obs.stamp_s, scored_rows)
 
     # ---- steps ---------------------------------------------------------------------
-    def _check(self, obs: Observation) -> np.ndarray:
-        ids = np.asarray(obs.ids)
-        n = len(ids)
-        if ids.ndim != 1 or (n and not np.issubdtype(ids.dtype, np.integer)):
-            raise EstimatorError(f"track ids must be a 1-D integer array, got {ids.dtype} {ids.shape}")
-        unique, counts = np.unique(ids, return_counts=True)
-        if len(unique) != n:
-            raise EstimatorError(f"duplicate track ids {unique[counts > 1].tolist()} in one message")
-        checks = [("positions", obs.positions, (n, 2)), ("velocities", obs.velocities, (n, 2))]
-        if (obs.robot_position is None) != (obs.robot_velocity is None):
-            raise EstimatorError("robot_position and robot_velocity must be given together")
-        if obs.robot_position is not None:
-            checks += [("robot_position", obs.robot_position, (2,)), ("robot_velocity", obs.robot_velocity, (2,))]
-        for name, array, shape in checks:
-            array = np.asarray(array, dtype=float)
-            if array.shape != shape:
-                raise EstimatorError(f"{name} must have shape {shape}, got {array.shape}")
-            if not np.all(np.isfinite(array)):
-                raise EstimatorError(f"{name} holds NaN or inf")
-        if not math.isfinite(obs.stamp_s):
-            raise EstimatorError(f"stamp {obs.stamp_s} is not finite")
-        if obs.stamp_s <= self._stamp:
-            raise EstimatorError(f"stamp {obs.stamp_s:.3f} s is not after the previous update at {self._stamp:.3f} s")
-        return ids.astype(np.int64)
-
     def _score(self, ids: np.ndarray, obs: Observation) -> tuple[np.ndarray, torch.Tensor]:
         """Log-likelihood rows (N, M); NaN rows (no prediction to compare) leave a belief unchanged."""
         log_likelihood = torch.full((len(ids), self.num_personalities), math.nan, dtype=torch.float64)
-        consecutive = obs.stamp_s - self._predicted_stamp <= self.config.max_gap_s
+        consecutive = obs.stamp_s - self._predicted_stamp <= TICK_GAP_S
         rows = np.array([consecutive and int(i) in self._predicted for i in ids], dtype=bool)
         if rows.any():
             predicted = torch.as_tensor(np.stack([self._predicted[int(i)] for i in ids[rows]]))
@@ -235,10 +211,11 @@ class PersonalityEstimator:
 
 
 class TrackHistories:
-    """The last T_H+1 positions of every track and of the robot, as the model needs them.
+    """The last T_H+1 positions of every track and of the robot, DT_S apart, as the model needs them.
 
-    A track unseen for longer than `max_gap_s` restarts (its old path says nothing now);
-    one unseen for longer than `forget_after_s` (when > 0) is dropped.
+    A track missing for a few steps (at most `max_gap_s`) gets those steps by linear
+    interpolation; one unseen for longer restarts (its old path says nothing now); one
+    unseen for longer than `forget_after_s` (when > 0) is dropped.
     """
 
     def __init__(self, max_gap_s: float, forget_after_s: float = 0.0) -> None:
@@ -250,19 +227,24 @@ class TrackHistories:
         self._stamp = -math.inf
 
     @staticmethod
-    def _append(track: np.ndarray | None, position: np.ndarray) -> np.ndarray:
-        """A track shifted by one with `position` last; a new one stands still at `position`."""
+    def _append(track: np.ndarray | None, position: np.ndarray, elapsed_s: float = DT_S) -> np.ndarray:
+        """A track moved on by the steps in `elapsed_s`, `position` last (the steps between it and the
+        previous end interpolated); a new one stands still at `position`."""
+        position = np.asarray(position, dtype=float)
         if track is None:
-            return np.repeat(np.asarray(position, dtype=float)[None], T_H + 1, axis=0)
-        return np.concatenate([track[1:], np.asarray(position, dtype=float)[None]])
+            return np.repeat(position[None], T_H + 1, axis=0)
+        steps = min(max(1, round(elapsed_s / DT_S)), T_H + 1)
+        fractions = np.arange(1, steps + 1)[:, None] / steps
+        return np.concatenate([track, track[-1] + fractions * (position - track[-1])])[-(T_H + 1):]
 
     def update(self, stamp_s: float, ids: np.ndarray, positions: np.ndarray, robot_position: np.ndarray | None) -> None:
         """Append one instant: positions (N, 2) of `ids` (N,) and the robot's (2,) or None."""
         for key, position in zip(np.asarray(ids).tolist(), positions):
             track = self._tracks.get(key)
-            if track is not None and stamp_s - self._last_seen[key] > self.max_gap_s:
+            elapsed = stamp_s - self._last_seen.get(key, stamp_s)
+            if track is not None and elapsed > self.max_gap_s:
                 track = None  # back after a gap: its old path says nothing now
-            self._tracks[key] = self._append(track, position)
+            self._tracks[key] = self._append(track, position, elapsed)
             self._last_seen[key] = stamp_s
         if robot_position is None:
             self._robot = None
@@ -320,3 +302,12 @@ def crowd_proportions(probabilities: np.ndarray, grid: np.ndarray) -> np.ndarray
     """(3,) expected share of each category among the N people (zeros for nobody)."""
     shares = category_shares(probabilities, grid)
     return shares.mean(axis=0) if len(shares) else np.zeros(len(personality.CATEGORY_NAMES))
+
+
+def scored_proportions(report: BeliefReport, grid: np.ndarray) -> tuple[np.ndarray, int]:
+    """(3,) category shares among the report's scored people (num_updates > 0) and how many they are.
+
+    An unscored person has no category: their uniform belief would count as a guess.
+    """
+    scored = report.num_updates > 0
+    return crowd_proportions(report.probabilities[scored], grid), int(scored.sum())

@@ -1,4 +1,10 @@
-"""estimator_node: per-person personality beliefs from tracked agents (or crowd-level shares only)."""
+"""estimator_node: per-person personality beliefs from tracked agents (or crowd-level shares only).
+
+Tracks may come at any rate: the estimator puts them on the behaviour model's steps (see
+resample.py) and publishes one belief array per model step, stamped with that step. Inputs
+in another frame than `frame_id`, or stamped further ahead of this node's clock than
+`max_clock_skew_s`, are refused with a throttled one-line warning and change nothing.
+"""
 
 from __future__ import annotations
 
@@ -10,26 +16,30 @@ from crowd_msgs.msg import CrowdCategoryProportions, PersonalityBeliefArray, Per
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
+from std_msgs.msg import Header
 
 from . import conversions
 from .config import param
 from .errors import EstimatorError
-from .estimator import EstimatorConfig, PersonalityEstimator, crowd_proportions
+from .estimator import EstimatorConfig, PersonalityEstimator, scored_proportions
 from .node_main import run_node
 from .pairing import OdometryPairing
 from .ros_params import declare_config
 
-# Deep input queues: a late update must not drop a step, or replay could not reproduce it.
-INPUT_QOS = QoSProfile(depth=1000)
+# Lock-step simulation sends one message per step and waits; a live tracker's backlog beyond
+# a few messages is stale, and the model steps interpolate across a dropped one.
+INPUT_QOS = QoSProfile(depth=10)
 OUTPUT_QOS = QoSProfile(depth=10)
 LATCHED_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 PAIRING_WAIT_S = 0.5  # release a tracks message whose odometry never came after this wall time
+LOG_THROTTLE_S = 5.0
 
 
 @dataclass(frozen=True)
 class EstimatorNodeConfig:
     crowd_level: bool = param(False, "privacy mode: publish only the crowd's category proportions, never a per-person belief")
-    frame_id: str = param("map", "frame the tracked agents must be in")
+    frame_id: str = param("map", "frame the tracked agents and the robot's odometry must be in")
+    max_clock_skew_s: float = param(5.0, "refuse an input stamped more than this ahead of the node's clock (s); 0 = no check")
     torch_threads: int = param(1, "torch intra-op threads (the graph shares few cores)")
 
 
@@ -60,14 +70,22 @@ class EstimatorNode(Node):
         self.create_timer(PAIRING_WAIT_S / 2, self.on_pairing_timer)
         self.get_logger().info(f"estimating over {description}; crowd_level={self.settings.crowd_level}")
 
+    def acceptable(self, topic: str, header: Header) -> bool:
+        """Whether an input's frame and stamp can be used; a one-line throttled warning when not."""
+        problem = conversions.check_header(header, self.settings.frame_id, self.get_clock().now().nanoseconds * 1e-9,
+                               self.settings.max_clock_skew_s)
+        if problem:
+            self.get_logger().warning(f"{topic} skipped: {problem}", throttle_duration_sec=LOG_THROTTLE_S)
+        return not problem
+
     def on_odometry(self, msg: Odometry) -> None:
+        if not self.acceptable("robot/odom", msg.header):
+            return
         for tracks, odometry in self.pairing.add_odometry(conversions.stamp_to_seconds(msg.header.stamp), msg):
             self.process(tracks, odometry)
 
     def on_tracks(self, msg: TrackedAgentArray) -> None:
-        if msg.header.frame_id != self.settings.frame_id:
-            self.get_logger().warning(
-                f"tracked_agents in frame {msg.header.frame_id!r}, expected {self.settings.frame_id!r}; skipped")
+        if not self.acceptable("tracked_agents", msg.header):
             return
         self.last_tracks_wall = time.monotonic()
         for tracks, odometry in self.pairing.add_tracks(conversions.stamp_to_seconds(msg.header.stamp), msg):
@@ -82,14 +100,17 @@ class EstimatorNode(Node):
         """One estimator update with the robot's state of the same instant."""
         stamp = conversions.stamp_to_seconds(msg.header.stamp)
         try:
-            report = self.estimator.update(conversions.observation_from_msgs(msg, odometry))
+            reports = self.estimator.observe(conversions.observation_from_msgs(msg, odometry))
         except EstimatorError as err:
-            self.get_logger().warning(f"tracked_agents at {stamp:.3f} s skipped: {err}")
+            self.get_logger().warning(f"tracked_agents at {stamp:.3f} s skipped: {err}",
+                                      throttle_duration_sec=LOG_THROTTLE_S)
             return
-        if self.beliefs_pub is not None:
-            self.beliefs_pub.publish(conversions.beliefs_to_msg(report, msg.header.stamp))
-        shares = crowd_proportions(report.probabilities, self.estimator.grid)
-        self.proportions_pub.publish(conversions.proportions_to_msg(shares, len(report.ids), msg.header.stamp))
+        for report in reports:
+            step_stamp = conversions.stamp_from_seconds(report.stamp_s)
+            if self.beliefs_pub is not None:
+                self.beliefs_pub.publish(conversions.beliefs_to_msg(report, step_stamp))
+            self.proportions_pub.publish(conversions.proportions_to_msg(*scored_proportions(report, self.estimator.grid),
+                                                                        step_stamp))
 
 
 def main(args: list[str] | None = None) -> None:

@@ -53,3 +53,4 @@ class OdometryPairing(Generic[T, O]):
     def _latest_before(self, stamp: float) -> Any:
         earlier = [s for s in self._odometry if s < stamp]
         return self._odometry[max(earlier)] if earlier else None
+
