@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import time
 
+import numpy as np
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
@@ -133,3 +134,30 @@ def test_crowd_level_mode_publishes_no_per_person_belief(ros):
         assert estimator.estimator.labels == ["aggressive", "normal", "shy"]  # inference over the categories only
     finally:
         estimator.destroy_node()
+
+
+def test_estimator_node_takes_its_walls_from_a_latched_map(ros):
+    from nav_msgs.msg import OccupancyGrid
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+
+    estimator = make(ros, EstimatorNode, map_topic="/map")
+    peer = Node("map_server")
+    latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    grid = OccupancyGrid()
+    grid.header.frame_id = "map"
+    grid.info.width, grid.info.height, grid.info.resolution = 4, 3, 0.5
+    grid.info.origin.orientation.w = 1.0
+    grid.data = [0, 0, 0, 0, 0, 100, 100, 0, 0, 0, 0, -1]            # one 1 m x 0.5 m block
+    executor = SingleThreadedExecutor()
+    executor.add_node(estimator)
+    executor.add_node(peer)
+    try:
+        assert len(estimator.estimator.walls.segments) == 0           # no phantom built-in walls meanwhile
+        peer.create_publisher(OccupancyGrid, "/map", latched).publish(grid)
+        assert spin_until(executor, lambda: len(estimator.estimator.walls.segments) == 4)
+        np.testing.assert_allclose(estimator.estimator.walls.segments.reshape(-1, 2).min(axis=0), [0.5, 0.5])
+        np.testing.assert_allclose(estimator.estimator.walls.segments.reshape(-1, 2).max(axis=0), [1.5, 1.0])
+    finally:
+        executor.shutdown()
+        estimator.destroy_node()
+        peer.destroy_node()

@@ -17,6 +17,7 @@ from std_msgs.msg import Header
 
 from . import personality
 from .estimator import BeliefReport, Observation
+from .maps import OccupancyMap
 
 FRAME_ID = "map"
 
@@ -48,6 +49,14 @@ def tracked_agents_from_msg(msg: Any) -> tuple[float, np.ndarray, np.ndarray, np
     positions = np.array([[a.pose.pose.position.x, a.pose.pose.position.y] for a in agents], dtype=float).reshape(-1, 2)
     velocities = np.array([[a.twist.twist.linear.x, a.twist.twist.linear.y] for a in agents], dtype=float).reshape(-1, 2)
     return stamp_to_seconds(msg.header.stamp), ids, positions, velocities
+
+
+def occupancy_from_msg(msg: Any) -> OccupancyMap:
+    """The occupied cells of a nav_msgs/OccupancyGrid (raises ConfigError for a malformed one)."""
+    info, pose = msg.info, msg.info.origin
+    yaw = 2.0 * math.atan2(pose.orientation.z, pose.orientation.w)
+    return OccupancyMap.from_grid_values(np.asarray(msg.data), int(info.width), int(info.height), float(info.resolution),
+                                         (float(pose.position.x), float(pose.position.y), yaw))
 
 
 def robot_from_odometry(msg: Any) -> tuple[float, np.ndarray, np.ndarray, float]:

@@ -36,6 +36,7 @@ TICK_GAP_S = 1.5 * DT_S   # a prediction scores the next model step only
 SHIPPED_MODEL = Path(__file__).resolve().parent / "models" / "behaviour.pt"
 LIKELIHOODS = tuple(LIKELIHOOD_SCALES)
 GRIDS = ("prior", "categories")
+OPEN_WORLD = "open"
 
 
 @dataclass(frozen=True)
@@ -52,7 +53,8 @@ class EstimatorConfig:
     min_log_prob: float = param(-100.0, "floor of every log-probability after an update: keeps each personality reachable; a higher floor forgets the evidence beyond it")
     forget_after_s: float = param(0.0, "drop a track unseen for this long (s); 0 = keep every belief forever")
     max_gap_s: float = param(1.0, "two samples of a track at most this far apart (s) are interpolated onto the model's steps; a longer gap restarts the track's history")
-    scenario: str = param("room", "the map (walls) the rays are cast in: room, ring, ring3x")
+    scenario: str = param("room", "the built-in world whose walls the rays are cast in: room, ring, ring3x, or open (no walls)")
+    map_yaml: str = param("", "a map_server map (YAML + PGM) whose occupied cells are the walls; replaces scenario")
     model_path: str = param("", "behaviour-model weights (.pt); empty = the model shipped with the package")
 
     def validate(self) -> None:
@@ -89,6 +91,18 @@ def make_grid(config: EstimatorConfig) -> tuple[np.ndarray, list[str]]:
     return personality.representative_grid(config.num_personalities, config.grid_seed), [""] * config.num_personalities
 
 
+def configured_walls(config: EstimatorConfig) -> Walls:
+    """The walls of `map_yaml` when set, else of the built-in `scenario` ('open': none)."""
+    from .maps import load_map_yaml           # only needed when no walls are given
+    from .scenarios import make_scenario
+
+    if config.map_yaml:
+        return load_map_yaml(config.map_yaml).walls()
+    if config.scenario == OPEN_WORLD:
+        return Walls(np.zeros((0, 2, 2)))
+    return make_scenario(config.scenario).walls
+
+
 def likelihood_scales(config: EstimatorConfig, metadata: dict[str, Any]) -> dict[str, float]:
     """The likelihood's scales: configured ones, or the model file's calibrated ones where the config says 0.
 
@@ -117,8 +131,6 @@ class PersonalityEstimator:
                  metadata: dict[str, Any] | None = None, walls: Walls | None = None,
                  grid: np.ndarray | None = None) -> None:
         """`grid` (M, 3) replaces the configured grid (e.g. the true personalities, to measure errors)."""
-        from .scenarios import make_scenario  # the map is only needed when no walls are given
-
         config.validate()
         if model is None:
             model, metadata = load_model(config.model_path or SHIPPED_MODEL)
@@ -132,7 +144,7 @@ class PersonalityEstimator:
             self.labels = [""] * len(grid)
         self.grid = np.asarray(grid, dtype=float)
         self.grid_t = torch.as_tensor(grid, dtype=torch.float32)
-        self.walls = walls if walls is not None else make_scenario(config.scenario).walls
+        self.walls = walls if walls is not None else configured_walls(config)
         beliefs = BeliefConfig(config.forgetting, config.min_log_prob)
         self.tracks = TrackBeliefs(len(grid), TrackConfig(config.forget_after_s, beliefs))
         self.histories = TrackHistories(config.max_gap_s, config.forget_after_s)
@@ -144,6 +156,10 @@ class PersonalityEstimator:
     @property
     def num_personalities(self) -> int:
         return len(self.grid)
+
+    def use_walls(self, walls: Walls) -> None:
+        """Cast the rays against `walls` from the next update on (e.g. a map that just arrived)."""
+        self.walls = walls
 
     def predictions(self) -> dict[int, np.ndarray]:
         """Track id -> (M, 2) map-frame velocity predicted for the next update, per personality."""

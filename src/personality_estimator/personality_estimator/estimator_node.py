@@ -11,16 +11,18 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from crowd_msgs.msg import CrowdCategoryProportions, PersonalityBeliefArray, PersonalityGrid, TrackedAgentArray
-from nav_msgs.msg import Odometry
+from nav_msgs.msg import OccupancyGrid, Odometry
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from std_msgs.msg import Header
 
 from . import conversions
 from .config import param
-from .errors import EstimatorError
+from .errors import ConfigError, EstimatorError
+from .geometry import Walls
 from .estimator import EstimatorConfig, PersonalityEstimator, scored_proportions
 from .node_main import run_node
 from .pairing import OdometryPairing
@@ -39,6 +41,7 @@ LOG_THROTTLE_S = 5.0
 class EstimatorNodeConfig:
     crowd_level: bool = param(False, "privacy mode: publish only the crowd's category proportions, never a per-person belief")
     frame_id: str = param("map", "frame the tracked agents and the robot's odometry must be in")
+    map_topic: str = param("", "a latched nav_msgs/OccupancyGrid topic (e.g. /map) whose occupied cells are the walls; empty = the configured walls")
     max_clock_skew_s: float = param(5.0, "refuse an input stamped more than this ahead of the node's clock (s); 0 = no check")
     torch_threads: int = param(1, "torch intra-op threads (the graph shares few cores)")
 
@@ -67,16 +70,31 @@ class EstimatorNode(Node):
                        ", ".join(f"{k} {v:.4g}" for k, v in self.estimator.scales.items()))
         grid_pub.publish(conversions.grid_to_msg(self.estimator.grid, self.estimator.labels, description,
                                                  self.get_clock().now().to_msg()))
+        if self.settings.map_topic:   # no walls until the map comes: a built-in world's would be phantoms
+            self.estimator.use_walls(Walls(np.zeros((0, 2, 2))))
+            self.create_subscription(OccupancyGrid, self.settings.map_topic, self.on_map, LATCHED_QOS)
         self.create_timer(PAIRING_WAIT_S / 2, self.on_pairing_timer)
         self.get_logger().info(f"estimating over {description}; crowd_level={self.settings.crowd_level}")
 
-    def acceptable(self, topic: str, header: Header) -> bool:
+    def acceptable(self, topic: str, header: Header, check_stamp: bool = True) -> bool:
         """Whether an input's frame and stamp can be used; a one-line throttled warning when not."""
         problem = conversions.check_header(header, self.settings.frame_id, self.get_clock().now().nanoseconds * 1e-9,
-                               self.settings.max_clock_skew_s)
+                                           self.settings.max_clock_skew_s if check_stamp else 0.0)
         if problem:
             self.get_logger().warning(f"{topic} skipped: {problem}", throttle_duration_sec=LOG_THROTTLE_S)
         return not problem
+
+    def on_map(self, msg: OccupancyGrid) -> None:
+        if not self.acceptable(self.settings.map_topic, msg.header, check_stamp=False):
+            return
+        try:
+            walls = conversions.occupancy_from_msg(msg).walls()
+        except ConfigError as err:
+            self.get_logger().warning(f"{self.settings.map_topic} skipped: {err}")
+            return
+        self.estimator.use_walls(walls)
+        self.get_logger().info(f"walls from {self.settings.map_topic}: {msg.info.width} x {msg.info.height} cells "
+                               f"at {msg.info.resolution:.3g} m, {len(walls.segments)} wall segments")
 
     def on_odometry(self, msg: Odometry) -> None:
         if not self.acceptable("robot/odom", msg.header):

@@ -53,4 +53,3 @@ class OdometryPairing(Generic[T, O]):
     def _latest_before(self, stamp: float) -> Any:
         earlier = [s for s in self._odometry if s < stamp]
         return self._odometry[max(earlier)] if earlier else None
-
