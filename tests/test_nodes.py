@@ -43,6 +43,11 @@ def test_estimator_node_rejects_invalid_parameters_by_name(ros):
         make(ros, EstimatorNode, likelihood="psychic")
 
 
+def test_a_misspelt_parameter_stops_the_node_naming_the_closest_one(ros):
+    with pytest.raises(ValueError, match="crowd_levle: unknown parameter of estimator_node; did you mean 'crowd_level'"):
+        make(ros, EstimatorNode, crowd_levle="true")
+
+
 def test_sim_node_survives_non_finite_commands_and_keeps_stepping(ros):
     sim = make(ros, SimNode, num_humans=3, lockstep_timeout_s=5.0)
     peer = Node("peer")

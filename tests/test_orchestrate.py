@@ -108,6 +108,25 @@ def test_overrides_and_node_parameters(tmp_path: Path) -> None:
             orch.apply_overrides(DEFAULT, {}, [bad])
 
 
+def test_unknown_parameters_stop_the_run_before_anything_starts(tmp_path: Path) -> None:
+    raw = orch.apply_overrides(DEFAULT, {}, ['sim_node.dt_s=1', 'recorder.use_sim_time=true'])
+    config = orch.parse_config(raw)
+    params = orch.checked_parameters(config, orch.node_parameters(config, tmp_path / 'bag'))
+    assert params['sim_node']['dt_s'] == 1.0 and isinstance(params['sim_node']['dt_s'], float)  # so its range is checked
+    misspelt = orch.parse_config(orch.apply_overrides(DEFAULT, {}, ['sim_node.lockstep_timout_s=2']))
+    with pytest.raises(OrchestrationError, match="sim_node.lockstep_timout_s: unknown parameter of sim_node; "
+                                                 "did you mean 'lockstep_timeout_s'"):
+        orch.checked_parameters(misspelt, orch.node_parameters(misspelt, tmp_path / 'bag'))
+
+
+def test_privacy_mode_by_set_alone_drops_the_per_person_topic_from_the_record() -> None:
+    raw = orch.load_config(REPO / 'config' / 'default.yaml')
+    assert 'personality/beliefs' in [t.name for t in orch.parse_config(raw).record]
+    private = orch.parse_config(orch.apply_overrides(raw, {}, ['estimator_node.crowd_level=true']))
+    assert 'personality/beliefs' not in [t.name for t in private.record]
+    assert 'personality/crowd_proportions' in [t.name for t in private.record]
+
+
 def test_run_name_template() -> None:
     import datetime
 

@@ -13,7 +13,8 @@ from nav_msgs.msg import Odometry
 from personality_estimator.config import param
 from personality_estimator.conversions import robot_from_odometry
 from personality_estimator.node_main import run_node
-from personality_estimator.ros_params import declare_config
+from personality_estimator.config import parameter_defaults
+from personality_estimator.ros_params import declare_config, refuse_unknown_parameters
 from personality_estimator.scenarios import make_scenario
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
@@ -28,11 +29,15 @@ class PatrolNodeConfig:
     scenario: str = param("room", "scenario whose waypoint loop is patrolled (room, ring, ring3x)")
 
 
+PARAMETERS = parameter_defaults(PatrolConfig, PatrolNodeConfig)   # what the orchestrator checks a run against
+
+
 class PatrolNode(Node):
     def __init__(self) -> None:
         super().__init__("patrol_node")
         self.config = declare_config(self, PatrolConfig())
         scenario = make_scenario(declare_config(self, PatrolNodeConfig()).scenario)
+        refuse_unknown_parameters(self)
         self.loop = WaypointLoop(scenario.waypoints, self.config.waypoint_tolerance_m)
         # Subscribe first: the simulator starts once cmd_vel has a publisher, so by then robot/odom is heard.
         self.create_subscription(Odometry, "robot/odom", self.on_odom, STATE_QOS)

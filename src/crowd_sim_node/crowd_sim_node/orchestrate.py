@@ -24,6 +24,7 @@ import argparse
 import copy
 import ctypes
 import datetime
+import importlib
 import errno
 import fcntl
 import os
@@ -34,7 +35,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import IO, Any
 
@@ -68,6 +69,9 @@ RUN_DEFAULTS: dict[str, Any] = {
     'stop_grace_s': 5.0,
 }
 RUN_KEYS = frozenset(RUN_DEFAULTS) | {'nodes', 'record'}
+PER_PERSON_TOPIC = 'personality/beliefs'
+WORKSPACE_PACKAGES = ('crowd_sim_node', 'personality_estimator', 'active_planner', 'crowd_adapters')
+ROS_PARAMETERS = {'use_sim_time': False, 'start_type_description_service': True}   # every rclpy node has them
 PARAMS_KEY = 'ros__parameters'
 SIM_START_SERVICE = 'sim/start'  # std_srvs/Trigger; relative, so /sim/start in our graph
 PR_SET_PDEATHSIG = 1  # prctl option (linux/prctl.h)
@@ -254,7 +258,38 @@ def parse_config(raw: Mapping[str, Any]) -> RunConfig:
         if getattr(config, key) not in names:
             msg = f'run.{key}: {getattr(config, key)!r} is not in run.nodes'
             raise OrchestrationError(msg)
+    if any(values.get('crowd_level') is True for values in params.values()):
+        # Privacy mode publishes no per-person belief: waiting for its publisher would time the run out.
+        config = replace(config, record=tuple(t for t in config.record if t.name != PER_PERSON_TOPIC))
     return config
+
+
+def checked_parameters(config: RunConfig, params: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
+    """`params` with each node's names checked against the parameters its module declares
+    (``PARAMETERS``; another package's module, or one without it, is not checked: importing
+    a module runs it) and integers given for float
+    parameters made floats, before anything starts. Raises OrchestrationError naming an
+    unknown parameter and the closest known one."""
+    from personality_estimator.config import unknown_parameter
+
+    out = {}
+    for node in config.nodes:
+        values = dict(params.get(node.name, {}))
+        known = None
+        if node.module.split('.')[0] in WORKSPACE_PACKAGES:
+            try:
+                known = getattr(importlib.import_module(node.module), 'PARAMETERS', None)
+            except ImportError:
+                pass              # starting it fails with its own message
+        if known is not None:
+            known = {**ROS_PARAMETERS, **known}
+            for name, value in values.items():
+                if name not in known:
+                    raise OrchestrationError(f'{node.name}.{unknown_parameter(name, known, node.name)}')
+                if isinstance(known[name], float) and isinstance(value, int) and not isinstance(value, bool):
+                    values[name] = float(value)
+        out[node.name] = values
+    return out
 
 
 def run_name(config: RunConfig, now: datetime.datetime) -> str:
@@ -620,7 +655,7 @@ def run(config: RunConfig, out_dir: Path, record_info: Mapping[str, Any],
         msg = f'run directory {run_dir} exists; choose another --name'
         raise OrchestrationError(msg)
     bag_path = run_dir / 'bag'
-    params = node_parameters(config, bag_path.resolve())
+    params = checked_parameters(config, node_parameters(config, bag_path.resolve()))
     (run_dir / 'logs').mkdir(parents=True)
     params_file = run_dir / 'params.yaml'
     params_file.write_text(params_file_text(params))

@@ -17,6 +17,7 @@ import functools
 import importlib
 
 from personality_estimator.node_main import run_node
+from personality_estimator.ros_params import refuse_unknown_parameters
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.clock import Clock, ClockType
@@ -47,6 +48,9 @@ def message_class(msgtype: str) -> type:
         raise CrowdSimError(msg) from err
 
 
+PARAMETERS = {'bag_path': '', 'topics': []}   # what the orchestrator checks a run against
+
+
 class RecorderNode(Node):
     """Subscribes raw to every configured topic and appends each message to the bag."""
 
@@ -58,6 +62,7 @@ class RecorderNode(Node):
         topics = self.declare_parameter('topics', Parameter.Type.STRING_ARRAY,
                                         ParameterDescriptor(
             description="topics to record, each 'name:pkg/msg/Type'", read_only=True)).value
+        refuse_unknown_parameters(self)
         if not bag_path:
             msg = 'bag_path: must name the bag directory to create'
             raise CrowdSimError(msg)
@@ -105,7 +110,7 @@ class RecorderNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Run the recorder until SIGINT/SIGTERM, then close the bag cleanly."""
-    run_node(RecorderNode, 'recorder', fatal=(CrowdSimError,), on_exit=RecorderNode.close, args=args)
+    run_node(RecorderNode, 'recorder', fatal=(CrowdSimError, ValueError), on_exit=RecorderNode.close, args=args)
 
 
 if __name__ == '__main__':

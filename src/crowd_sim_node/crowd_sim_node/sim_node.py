@@ -10,11 +10,11 @@ import rclpy
 from crowd_msgs.msg import CrowdCategoryProportions, CrowdGroundTruth, TrackedAgentArray
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
-from personality_estimator.config import param
+from personality_estimator.config import param, parameter_defaults
 from personality_estimator.conversions import stamp_from_seconds
 from personality_estimator.errors import EstimatorError
 from personality_estimator.node_main import run_node
-from personality_estimator.ros_params import declare_config
+from personality_estimator.ros_params import declare_config, refuse_unknown_parameters
 from rclpy.node import Node
 from rclpy.duration import Duration
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -59,11 +59,15 @@ class SimNodeConfig:
             raise CrowdSimError("max_steps must be >= 0 and wall_marker_period_steps >= 1")
 
 
+PARAMETERS = parameter_defaults(SimNodeConfig, SimConfig)   # what the orchestrator checks a run against
+
+
 class SimNode(Node):
     def __init__(self) -> None:
         super().__init__("sim_node")
         self.settings = declare_config(self, SimNodeConfig())
         config = declare_config(self, SimConfig())
+        refuse_unknown_parameters(self)
         self.sim = Simulation(config, make_motion_model(config, self.settings.model_path))
         self.clock_pub = self.create_publisher(Clock, "/clock", STATE_QOS)
         self.odom_pub = self.create_publisher(Odometry, "robot/odom", STATE_QOS)

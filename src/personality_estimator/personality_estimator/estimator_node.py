@@ -20,13 +20,13 @@ from rclpy.qos import DurabilityPolicy, QoSProfile
 from std_msgs.msg import Header
 
 from . import conversions
-from .config import param
+from .config import param, parameter_defaults
 from .errors import ConfigError, EstimatorError
 from .geometry import Walls
 from .estimator import EstimatorConfig, PersonalityEstimator, scored_proportions
 from .node_main import run_node
 from .pairing import OdometryPairing
-from .ros_params import declare_config
+from .ros_params import declare_config, refuse_unknown_parameters
 
 # Lock-step simulation sends one message per step and waits; a live tracker's backlog beyond
 # a few messages is stale, and the model steps interpolate across a dropped one.
@@ -46,11 +46,15 @@ class EstimatorNodeConfig:
     torch_threads: int = param(1, "torch intra-op threads (the graph shares few cores)")
 
 
+PARAMETERS = parameter_defaults(EstimatorNodeConfig, EstimatorConfig)   # what the orchestrator checks a run against
+
+
 class EstimatorNode(Node):
     def __init__(self) -> None:
         super().__init__("estimator_node")
         self.settings = declare_config(self, EstimatorNodeConfig())
         config = declare_config(self, EstimatorConfig())
+        refuse_unknown_parameters(self)
         torch.set_num_threads(max(1, self.settings.torch_threads))
         if self.settings.crowd_level and config.grid != "categories":
             self.get_logger().info("crowd-level mode infers over the three categories (grid 'categories')")

@@ -9,7 +9,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 
-from .config import describe, replace_checked
+from .config import describe, replace_checked, unknown_parameter
 
 T = TypeVar("T")
 
@@ -35,3 +35,13 @@ def declare_config(node: Node, default: T, read_only: bool = True) -> T:
     if callable(validate):
         validate()
     return config
+
+
+def refuse_unknown_parameters(node: Node) -> None:
+    """Raise ValueError for a parameter given to `node` (command line, parameters file) that it
+    never declared, naming the closest declared one. Call it after the last declaration."""
+    declared = set(node.list_parameters([], 0).names)
+    # rclpy keeps undeclared overrides without a word; they are only reachable here.
+    given = sorted(set(node._parameter_overrides) - declared)
+    if given:
+        raise ValueError(unknown_parameter(given[0], declared, node.get_name()))
