@@ -1,0 +1,1 @@
+"""Adapters from people trackers' messages to crowd_msgs/TrackedAgentArray."""
