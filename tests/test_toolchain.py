@@ -14,7 +14,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 MSG_DIR = ROOT / "src" / "crowd_msgs" / "msg"
 INSTALL = ROOT / "install"
-PYTHON_PACKAGES = ("personality_estimator", "crowd_sim_node", "active_planner")
+PYTHON_PACKAGES = ("personality_estimator", "crowd_sim_node", "active_planner", "crowd_adapters")
 
 pytestmark = pytest.mark.ros
 
