@@ -359,3 +359,40 @@ def test_adapter_nodes_refuse_invalid_parameters_by_name(ros):
     ros(filter_alpha=1.5)
     with pytest.raises(ConfigError, match="filter_alpha"):
         LegTrackerAdapterNode()
+
+
+@pytest.mark.ros
+def test_estimator_updates_beliefs_from_an_adapters_output(ros):
+    from crowd_adapters.leg_tracker_node import LegTrackerAdapterNode
+    from crowd_msgs.msg import PersonalityBeliefArray
+    from leg_tracker.msg import Person, PersonArray
+    from personality_estimator.estimator_node import EstimatorNode
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from ros_helpers import spin_until
+
+    ros()
+    adapter, estimator, peer = LegTrackerAdapterNode(), EstimatorNode(), Node("peer")
+    beliefs: list = []
+    peer.create_subscription(PersonalityBeliefArray, "personality/beliefs", beliefs.append, 10)
+    publisher = peer.create_publisher(PersonArray, adapter.config.input_topic, 10)
+    executor = SingleThreadedExecutor()
+    for node in (adapter, estimator, peer):
+        executor.add_node(node)
+    try:
+        assert spin_until(executor, lambda: publisher.get_subscription_count() > 0 and
+                          estimator.count_publishers("personality/beliefs") > 0)
+        for k in range(8):
+            msg = _stamp(PersonArray(), 0.25 * (k + 1))
+            msg.people = [Person(id=i) for i in (3, 8)]
+            for i, person in enumerate(msg.people):
+                person.pose.position.x, person.pose.position.y = 1.0 + 0.3 * k, 2.0 * i
+            publisher.publish(msg)
+            spin_until(executor, lambda: False, timeout_s=0.05)
+        assert spin_until(executor, lambda: len(beliefs) >= 7)     # the first message held every person back
+        assert {b.track_id for b in beliefs[-1].beliefs} == {3, 8}
+        assert all(b.num_updates > 0 for b in beliefs[-1].beliefs)
+    finally:
+        executor.shutdown()
+        for node in (adapter, estimator, peer):
+            node.destroy_node()
