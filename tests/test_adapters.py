@@ -94,10 +94,11 @@ def test_velocity_filter_converges_after_a_turn_and_smooths_noise():
 
 def test_velocity_filter_restarts_a_track_after_a_gap():
     f = ConstantVelocityFilter(alpha=0.5, beta=0.167, max_gap_s=0.5)
-    f.update(0.0, [1], [[0.0, 0.0]])
+    f.update(0.0, [1, 2], [[0.0, 0.0], [3.0, 3.0]])
     assert f.update(0.1, [1], [[0.1, 0.0]])[1][0]
     _, ready = f.update(1.0, [1], [[5.0, 0.0]])         # 0.9 s unseen: a restart, not a 54 m/s jump
     assert not ready[0]
+    assert len(f) == 1                                   # track 2, gone longer than the gap, is dropped
     v, ready = f.update(1.1, [1], [[5.2, 0.0]])
     assert ready[0] and v[0] == pytest.approx([2.0, 0.0])
     with pytest.raises(ValueError):
