@@ -19,6 +19,10 @@ NODE_FAULTS = {
     "sim_node": (["-p", "num_humans:=-3"], "num_humans"),
     "estimator_node": (["-p", "num_personalities:=0"], "num_personalities"),
     "recorder_node": ([], "bag_path"),
+    "spencer_adapter": (["-p", "input_topic:=''"], "input_topic"),
+    "hunav_adapter": (["-p", "input_topic:=''"], "input_topic"),
+    "leg_tracker_adapter": (["-p", "input_topic:=''"], "input_topic"),
+    "people_adapter": (["-p", "input_topic:=''"], "input_topic"),
 }
 
 
@@ -49,7 +53,7 @@ def test_console_script_runs(package: str, script: str):
         last = result.stderr.strip().splitlines()[-1]
         assert named in last and "Traceback" not in result.stderr, result.stderr[-2000:]
     else:
-        assert not script.endswith("_node"), f"add {script} to NODE_FAULTS"
+        assert not script.endswith(("_node", "_adapter")), f"add {script} to NODE_FAULTS"
         result = subprocess.run([str(path), "--help"], capture_output=True, text=True, timeout=120)
         assert result.returncode == 0, result.stderr[-2000:]
         assert "usage:" in result.stdout

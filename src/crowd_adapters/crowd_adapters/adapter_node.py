@@ -12,7 +12,7 @@ from __future__ import annotations
 from typing import Any, Generic, TypeVar
 
 from crowd_msgs.msg import TrackedAgentArray
-from personality_estimator.ros_params import declare_config
+from personality_estimator.ros_params import declare_config, refuse_unknown_parameters
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
@@ -21,8 +21,8 @@ from .core import Converted
 
 C = TypeVar("C")
 
-# Reliable, like every tracker these adapters read publishes; deep enough for a burst.
-INPUT_QOS = QoSProfile(depth=100)
+# Reliable, like every tracker these adapters read publishes; a deeper backlog would only be stale.
+INPUT_QOS = QoSProfile(depth=10)
 OUTPUT_QOS = QoSProfile(depth=10)
 LOG_THROTTLE_S = 5.0
 
@@ -33,6 +33,7 @@ class TrackerAdapterNode(Node, Generic[C]):
     def __init__(self, name: str, default_config: C, input_type: type) -> None:
         super().__init__(name)
         self.config: C = declare_config(self, default_config)
+        refuse_unknown_parameters(self)
         input_topic: str = self.config.input_topic  # type: ignore[attr-defined]
         output_topic: str = self.config.output_topic  # type: ignore[attr-defined]
         self.publisher = self.create_publisher(TrackedAgentArray, output_topic, OUTPUT_QOS)

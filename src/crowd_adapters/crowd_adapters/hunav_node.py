@@ -5,12 +5,15 @@ from __future__ import annotations
 from typing import Any
 
 from hunav_msgs.msg import Agents
+from personality_estimator.config import parameter_defaults
 from personality_estimator.node_main import run_node
 
 from . import conversions
 from .adapter_node import TrackerAdapterNode
 from .core import Converted, HunavAdapterConfig, convert_hunav
 
+
+PARAMETERS = parameter_defaults(HunavAdapterConfig)   # what the orchestrator checks a run against
 
 class HunavAdapterNode(TrackerAdapterNode[HunavAdapterConfig]):
     def __init__(self) -> None:

@@ -6,12 +6,15 @@ from __future__ import annotations
 from typing import Any
 
 from leg_tracker.msg import PersonArray
+from personality_estimator.config import parameter_defaults
 from personality_estimator.node_main import run_node
 
 from . import conversions
 from .adapter_node import TrackerAdapterNode
 from .core import ConstantVelocityFilter, Converted, LegTrackerAdapterConfig, convert_pose_only
 
+
+PARAMETERS = parameter_defaults(LegTrackerAdapterConfig)   # what the orchestrator checks a run against
 
 class LegTrackerAdapterNode(TrackerAdapterNode[LegTrackerAdapterConfig]):
     def __init__(self) -> None:

@@ -5,12 +5,15 @@ from __future__ import annotations
 from typing import Any
 
 from people_msgs.msg import People
+from personality_estimator.config import parameter_defaults
 from personality_estimator.node_main import run_node
 
 from . import conversions
 from .adapter_node import TrackerAdapterNode
 from .core import Converted, PeopleAdapterConfig, StableIdMap, convert_people
 
+
+PARAMETERS = parameter_defaults(PeopleAdapterConfig)   # what the orchestrator checks a run against
 
 class PeopleAdapterNode(TrackerAdapterNode[PeopleAdapterConfig]):
     def __init__(self) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from personality_estimator.config import parameter_defaults
 from personality_estimator.node_main import run_node
 from spencer_tracking_msgs.msg import TrackedPersons
 
@@ -11,6 +12,8 @@ from . import conversions
 from .adapter_node import TrackerAdapterNode
 from .core import Converted, SpencerAdapterConfig, StableIdMap, convert_spencer
 
+
+PARAMETERS = parameter_defaults(SpencerAdapterConfig)   # what the orchestrator checks a run against
 
 class SpencerAdapterNode(TrackerAdapterNode[SpencerAdapterConfig]):
     def __init__(self) -> None:
