@@ -73,7 +73,9 @@ class Loop:
         config = SimConfig(scenario=scenario, num_humans=num_humans, seed=seed,
                            motion_model="learned" if learned_humans else "orca")
         self.sim = Simulation(config, LearnedMotion(model, config.heading_noise_rad, seed) if learned_humans else None)
-        self.estimator = PersonalityEstimator(EstimatorConfig(scenario=scenario), model=model, metadata=metadata)
+        # forget_after_s 0: the simulator never reuses an id
+        self.estimator = PersonalityEstimator(EstimatorConfig(scenario=scenario, forget_after_s=0.0), model=model,
+                                              metadata=metadata)
         scene = make_scenario(scenario)
         crowd = make_learned_crowd(model, metadata, torch.as_tensor(self.estimator.grid), scene, rollout)
         self.planner = ActivePlanner(planner_config, costs, ComfortConfig(), scene, crowd, coverage)

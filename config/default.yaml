@@ -55,6 +55,7 @@ sim_node:
 estimator_node:
   ros__parameters:
     use_sim_time: true
+    forget_after_s: 0.0   # the simulator never reuses an id: keep everyone's belief while they are out of view
     scenario: room        # set from run.scenario: the map the rays are cast in
     grid: prior           # prior (M representative personalities) or categories
     num_personalities: 27

@@ -32,12 +32,13 @@ WALL_CLOCK_FIELDS = frozenset({'compute_time_s'})
 RUN_TIMEOUT_S = 500
 
 
-def _start(out_dir: Path, name: str, seed: int, steps: int) -> subprocess.Popen[str]:
+def _start(out_dir: Path, name: str, seed: int, steps: int, *extra: str,
+           humans: int = HUMANS) -> subprocess.Popen[str]:
     return subprocess.Popen(
         [sys.executable, '-m', 'crowd_sim_node.orchestrate',
          '--config', str(REPO / 'config' / 'patrol.yaml'), '--out-dir', str(out_dir),
-         '--name', name, '--seed', str(seed), '--steps', str(steps), '--humans', str(HUMANS),
-         '--scenario', 'room'],
+         '--name', name, '--seed', str(seed), '--steps', str(steps), '--humans', str(humans),
+         '--scenario', 'room', *extra],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         env=dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path)))
 
@@ -127,3 +128,33 @@ def test_replay_reproduces_the_online_beliefs(two_runs: tuple[Path, Path], tmp_p
             assert a.num_updates == b.num_updates
             assert abs(a.entropy_nats - b.entropy_nats) < 1e-6
     assert sum(len(m.beliefs) for _, _, m in online) > 0  # someone was believed about
+
+
+def _per_person_fields(value: Any, path: str = '') -> list[str]:
+    """Paths of belief-like fields anywhere in a decoded message."""
+    found = []
+    if dataclasses.is_dataclass(value):
+        for f in dataclasses.fields(value):
+            if f.name in ('probabilities', 'expected_pen', 'entropy_nats'):
+                found.append(f'{path}.{f.name}')
+            found += _per_person_fields(getattr(value, f.name), f'{path}.{f.name}')
+    elif isinstance(value, (list, tuple)):
+        for item in value:
+            found += _per_person_fields(item, path + '[]')
+    return found
+
+
+def test_privacy_mode_lets_no_persons_belief_out(tmp_path: Path) -> None:
+    """Every topic of a crowd-level bag: no per-person belief anywhere, proportions only over >= 5 people."""
+    _finish(_start(tmp_path, 'private', 0, 80, '--set', 'estimator_node.crowd_level=true', humans=15))
+    bag_path = tmp_path / 'private' / 'bag'
+    counts = bag.message_counts(bag_path)
+    assert 'personality/beliefs' not in counts and counts['personality/crowd_proportions'] == 81
+    sizes = []
+    for topic, _, msg in bag.read_messages(bag_path):
+        assert not _per_person_fields(msg), f'{topic}: {_per_person_fields(msg)}'
+        if topic == 'personality/crowd_proportions':
+            sizes.append(msg.num_tracked)
+            assert (msg.num_tracked == 0) == (len(msg.proportions) == 0)
+    assert set(sizes) - {0} and min(set(sizes) - {0}) >= 5   # withheld below 5 people, published above
+    assert 0 in sizes

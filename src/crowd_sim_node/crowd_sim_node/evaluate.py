@@ -288,7 +288,8 @@ def load_run(path: Path) -> RunData:
     shares_w = np.full((num_steps, len(names)), np.nan)
     shares_written = np.zeros((num_steps, 1), dtype=bool)
     for m in messages[PROPORTIONS]:
-        if (k := row(m)) >= 0 and tuple(m.categories) == names:
+        # A withheld message (fewer people than privacy mode's minimum) has no proportions.
+        if (k := row(m)) >= 0 and tuple(m.categories) == names and len(m.proportions) == len(names):
             shares_w[k], shares_written[k] = m.proportions, True
 
     diagnostics = messages[DIAGNOSTICS]

@@ -203,7 +203,7 @@ def run_config(spec: RunSpec, controller: Controller, preset: Preset, sets: Sequ
             'clock_mode': 'lockstep', 'lockstep_timeout_s': preset.lockstep_timeout_s,
             'lockstep_wait_for_estimator': True, 'crowd': spec.crowd, 'motion_model': spec.motion_model,
             'heading_noise_rad': spec.heading_noise_rad}},
-        ESTIMATOR: {orchestrate.PARAMS_KEY: {'use_sim_time': True, 'scenario': spec.scenario,
+        ESTIMATOR: {orchestrate.PARAMS_KEY: {'use_sim_time': True, 'scenario': spec.scenario, 'forget_after_s': 0.0,
                                              'crowd_level': spec.crowd_level}},
         controller.name: {orchestrate.PARAMS_KEY: control},
     }

@@ -33,6 +33,7 @@ from personality_estimator import conversions
 from personality_estimator.config import replace_checked
 from personality_estimator.errors import EstimatorError
 from personality_estimator.estimator import EstimatorConfig, PersonalityEstimator, scored_proportions
+from personality_estimator.estimator_node import EstimatorNodeConfig
 from personality_estimator.pairing import OdometryPairing
 from rclpy.serialization import serialize_message
 from tqdm import tqdm
@@ -42,7 +43,7 @@ from .errors import CrowdSimError
 
 NODE_SECTION = "estimator_node"
 TRACKS, ODOMETRY = "tracked_agents", "robot/odom"
-NODE_ONLY = ("torch_threads", "use_sim_time", "max_clock_skew_s")
+NODE_ONLY = ("torch_threads", "use_sim_time", "max_clock_skew_s", "map_topic")
 DEFAULT_FRAME = "map"
 NO_USABLE_TRACKS_EXIT = 3
 OUTPUT_TOPICS = {
@@ -113,6 +114,8 @@ def replay(bag_path: Path, out_path: Path, parameters: dict[str, Any], remaps: d
     has no tracks topic or none of its tracks could be scored."""
     parameters = dict(parameters)
     crowd_level = bool(parameters.pop("crowd_level", False))
+    min_crowd_size = int(parameters.pop("min_crowd_size", EstimatorNodeConfig().min_crowd_size)) if crowd_level else 0
+    parameters.pop("min_crowd_size", None)
     frame_id = frame_id or str(parameters.pop("frame_id", DEFAULT_FRAME))
     parameters.pop("frame_id", None)   # given on the command line: the parameters' one is not used
     for node_only in NODE_ONLY:
@@ -156,7 +159,8 @@ def replay(bag_path: Path, out_path: Path, parameters: dict[str, Any], remaps: d
                         writer.write("personality/beliefs", log_ns,
                                      serialize_message(conversions.beliefs_to_msg(report, stamp)))
                     writer.write("personality/crowd_proportions", log_ns, serialize_message(
-                        conversions.proportions_to_msg(*scored_proportions(report, estimator.grid), stamp)))
+                        conversions.proportions_to_msg(*scored_proportions(report, estimator.grid, min_crowd_size),
+                                                       stamp)))
 
         inputs = [tracks_topic] + ([odometry_topic] if odometry_topic else [])
         for topic, _, msg in bag.read_messages(bag_path, inputs):

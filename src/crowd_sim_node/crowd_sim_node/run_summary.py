@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from . import bag, evaluate
@@ -14,6 +15,11 @@ def estimation_summary(bag_path: Path) -> list[str]:
         return ["estimation: no personality beliefs and ground truth in the bag"]
     data = evaluate.load_run(bag_path)
     s = evaluate.summarize(data, evaluate.step_metrics(data))
+    if not s['num_believed']:
+        return [f"estimation: nobody was seen in {len(data.steps)} steps, so no one has a belief"]
+    if s['accuracy_seen'] is None or not math.isfinite(s['accuracy_seen']):
+        return [f"estimation: {s['num_believed']} of {s['num_humans']} people seen, none of them scored yet "
+                "(a belief needs two consecutive steps)"]
     return [
         f"estimation: {s['num_believed']} of {s['num_humans']} people seen; their latest beliefs:",
         f"estimation: category accuracy {s['accuracy_seen']:.1%}, PE {s['pe_seen']:.4f}, "

@@ -259,9 +259,10 @@ class Simulation:
 
         cos, sin = np.cos(self.robot_yaw), np.sin(self.robot_yaw)
         robot_v = np.array([cos * cmd[0] - sin * cmd[1], sin * cmd[0] + cos * cmd[1]])
-        speed = np.linalg.norm(robot_v)
+        largest = float(np.max(np.abs(robot_v)))
+        speed = largest * float(np.linalg.norm(robot_v / largest)) if largest > 0 else 0.0   # no overflow at 1e308
         if speed > c.robot_max_speed_mps:
-            robot_v *= c.robot_max_speed_mps / speed
+            robot_v = (robot_v / largest) * (c.robot_max_speed_mps / (speed / largest))
         self.robot_yaw_rate = float(np.clip(robot_yaw_rate_rps, -c.robot_max_yaw_rate_rps, c.robot_max_yaw_rate_rps))
 
         self.velocities[:n] = human_v

@@ -51,7 +51,8 @@ class EstimatorConfig:
     alpha: float = param(0.0, "sharpness of the heading term (robust, speed_heading, cosine); 0 = calibrated in the model file")
     forgetting: float = param(0.0, "mix each belief toward uniform by this fraction before an update (0 = static personality)")
     min_log_prob: float = param(-100.0, "floor of every log-probability after an update: keeps each personality reachable; a higher floor forgets the evidence beyond it")
-    forget_after_s: float = param(0.0, "drop a track unseen for this long (s); 0 = keep every belief forever")
+    forget_after_s: float = param(60.0, "drop a track unseen for this long (s): a tracker reuses ids, and a reused id must not inherit a stranger's belief; 0 = keep every belief forever (a simulator's ids)")
+    max_agents: int = param(200, "people per message beyond this, farthest from the robot first, are dropped and counted (bounds the step time)")
     max_gap_s: float = param(1.0, "two samples of a track at most this far apart (s) are interpolated onto the model's steps; a longer gap restarts the track's history")
     scenario: str = param("room", "the built-in world whose walls the rays are cast in: room, ring, ring3x, or open (no walls)")
     map_yaml: str = param("", "a map_server map (YAML + PGM) whose occupied cells are the walls; replaces scenario")
@@ -62,6 +63,8 @@ class EstimatorConfig:
             raise ConfigError(f"grid: {self.grid!r} is not one of {', '.join(GRIDS)}")
         if self.likelihood not in LIKELIHOODS:
             raise ConfigError(f"likelihood: {self.likelihood!r} is not one of {', '.join(LIKELIHOODS)}")
+        if self.max_agents < 1:
+            raise ConfigError(f"max_agents: must be >= 1, got {self.max_agents}")
         if self.num_personalities < 1:
             raise ConfigError(f"num_personalities: must be >= 1, got {self.num_personalities}")
         for name in ("sigma_mps", "alpha", "forget_after_s"):
@@ -149,6 +152,7 @@ class PersonalityEstimator:
         self.tracks = TrackBeliefs(len(grid), TrackConfig(config.forget_after_s, beliefs))
         self.histories = TrackHistories(config.max_gap_s, config.forget_after_s)
         self.resampler = TickResampler(config.max_gap_s)
+        self.dropped_agents = 0          # people dropped beyond max_agents, over all messages
         self._predicted: dict[int, np.ndarray] = {}       # id -> (M, 2) map-frame velocity for the next update
         self._predicted_stamp = -math.inf
         self._stamp = -math.inf
@@ -171,7 +175,20 @@ class PersonalityEstimator:
         Raises EstimatorError (nothing changes) for non-finite values, duplicate ids, bad
         shapes or a stamp not after the previous message.
         """
-        return [self.update(tick) for tick in self.resampler.add(obs)]
+        return [self.update(tick) for tick in self.resampler.add(self._nearest(obs))]
+
+    def _nearest(self, obs: Observation) -> Observation:
+        """`obs` with at most max_agents people: the nearest to the robot (to the crowd's median without one)."""
+        positions = np.asarray(obs.positions, dtype=float)
+        excess = len(positions) - self.config.max_agents
+        if excess <= 0:
+            return obs
+        centre = obs.robot_position if obs.robot_position is not None else np.nanmedian(positions, axis=0)
+        distance = np.nan_to_num(np.linalg.norm(positions - np.asarray(centre, dtype=float), axis=1), nan=np.inf)
+        keep = np.sort(np.argsort(distance, kind="stable")[:self.config.max_agents])
+        self.dropped_agents += excess
+        return Observation(obs.stamp_s, np.asarray(obs.ids)[keep], positions[keep],
+                           np.asarray(obs.velocities, dtype=float)[keep], obs.robot_position, obs.robot_velocity)
 
     def update(self, obs: Observation) -> BeliefReport:
         """Score, fold in and predict for one model step (DT_S after the previous one; `observe`
@@ -320,10 +337,14 @@ def crowd_proportions(probabilities: np.ndarray, grid: np.ndarray) -> np.ndarray
     return shares.mean(axis=0) if len(shares) else np.zeros(len(personality.CATEGORY_NAMES))
 
 
-def scored_proportions(report: BeliefReport, grid: np.ndarray) -> tuple[np.ndarray, int]:
-    """(3,) category shares among the report's scored people (num_updates > 0) and how many they are.
+def scored_proportions(report: BeliefReport, grid: np.ndarray, min_people: int = 0) -> tuple[np.ndarray, int]:
+    """(3,) category shares among the report's scored people (num_updates > 0) and how many they are;
+    nothing ((0,), 0) when they are fewer than `min_people` (privacy: a share of one is a belief).
 
     An unscored person has no category: their uniform belief would count as a guess.
     """
     scored = report.num_updates > 0
-    return crowd_proportions(report.probabilities[scored], grid), int(scored.sum())
+    counted = int(scored.sum())
+    if counted < min_people:
+        return np.zeros(0), 0
+    return crowd_proportions(report.probabilities[scored], grid), counted

@@ -8,6 +8,7 @@ in another frame than `frame_id`, or stamped further ahead of this node's clock 
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -39,11 +40,21 @@ LOG_THROTTLE_S = 5.0
 
 @dataclass(frozen=True)
 class EstimatorNodeConfig:
+    """The node's own settings (the estimator's are EstimatorConfig's)."""
+
     crowd_level: bool = param(False, "privacy mode: publish only the crowd's category proportions, never a per-person belief")
     frame_id: str = param("map", "frame the tracked agents and the robot's odometry must be in")
+    min_crowd_size: int = param(5, "privacy mode: proportions only over at least this many scored people; below it the message carries none (num_tracked 0), so no one person's belief leaves the node")
     map_topic: str = param("", "a latched nav_msgs/OccupancyGrid topic (e.g. /map) whose occupied cells are the walls; empty = the configured walls")
     max_clock_skew_s: float = param(5.0, "refuse an input stamped more than this ahead of the node's clock (s); 0 = no check")
     torch_threads: int = param(1, "torch intra-op threads (the graph shares few cores)")
+
+    def validate(self) -> None:
+        if self.min_crowd_size < 1 or self.torch_threads < 1:
+            raise ConfigError(f"min_crowd_size and torch_threads must be >= 1, got {self.min_crowd_size}, "
+                              f"{self.torch_threads}")
+        if not (math.isfinite(self.max_clock_skew_s) and self.max_clock_skew_s >= 0):
+            raise ConfigError(f"max_clock_skew_s: must be finite and >= 0, got {self.max_clock_skew_s}")
 
 
 PARAMETERS = parameter_defaults(EstimatorNodeConfig, EstimatorConfig)   # what the orchestrator checks a run against
@@ -62,6 +73,8 @@ class EstimatorNode(Node):
         self.estimator = PersonalityEstimator(config)
         self.pairing: OdometryPairing[TrackedAgentArray, Odometry] = OdometryPairing()
         self.last_tracks_wall = time.monotonic()
+        self.dropped_agents = 0
+        self.min_crowd_size = self.settings.min_crowd_size if self.settings.crowd_level else 0
         # Subscribe first: the simulator starts once this node's output has a publisher.
         self.create_subscription(Odometry, "robot/odom", self.on_odometry, INPUT_QOS)
         self.create_subscription(TrackedAgentArray, "tracked_agents", self.on_tracks, INPUT_QOS)
@@ -127,12 +140,18 @@ class EstimatorNode(Node):
             self.get_logger().warning(f"tracked_agents at {stamp:.3f} s skipped: {err}",
                                       throttle_duration_sec=LOG_THROTTLE_S)
             return
+        if self.estimator.dropped_agents > self.dropped_agents:
+            self.get_logger().warning(
+                f"tracked_agents at {stamp:.3f} s: {self.estimator.dropped_agents - self.dropped_agents} people beyond "
+                f"max_agents {self.estimator.config.max_agents} dropped, farthest first "
+                f"({self.estimator.dropped_agents} so far)", throttle_duration_sec=LOG_THROTTLE_S)
+            self.dropped_agents = self.estimator.dropped_agents
         for report in reports:
             step_stamp = conversions.stamp_from_seconds(report.stamp_s)
             if self.beliefs_pub is not None:
                 self.beliefs_pub.publish(conversions.beliefs_to_msg(report, step_stamp))
-            self.proportions_pub.publish(conversions.proportions_to_msg(*scored_proportions(report, self.estimator.grid),
-                                                                        step_stamp))
+            self.proportions_pub.publish(conversions.proportions_to_msg(
+                *scored_proportions(report, self.estimator.grid, self.min_crowd_size), step_stamp))
 
 
 def main(args: list[str] | None = None) -> None:
