@@ -1,7 +1,8 @@
 """The active information-gathering planner (sampling MPC over Bezier curves), ROS-free.
 
 One step (`ActivePlanner.plan`): sample K curves from the robot's state toward a carrot on
-the waypoint loop, keep K_f finalists by model-free costs and a lower bound of the full cost
+the waypoint loop or a pose or path goal (`goals`; for a differential base each curve becomes
+the motion the unicycle makes tracking it, `drive`), keep K_f finalists by model-free costs and a lower bound of the full cost
 (`finalist_rows`), predict the crowd and its tentative beliefs along each finalist
 (`rollout`), score them (`costs`), take the lowest-cost curve (or the MPPI average), pass its
 first action through NN_f with the robot's own rays, and return everything as a `PlanResult`.
@@ -12,7 +13,8 @@ Modes: active (w_active), inactive (w_active = 0, the same code path) and comfor
 (w_active adapted by `comfort.ComfortSchedule`).
 
 Explicit state between steps, as in MPC: the previous curve (warm start), the waypoint
-index, the comfort m_r, the track histories and the seeded torch.Generator.
+index (or the path being followed), the comfort m_r, the track histories and the seeded
+torch.Generator.
 """
 
 from __future__ import annotations
@@ -35,8 +37,9 @@ from .comfort import ComfortConfig, ComfortSchedule
 from .costs import (CollisionCost, CostInputs, CostTerm, CoverageCost, GoalCost, InformationGainCost, WallCost,
                     evaluate_terms)
 from .coverage import CoverageConfig, CoverageMap
+from .drive import CommandLimits, DriveConfig, unicycle_paths
 from .errors import PlannerError
-from .patrol import WaypointLoop
+from .goals import Carrot, LoopCarrot, PathCarrot
 from .rollout import CrowdModel, CrowdPrediction, CrowdWorld
 
 MODES = ("active", "inactive", "comfort")
@@ -125,6 +128,7 @@ class PlannerObservation:
     positions: np.ndarray        # (N, 2) m
     velocities: np.ndarray       # (N, 2) m/s
     log_beliefs: np.ndarray      # (N, M) natural-log beliefs, row for row with ids
+    robot_yaw_rate_rps: float = 0.0   # rad/s (a differential base's rollout starts from it)
 
 
 @dataclass(frozen=True)
@@ -133,6 +137,8 @@ class PlanResult:
 
     stamp_s: float
     command_mps: np.ndarray            # (2,) map-frame velocity to command (after NN_f and the guards)
+    body_velocity_mps: np.ndarray      # (2,) the command in the body frame (differential: (v, 0))
+    yaw_rate_rps: float                # the command's yaw rate
     first_action_mps: np.ndarray       # (2,) the chosen curve's first step
     best_index: int                    # argmin row (-1 for the MPPI average)
     best_control_points: np.ndarray    # (n+1, 2)
@@ -150,39 +156,6 @@ class PlanResult:
     timings_s: dict[str, float] = field(default_factory=dict)
 
 
-class LoopCarrot:
-    """The global planner: the waypoint loop, and a carrot at a bounded look-ahead along it."""
-
-    def __init__(self, waypoints: np.ndarray, lookahead_m: float, tolerance_m: float) -> None:
-        self.loop = WaypointLoop(waypoints, tolerance_m)
-        self.lookahead_m = lookahead_m
-
-    def carrot(self, position: np.ndarray) -> np.ndarray:
-        """The goal g (2,) for a robot at `position`; advances the loop past reached waypoints."""
-        loop, points = self.loop, self.loop.waypoints
-        for _ in range(len(points)):           # pass every waypoint already behind the robot
-            start, end = points[loop.index - 1], points[loop.index]
-            segment = end - start
-            along = float(np.dot(position - start, segment) / max(np.dot(segment, segment), 1e-12))
-            if along < 1.0 and np.linalg.norm(end - position) >= loop.tolerance_m:
-                break
-            loop.index = (loop.index + 1) % len(points)
-        start, end = points[loop.index - 1], points[loop.index]
-        segment = end - start
-        along = float(np.clip(np.dot(position - start, segment) / max(np.dot(segment, segment), 1e-12), 0.0, 1.0))
-        target, left, index = start + along * segment, self.lookahead_m, loop.index
-        for _ in range(len(points)):            # walk the look-ahead along the loop
-            step = points[index] - target
-            length = float(np.linalg.norm(step))
-            if length >= left:
-                target = target + step * (left / length)
-                break
-            target, left, index = points[index], left - length, (index + 1) % len(points)
-        offset = target - position               # bounded: never farther than the look-ahead
-        distance = float(np.linalg.norm(offset))
-        return position + offset * min(1.0, self.lookahead_m / distance) if distance > 1e-9 else target
-
-
 def body_command(velocity: np.ndarray, yaw: float, config: PlannerConfig) -> tuple[np.ndarray, float]:
     """Body-frame linear velocity (2,) and a yaw rate that turns the robot toward its motion."""
     c, s = math.cos(yaw), math.sin(yaw)
@@ -198,8 +171,13 @@ class ActivePlanner:
     """Sampling MPC with predicted tentative beliefs (shapes: K candidates, T steps, N humans, M personalities)."""
 
     def __init__(self, config: PlannerConfig, costs: CostConfig, comfort: ComfortConfig, scenario: Scenario,
-                 crowd: CrowdModel, coverage: CoverageConfig = CoverageConfig()) -> None:
+                 crowd: CrowdModel, coverage: CoverageConfig = CoverageConfig(),
+                 drive: DriveConfig = DriveConfig()) -> None:
         config.validate()
+        drive.validate()
+        self.drive = drive
+        self.limits = CommandLimits(config.max_speed_mps, config.max_yaw_rate_rps, drive.max_linear_accel_mps2,
+                                    drive.max_angular_accel_rps2)
         self.coverage = CoverageMap(scenario, coverage)
         self.config = config
         self.cost_config = costs
@@ -210,7 +188,7 @@ class ActivePlanner:
                                      config.max_speed_mps, config.sample_spread)
         self.comfort = ComfortSchedule(comfort)
         self.generator = torch.Generator().manual_seed(config.seed)
-        self.carrots = LoopCarrot(scenario.waypoints, config.carrot_lookahead_m, config.waypoint_tolerance_m)
+        self.carrots: Carrot = LoopCarrot(scenario.waypoints, config.carrot_lookahead_m, config.waypoint_tolerance_m)
         self.histories = TrackHistories(config.max_gap_s)
         self.previous: torch.Tensor | None = None      # last chosen control points (warm start)
         self._stamp = -math.inf
@@ -221,6 +199,15 @@ class ActivePlanner:
         self.histories = TrackHistories(self.config.max_gap_s)
         self.comfort.reset()
         self.coverage.reset()
+
+    def follow(self, points: np.ndarray, goal_tolerance_m: float) -> None:
+        """Go along the open path (P, 2) from now on, and hold at its end (a pose goal is a path of one)."""
+        self.carrots = PathCarrot(points, self.config.carrot_lookahead_m, self.config.waypoint_tolerance_m,
+                                  goal_tolerance_m)
+
+    def arrived(self, position: np.ndarray) -> bool:
+        """Whether the robot at `position` has reached the end of its path (never on the patrol loop)."""
+        return self.carrots.arrived(np.asarray(position, dtype=float))
 
     # ---- one step --------------------------------------------------------------------------
     def plan(self, obs: PlannerObservation, deadline: float | None = None) -> PlanResult:
@@ -246,8 +233,11 @@ class ActivePlanner:
         mark = time.perf_counter()
         candidates = self.sampler.sample(torch.as_tensor(position), torch.as_tensor(obs.robot_velocity, dtype=torch.float64),
                                          torch.as_tensor(goal), self.previous, self.generator)
+        paths = candidates.paths
+        if self.drive.drive == "differential":   # cost what the unicycle base will do, not the curve it tracks
+            paths, _ = self._unicycle(obs, paths)
         timings["sample"] = time.perf_counter() - mark
-        costs, prediction = self.score(world, candidates.paths, goal, w_active, deadline, timings)
+        costs, prediction = self.score(world, paths, goal, w_active, deadline, timings)
 
         mark = time.perf_counter()
         total = torch.nan_to_num(sum(costs.values()), nan=torch.inf, posinf=torch.inf)  # type: ignore[arg-type]
@@ -267,13 +257,23 @@ class ActivePlanner:
         first_action = (path[1] - path[0]) / DT_S
         chosen = {name: float((weights * torch.nan_to_num(c, posinf=0.0)).sum()) for name, c in costs.items()}
         command = self._command(world, first_action, prediction)
+        if self.drive.drive == "differential":
+            path = self._unicycle(obs, path[None])[0][0]
+            # The base tracks the commanded step's end (the chosen curve's next point unless NN_f moved it).
+            step_end = torch.as_tensor(np.stack([position, position + command * DT_S]))
+            moved, controls = self._unicycle(obs, step_end[None])
+            command = ((moved[0, 1] - moved[0, 0]) / DT_S).numpy()
+            body, yaw_rate = np.array([float(controls[0, 0, 0]), 0.0]), float(controls[0, 0, 1])
+        else:
+            body, yaw_rate = body_command(command, obs.robot_yaw, self.config)
         self.previous = control_points
         timings["select"] = time.perf_counter() - mark
         timings["total"] = time.perf_counter() - start
         return PlanResult(
-            stamp_s=obs.stamp_s, command_mps=command, first_action_mps=first_action.numpy(), best_index=best,
+            stamp_s=obs.stamp_s, command_mps=command, body_velocity_mps=body, yaw_rate_rps=yaw_rate,
+            first_action_mps=first_action.numpy(), best_index=best,
             best_control_points=control_points.numpy(), best_path=path.numpy(), goal=goal, costs=chosen,
-            total_cost=sum(chosen.values()), candidate_paths=candidates.paths.numpy(), candidate_costs=total.numpy(),
+            total_cost=sum(chosen.values()), candidate_paths=paths.numpy(), candidate_costs=total.numpy(),
             w_active=w_active, num_humans=len(ids), num_affected=int(prediction.affected.any(dim=0).sum()),
             steps_done=prediction.steps_done, over_budget=prediction.steps_done < self.config.horizon_steps,
             timings_s=timings)
@@ -383,6 +383,12 @@ class ActivePlanner:
         return torch.sort(open_rows[torch.argsort(optimistic[open_rows])][: self.config.finalists]).values
 
     # ---- pieces ----------------------------------------------------------------------------
+    def _unicycle(self, obs: PlannerObservation, paths: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """`unicycle_paths` of paths (K, T+1, 2) from the robot's heading, forward speed and yaw rate."""
+        heading = np.array([math.cos(obs.robot_yaw), math.sin(obs.robot_yaw)])
+        speed = float(np.dot(np.asarray(obs.robot_velocity, dtype=float), heading))
+        return unicycle_paths(paths.double(), obs.robot_yaw, speed, obs.robot_yaw_rate_rps, DT_S, self.limits)
+
     def _check(self, obs: PlannerObservation) -> np.ndarray:
         ids = np.asarray(obs.ids)
         n = len(ids)
@@ -397,6 +403,8 @@ class ActivePlanner:
         log_beliefs = np.asarray(obs.log_beliefs, dtype=float)
         if log_beliefs.ndim != 2 or log_beliefs.shape[0] != n or np.isnan(log_beliefs).any():
             raise PlannerError(f"log_beliefs: need (N={n}, M) without NaN, got {log_beliefs.shape}")
+        if not math.isfinite(obs.robot_yaw_rate_rps):
+            raise PlannerError("robot_yaw_rate_rps: is NaN or inf")
         if not (math.isfinite(obs.stamp_s) and math.isfinite(obs.robot_yaw)) or obs.stamp_s <= self._stamp:
             raise PlannerError(f"stamp {obs.stamp_s} must be finite and after the previous plan at {self._stamp}")
         return ids.astype(np.int64)
