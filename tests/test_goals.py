@@ -29,6 +29,13 @@ def test_path_carrot_follows_the_poses_in_order_and_holds_at_the_end() -> None:
     assert carrots.arrived(np.array([5.0, 3.0]))                                      # kept once reached
 
 
+def test_a_path_that_starts_behind_the_robot_is_taken_up_where_the_robot_is() -> None:
+    carrots = PathCarrot(np.array([[0.0, 0.0], [10.0, 0.0]]), 2.5, 0.8, 0.5)
+    robot = np.array([3.0, 1.0])
+    carrot = carrots.carrot(robot)                        # ahead along the path, not back to its start
+    assert carrots.index == 1 and carrot[0] > 5.0 and np.linalg.norm(carrot - robot) <= 2.5 + 1e-9
+
+
 def test_path_carrot_never_leads_farther_than_the_look_ahead() -> None:
     rng = np.random.default_rng(0)
     path = np.cumsum(rng.normal(0.0, 3.0, (6, 2)), axis=0)

@@ -6,11 +6,12 @@ messages rosbags decodes from a bag alike.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 from crowd_msgs.msg import PlannerDiagnostics
-from geometry_msgs.msg import Point, Twist, Vector3
+from geometry_msgs.msg import Point, Twist, TwistStamped, Vector3
 from personality_estimator.conversions import beliefs_from_msg, robot_from_odometry, tracked_agents_from_msg
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
@@ -39,16 +40,41 @@ def beliefs_by_id(msg: Any) -> dict[int, np.ndarray]:
     return {int(i): probabilities[row] for row, i in enumerate(ids)}
 
 
+def yaw_from_quaternion(q: Any) -> float:
+    """Yaw (rad) of a quaternion, also when it is not normalised (roll and pitch ignored)."""
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def robot_from_pose(pose: Any, odometry: Any) -> tuple[np.ndarray, np.ndarray, float]:
+    """(position (2,) m, planning-frame velocity (2,) m/s, yaw rad) from a localiser's pose
+    (PoseWithCovarianceStamped) and the odometry's body-frame twist, turned by the pose's yaw."""
+    yaw = yaw_from_quaternion(pose.pose.pose.orientation)
+    vx, vy = odometry.twist.twist.linear.x, odometry.twist.twist.linear.y
+    c, s = math.cos(yaw), math.sin(yaw)
+    position = pose.pose.pose.position
+    return np.array([position.x, position.y], dtype=float), np.array([c * vx - s * vy, s * vx + c * vy]), yaw
+
+
+def path_points(msg: Any) -> np.ndarray:
+    """The (P, 2) positions of a nav_msgs/Path's poses, in order."""
+    return np.array([[p.pose.position.x, p.pose.position.y] for p in msg.poses], dtype=float).reshape(-1, 2)
+
+
 def observation_from_msgs(odometry: Any, tracks: Any, beliefs: dict[int, np.ndarray] | None,
-                          num_personalities: int, frame_id: str = "map") -> tuple[PlannerObservation, int]:
+                          num_personalities: int, frame_id: str = "map",
+                          robot_pose: Any | None = None) -> tuple[PlannerObservation, int]:
     """The planner's input from the robot's odometry, the tracked agents and the beliefs by id.
 
-    A track without a belief of the right size (not reported yet) gets the uniform prior;
-    the second value counts them. Raises PlannerError on a tracks message in another frame.
+    With `robot_pose` (a PoseWithCovarianceStamped in the planning frame) the robot's position
+    and yaw come from it and only the twist from the odometry. A track without a belief of the
+    right size (not reported yet) gets the uniform prior; the second value counts them.
+    Raises PlannerError on a tracks message in another frame.
     """
     if tracks.header.frame_id != frame_id:
         raise PlannerError(f"tracked_agents in frame {tracks.header.frame_id!r}, expected {frame_id!r}")
     stamp, position, velocity, yaw = robot_from_odometry(odometry)
+    if robot_pose is not None:
+        position, velocity, yaw = robot_from_pose(robot_pose, odometry)
     _, ids, positions, velocities = tracked_agents_from_msg(tracks)
     log_beliefs = uniform_log_beliefs(len(ids), num_personalities).numpy()
     missing = 0
@@ -58,12 +84,17 @@ def observation_from_msgs(odometry: Any, tracks: Any, beliefs: dict[int, np.ndar
             missing += 1
             continue
         log_beliefs[row] = np.log(np.maximum(np.asarray(probabilities, dtype=float), MIN_PROBABILITY))
-    return PlannerObservation(stamp, position, velocity, yaw, ids, positions, velocities, log_beliefs), missing
+    return PlannerObservation(stamp, position, velocity, yaw, ids, positions, velocities, log_beliefs,
+                              float(odometry.twist.twist.angular.z)), missing
 
 
 def twist_from_command(linear_body: np.ndarray, yaw_rate: float) -> Twist:
     return Twist(linear=Vector3(x=float(linear_body[0]), y=float(linear_body[1]), z=0.0),
                  angular=Vector3(x=0.0, y=0.0, z=float(yaw_rate)))
+
+
+def twist_stamped_from_command(linear_body: np.ndarray, yaw_rate: float, header: Header) -> TwistStamped:
+    return TwistStamped(header=header, twist=twist_from_command(linear_body, yaw_rate))
 
 
 def diagnostics_to_msg(result: PlanResult | None, header: Header, mode: str, num_candidates: int,

@@ -93,8 +93,8 @@ class LoopCarrot:
 
 class PathCarrot:
     """An open path (P, 2) followed in order from wherever the robot is, and a carrot at a bounded
-    look-ahead along it. Intermediate poses count as passed within `waypoint_tolerance_m` (or once
-    the robot is past them along their segment); arrival, within `goal_tolerance_m` of the last
+    look-ahead along it. Intermediate poses count as passed within `waypoint_tolerance_m`, or once
+    the robot is past them along their segment (the first: along the segment to the second); arrival, within `goal_tolerance_m` of the last
     pose, is kept until a new path replaces this one."""
 
     def __init__(self, points: np.ndarray, lookahead_m: float, waypoint_tolerance_m: float,
@@ -113,7 +113,10 @@ class PathCarrot:
         points, last = self.points, len(self.points) - 1
         while self.index < last:
             end = points[self.index]
-            passed = self.index > 0 and _along(position, points[self.index - 1], end) >= 1.0
+            # Past it along its own segment, or (the first pose) already on the way to the second:
+            # a planned path starts where the robot stood.
+            passed = (_along(position, points[self.index - 1], end) >= 1.0 if self.index > 0
+                      else _along(position, end, points[1]) > 0.0)
             if not (passed or np.linalg.norm(end - position) < self.waypoint_tolerance_m):
                 break
             self.index += 1

@@ -1,17 +1,27 @@
 """planner_node: the active information-gathering planner as a ROS 2 node.
 
-It answers every robot/odom message with exactly one cmd_vel (the simulator's lock-step
-waits for it). For determinism it plans on the tracked agents and beliefs of the odometry's
-own stamp, waiting up to `beliefs_wait_s` (wall time) for them; after that it plans with the
-latest it has and says so. Until the estimator's grid arrives the crowd is predicted at
-constant velocity (no information term). A plan is cut `time_budget_s` after it started
-(the best so far is commanded, the overrun is logged), so an answer comes at most
-beliefs_wait_s + time_budget_s (plus one rollout step) after its odometry; a malformed input
-is logged on one line and answered with a stop.
+Two ways to pair inputs (`sync`):
+- lockstep (the simulator, the default): every robot/odom message gets exactly one cmd_vel
+  (the simulator waits for it). For determinism it plans on the tracked agents and beliefs of
+  the odometry's own stamp, waiting up to `beliefs_wait_s` (wall time) for them; after that
+  it plans with the latest it has and says so. A plan is cut `time_budget_s` after it started.
+- latest (a live robot): only the newest input of each topic is kept; the newest odometry is
+  planned on the newest tracks and beliefs, the older odometries that queued up meanwhile are
+  dropped and counted (logged every DROP_LOG_PERIOD_S), and a plan is cut `time_budget_s`
+  after its odometry arrived, so the command latency stays bounded. A stop is commanded while
+  robot/odom or tracked_agents are older than `stale_after_s` on the node's clock.
+Either way: until the estimator's grid arrives the crowd is predicted at constant velocity (no
+information term); a malformed input, or one in a frame other than `planning_frame`, is
+logged on one throttled line and answered with a stop; `planner/stop` (std_msgs/Bool) true
+stops the robot until it says false; a zero command goes out when the node shuts down. The
+goal is the scenario's patrol loop, a goal_pose or a goal_path (`goal_source`); arrival at a
+pose or path goal is logged and published on planner/arrived, and the robot holds there.
+Published commands keep the speed limits and the acceleration limits (`DriveConfig`).
 """
 
 from __future__ import annotations
 
+import signal
 import sys
 import time
 from collections import OrderedDict
@@ -22,54 +32,78 @@ import numpy as np
 import rclpy
 import torch
 from crowd_msgs.msg import PersonalityBeliefArray, PersonalityGrid, PlannerDiagnostics, TrackedAgentArray
-from geometry_msgs.msg import Twist
-from nav_msgs.msg import Odometry
+from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped, Twist, TwistStamped
+from nav_msgs.msg import Odometry, Path
 from personality_estimator.config import param
 from personality_estimator.errors import EstimatorError
 from personality_estimator.estimator import SHIPPED_MODEL
 from personality_estimator.model import load_model
 from personality_estimator.ros_params import declare_config
 from personality_estimator.scenarios import ScenarioError, make_scenario
+from personality_estimator.units import DT_S
 from rclpy.executors import ExternalShutdownException
+from rclpy.impl.rcutils_logger import RcutilsLogger
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
-from std_msgs.msg import Header
+from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import Bool, Header
 from visualization_msgs.msg import MarkerArray
 
 from . import conversions
 from .comfort import ComfortConfig
 from .coverage import CoverageConfig
+from .drive import DriveConfig, limit_command
 from .errors import PlannerError
-from .planner import ActivePlanner, CostConfig, PlannerConfig, PlanResult, body_command
+from .goals import GoalConfig
+from .planner import ActivePlanner, CostConfig, PlannerConfig, PlanResult
 from .rollout import ConstantVelocityCrowd, RolloutConfig, make_learned_crowd
 
-INPUT_QOS = QoSProfile(depth=1000)   # deep: a slow plan must not drop the inputs of a later step
+SYNCS = ("lockstep", "latest")
+COMMAND_TYPES = ("twist", "twist_stamped")
+ROBOT_POSE_SOURCES = ("odometry", "pose")
+LOCKSTEP_QOS = QoSProfile(depth=1000)   # deep: a slow plan must not drop the inputs of a later step
+# latest: room for the odometries of one plan (20 Hz and more), so the node itself drops and counts the older ones
+LATEST_ODOMETRY_QOS = QoSProfile(depth=10)
+LATEST_QOS = QoSProfile(depth=1)        # latest: only the newest tracks, beliefs, goal and robot pose matter
 OUTPUT_QOS = QoSProfile(depth=10)
 MARKER_QOS = QoSProfile(depth=1)
 LATCHED_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 KEPT_STAMPS = 200
 TIMER_PERIOD_S = 0.01
 LOG_THROTTLE_S = 5.0
+DROP_LOG_PERIOD_S = 10.0
 
 
 @dataclass(frozen=True)
 class PlannerNodeConfig:
     scenario: str = param("room", "scenario whose waypoint loop and walls are used (room, ring, ring3x)")
     model_path: str = param("", "behaviour-model weights (.pt); empty = the model shipped with personality_estimator")
-    time_budget_s: float = param(0.25, "a plan is cut short (the best so far is commanded) after this much wall time (s)")
-    beliefs_wait_s: float = param(0.1, "wait this long for the tracks and beliefs of an odometry's stamp (wall s)")
+    time_budget_s: float = param(0.25, "a plan is cut short (the best so far is commanded) after this much wall time (s): from its start (lockstep) or from its odometry's arrival (latest)")
+    beliefs_wait_s: float = param(0.1, "lockstep: wait this long for the tracks and beliefs of an odometry's stamp (wall s)")
     torch_threads: int = param(1, "torch intra-op threads (the graph shares few cores)")
-    frame_id: str = param("map", "frame the tracked agents must be in")
+    planning_frame: str = param("map", "frame every input must be in (the odometry with robot_pose_source odometry, the tracks, goal_pose, goal_path, the robot pose); others are refused")
+    base_frame_id: str = param("base_link", "the robot's body frame: frame_id of a twist_stamped command, and the odometry's child frame with robot_pose_source pose")
+    command_type: str = param("twist", "cmd_vel type: twist (geometry_msgs/Twist) or twist_stamped (geometry_msgs/TwistStamped, stamped with its odometry's stamp)")
+    robot_pose_source: str = param("odometry", "odometry (its pose is in planning_frame) or pose (position and yaw from the latest geometry_msgs/PoseWithCovarianceStamped on amcl_pose, velocity from the odometry's twist)")
+    sync: str = param("lockstep", "lockstep: answer every odometry in order on the tracks and beliefs of its stamp (the simulator); latest: plan only the newest odometry on the newest tracks and beliefs, dropping and counting older odometries (a live robot)")
+    stale_after_s: float = param(0.5, "latest: command a stop while robot/odom or tracked_agents are older than this on the node's clock (s); 0 = off")
 
     def validate(self) -> None:
         if not (self.time_budget_s > 0 and self.beliefs_wait_s >= 0 and self.torch_threads >= 1):
             raise PlannerError(f"need time_budget_s > 0, beliefs_wait_s >= 0, torch_threads >= 1, got "
                                f"{self.time_budget_s}, {self.beliefs_wait_s}, {self.torch_threads}")
+        for name, allowed in (("sync", SYNCS), ("command_type", COMMAND_TYPES), ("robot_pose_source", ROBOT_POSE_SOURCES)):
+            if getattr(self, name) not in allowed:
+                raise PlannerError(f"{name}: {getattr(self, name)!r} is not one of {', '.join(allowed)}")
+        if not self.stale_after_s >= 0:
+            raise PlannerError(f"stale_after_s: must be >= 0, got {self.stale_after_s}")
+        if not (self.planning_frame and self.base_frame_id):
+            raise PlannerError("planning_frame and base_frame_id: must not be empty")
 
 
-def _keep(store: OrderedDict[float, Any], stamp: float, value: Any) -> None:
+def _keep(store: OrderedDict[float, Any], stamp: float, value: Any, kept: int) -> None:
     store[stamp] = value
-    while len(store) > KEPT_STAMPS:
+    while len(store) > kept:
         store.popitem(last=False)
 
 
@@ -81,6 +115,10 @@ def _latest(store: OrderedDict[float, Any], stamp: float) -> Any:
     return store[max(earlier)] if earlier else None
 
 
+def _newest(store: OrderedDict[float, Any]) -> Any:
+    return next(reversed(store.values())) if store else None
+
+
 class PlannerNode(Node):
     def __init__(self) -> None:
         super().__init__("planner_node")
@@ -90,27 +128,71 @@ class PlannerNode(Node):
         costs = declare_config(self, CostConfig())
         comfort = declare_config(self, ComfortConfig())
         coverage = declare_config(self, CoverageConfig())
+        self.goal_config = declare_config(self, GoalConfig())
+        drive = declare_config(self, DriveConfig())
         torch.set_num_threads(self.settings.torch_threads)
         self.model, self.metadata = load_model(self.settings.model_path or SHIPPED_MODEL)
         self.scenario = make_scenario(self.settings.scenario)
-        self.planner = ActivePlanner(config, costs, comfort, self.scenario, ConstantVelocityCrowd(), coverage)
+        self.planner = ActivePlanner(config, costs, comfort, self.scenario, ConstantVelocityCrowd(), coverage, drive)
+        self.live = self.settings.sync == "latest"
         self.num_personalities = 1
-        self.pending: OrderedDict[float, tuple[Odometry, float]] = OrderedDict()   # stamp -> (odometry, wall arrival)
+        self.pending: OrderedDict[float, tuple[Odometry, float]] = OrderedDict()   # lockstep: stamp -> (odometry, wall arrival)
+        self.newest_odometry: tuple[Odometry, float] | None = None                 # latest: the one to plan next
+        self.odometry_since_tick = False     # latest: an odometry was taken since the last timer tick
+        self.dropped_odometries = 0        # latest: older odometries never planned
+        self._dropped_logged = 0
         self.tracks: OrderedDict[float, TrackedAgentArray] = OrderedDict()
         self.beliefs: OrderedDict[float, dict[int, np.ndarray]] = OrderedDict()
+        self.kept_stamps = 1 if self.live else KEPT_STAMPS
+        self.robot_pose: PoseWithCovarianceStamped | None = None
+        self.has_goal = self.goal_config.goal_source == "patrol"
+        self.arrival_reported = False
+        self.stopped_by_topic = False
+        self.stale_stopped = False
+        self.started_s = self._now_s()
+        self.received_s: dict[str, float] = {}                # input -> node-clock time of its last good message
+        self.last_command = np.zeros(3)                       # (vx, vy, wz) as published
+        self.last_command_stamp_s: float | None = None
+        self._input_loggers: dict[str, RcutilsLogger] = {}
+        odometry_qos, input_qos = (LATEST_ODOMETRY_QOS, LATEST_QOS) if self.live else (LOCKSTEP_QOS, LOCKSTEP_QOS)
         # Subscribe first: the simulator starts once cmd_vel has a publisher, so by then its inputs are heard.
-        self.create_subscription(Odometry, "robot/odom", self.on_odometry, INPUT_QOS)
-        self.create_subscription(TrackedAgentArray, "tracked_agents", self.on_tracks, INPUT_QOS)
-        self.create_subscription(PersonalityBeliefArray, "personality/beliefs", self.on_beliefs, INPUT_QOS)
+        self.create_subscription(Odometry, "robot/odom", self.on_odometry, odometry_qos)
+        self.create_subscription(TrackedAgentArray, "tracked_agents", self.on_tracks, input_qos)
+        self.create_subscription(PersonalityBeliefArray, "personality/beliefs", self.on_beliefs, input_qos)
         self.create_subscription(PersonalityGrid, "personality/grid", self.on_grid, LATCHED_QOS)
-        self.cmd_pub = self.create_publisher(Twist, "cmd_vel", OUTPUT_QOS)
+        self.create_subscription(Bool, "planner/stop", self.on_stop, LATEST_QOS)
+        if self.goal_config.goal_source == "pose":
+            self.create_subscription(PoseStamped, "goal_pose", self.on_goal_pose, LATEST_QOS)
+        elif self.goal_config.goal_source == "path":
+            self.create_subscription(Path, "goal_path", self.on_goal_path, LATEST_QOS)
+        if self.settings.robot_pose_source == "pose":
+            self.create_subscription(PoseWithCovarianceStamped, "amcl_pose", self.on_robot_pose, LATEST_QOS)
+        stamped = self.settings.command_type == "twist_stamped"
+        self.cmd_pub = self.create_publisher(TwistStamped if stamped else Twist, "cmd_vel", OUTPUT_QOS)
         self.diag_pub = self.create_publisher(PlannerDiagnostics, "planner/diagnostics", OUTPUT_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, "visualization/plan", MARKER_QOS)
+        self.arrived_pub = self.create_publisher(Bool, "planner/arrived", LATCHED_QOS)
         self.create_timer(TIMER_PERIOD_S, self.on_timer)
-        self.get_logger().info(f"planning ({config.mode}, K={config.num_samples}, T_R={config.horizon_steps}) on "
-                               f"{self.scenario.name}; constant-velocity crowd until personality/grid arrives")
+        if self.live:
+            self.create_timer(DROP_LOG_PERIOD_S, self.log_drops)
+        self.get_logger().info(f"planning ({config.mode}, K={config.num_samples}, T_R={config.horizon_steps}, "
+                               f"{drive.drive} drive, sync {self.settings.sync}, goal from "
+                               f"{self.goal_config.goal_source}) on {self.scenario.name} in {self.settings.planning_frame}; "
+                               "constant-velocity crowd until personality/grid arrives")
 
     # ---- inputs ------------------------------------------------------------------------------
+    def _now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _in_frame(self, topic: str, frame_id: str, expected: str) -> bool:
+        """Whether an input is in the expected frame; if not, one throttled line per topic says so."""
+        if frame_id == expected:
+            return True
+        logger = self._input_loggers.setdefault(topic, self.get_logger().get_child(topic.replace("/", "_")))
+        logger.warning(f"{topic} in frame {frame_id!r}, expected {expected!r}: refused",
+                       throttle_duration_sec=LOG_THROTTLE_S)
+        return False
+
     def on_grid(self, msg: PersonalityGrid) -> None:
         grid = conversions.grid_from_msg(msg)
         try:
@@ -126,28 +208,141 @@ class PlannerNode(Node):
         self.get_logger().info(f"predicting the crowd with the learned model over M={len(grid)} personalities{reuse}")
 
     def on_odometry(self, msg: Odometry) -> None:
+        if self.settings.robot_pose_source == "odometry":
+            good = self._in_frame("robot/odom", msg.header.frame_id, self.settings.planning_frame)
+        else:   # the twist is turned by the pose's yaw: it must be the base's own
+            good = self._in_frame("robot/odom child", msg.child_frame_id, self.settings.base_frame_id)
+        if not good:
+            self.publish_command(None, msg.header.stamp)     # answered (lock-step waits for it) with a stop
+            return
+        self.received_s["robot/odom"] = self._now_s()
+        if self.live:
+            if self.newest_odometry is not None:
+                self.dropped_odometries += 1
+            self.newest_odometry = (msg, time.perf_counter())
+            self.odometry_since_tick = True
+            return
         self.pending[conversions.stamp_to_seconds(msg.header.stamp)] = (msg, time.perf_counter())
         self.plan_ready(waited_out=False)
 
     def on_tracks(self, msg: TrackedAgentArray) -> None:
-        _keep(self.tracks, conversions.stamp_to_seconds(msg.header.stamp), msg)
-        self.plan_ready(waited_out=False)
+        # A track in another frame is kept all the same: its step is then answered with a stop.
+        if self._in_frame("tracked_agents", msg.header.frame_id, self.settings.planning_frame):
+            self.received_s["tracked_agents"] = self._now_s()
+        _keep(self.tracks, conversions.stamp_to_seconds(msg.header.stamp), msg, self.kept_stamps)
+        if not self.live:
+            self.plan_ready(waited_out=False)
 
     def on_beliefs(self, msg: PersonalityBeliefArray) -> None:
         try:
             beliefs = conversions.beliefs_by_id(msg)
         except (ValueError, TypeError) as err:
-            self.get_logger().warning(f"personality/beliefs skipped: {err}")
+            self.get_logger().warning(f"personality/beliefs skipped: {err}", throttle_duration_sec=LOG_THROTTLE_S)
             return
-        _keep(self.beliefs, conversions.stamp_to_seconds(msg.header.stamp), beliefs)
-        self.plan_ready(waited_out=False)
+        _keep(self.beliefs, conversions.stamp_to_seconds(msg.header.stamp), beliefs, self.kept_stamps)
+        if not self.live:
+            self.plan_ready(waited_out=False)
+
+    def on_robot_pose(self, msg: PoseWithCovarianceStamped) -> None:
+        if self._in_frame("amcl_pose", msg.header.frame_id, self.settings.planning_frame):
+            self.robot_pose = msg
+
+    def on_goal_pose(self, msg: PoseStamped) -> None:
+        if self._in_frame("goal_pose", msg.header.frame_id, self.settings.planning_frame):
+            self.take_goal(np.array([[msg.pose.position.x, msg.pose.position.y]]), "goal_pose")
+
+    def on_goal_path(self, msg: Path) -> None:
+        if self._in_frame("goal_path", msg.header.frame_id, self.settings.planning_frame):
+            self.take_goal(conversions.path_points(msg), "goal_path")
+
+    def take_goal(self, points: np.ndarray, topic: str) -> None:
+        try:
+            self.planner.follow(points, self.goal_config.goal_tolerance_m)
+        except PlannerError as err:
+            self.get_logger().warning(f"{topic} refused ({err}); keeping the previous goal")
+            return
+        self.has_goal, self.arrival_reported = True, False
+        self.arrived_pub.publish(Bool(data=False))
+        self.get_logger().info(f"new goal from {topic}: {len(points)} pose(s), ending at "
+                               f"({points[-1, 0]:.2f}, {points[-1, 1]:.2f}) m")
+
+    def on_stop(self, msg: Bool) -> None:
+        if bool(msg.data) == self.stopped_by_topic:
+            return
+        self.stopped_by_topic = bool(msg.data)
+        if self.stopped_by_topic:
+            self.get_logger().warning("planner/stop: stopping until it says false")
+            if self.live:     # lock-step answers its next odometry with the stop instead
+                self.publish_command(None, None)
+        else:
+            self.get_logger().info("planner/stop released: planning again")
 
     def on_timer(self) -> None:
-        self.plan_ready(waited_out=True)
+        if not self.live:
+            self.plan_ready(waited_out=True)
+            return
+        self.check_stale()
+        # The executor takes one queued message per turn and may tick this timer between them: plan only
+        # once a tick has gone by without a new odometry, so the queue that built up during a plan is
+        # drained (and its older odometries dropped) first.
+        drained, self.odometry_since_tick = not self.odometry_since_tick, False
+        if drained and self.newest_odometry is not None:
+            odometry, arrived = self.newest_odometry
+            self.newest_odometry = None
+            self.step(conversions.stamp_to_seconds(odometry.header.stamp), odometry, arrived)
+
+    def input_age_s(self) -> float:
+        """Age (node clock) of the older of the last good odometry and tracks (since start when none came)."""
+        now = self._now_s()
+        return max(now - self.received_s.get(name, self.started_s) for name in ("robot/odom", "tracked_agents"))
+
+    def check_stale(self) -> None:
+        """latest: stop once while robot/odom or tracked_agents are silent longer than stale_after_s."""
+        if self.settings.stale_after_s == 0:
+            return
+        stale = self.input_age_s() > self.settings.stale_after_s
+        if stale and not self.stale_stopped:
+            self.publish_command(None, None)
+            self.get_logger().warning(f"robot/odom or tracked_agents older than {self.settings.stale_after_s:.2f} s: "
+                                      "commanding a stop")
+        elif self.stale_stopped and not stale:
+            self.get_logger().info("robot/odom and tracked_agents fresh again: planning")
+        self.stale_stopped = stale
+
+    def log_drops(self) -> None:
+        if self.dropped_odometries > self._dropped_logged:
+            self.get_logger().info(f"dropped {self.dropped_odometries - self._dropped_logged} older odometries in the "
+                                   f"last {DROP_LOG_PERIOD_S:.0f} s ({self.dropped_odometries} in all): each plan "
+                                   "takes the newest")
+            self._dropped_logged = self.dropped_odometries
+
+    # ---- commands ----------------------------------------------------------------------------
+    def publish_command(self, desired: np.ndarray | None, stamp: Any | None) -> None:
+        """Publish the body command (vx, vy, wz): `desired` within the speed and acceleration limits,
+        or, for None, a stop at once. `stamp` (None: now) is the odometry's it answers."""
+        stamp = stamp if stamp is not None else self.get_clock().now().to_msg()
+        stamp_s = conversions.stamp_to_seconds(stamp)
+        command = np.zeros(3)
+        if desired is not None:
+            # The change allowed is at most one planning step's: a pause must not permit a jump.
+            dt = DT_S if self.last_command_stamp_s is None else min(stamp_s - self.last_command_stamp_s, DT_S)
+            command = limit_command(desired, self.last_command, dt, self.planner.limits)
+            self.last_command_stamp_s = stamp_s      # odometry time: a stop's stamp may be on another clock
+        self.last_command = command
+        linear, yaw_rate = command[:2], float(command[2])
+        if self.settings.command_type == "twist_stamped":
+            header = Header(stamp=stamp, frame_id=self.settings.base_frame_id)
+            self.cmd_pub.publish(conversions.twist_stamped_from_command(linear, yaw_rate, header))
+        else:
+            self.cmd_pub.publish(conversions.twist_from_command(linear, yaw_rate))
+
+    def stop_robot(self) -> None:
+        """A zero command at once (the node is going away)."""
+        self.publish_command(None, None)
 
     # ---- planning ----------------------------------------------------------------------------
     def plan_ready(self, waited_out: bool) -> None:
-        """Plan every pending odometry, in order, whose inputs are there (or whose wait is over)."""
+        """lockstep: plan every pending odometry, in order, whose inputs are there (or whose wait is over)."""
         while self.pending:
             stamp, (odometry, arrived) = next(iter(self.pending.items()))
             # Without any beliefs yet (no estimator, or crowd-level mode) there is nothing to wait for.
@@ -159,35 +354,76 @@ class PlannerNode(Node):
                 self.get_logger().warning(
                     f"step {stamp:.3f} s: tracks or beliefs of this stamp missing after "
                     f"{self.settings.beliefs_wait_s:.2f} s; planning with the latest", throttle_duration_sec=LOG_THROTTLE_S)
-            self.step(stamp, odometry)
+            self.step(stamp, odometry, arrived)
 
-    def step(self, stamp: float, odometry: Odometry) -> None:
+    def stop_reason(self) -> str | None:
+        """Why this step is answered with a stop instead of a plan (None: plan)."""
+        if self.stopped_by_topic:
+            return "stopped on planner/stop"
+        if self.live and self.settings.stale_after_s > 0 and self.input_age_s() > self.settings.stale_after_s:
+            return f"tracked_agents older than {self.settings.stale_after_s:.2f} s"
+        if not self.has_goal:
+            return f"no goal yet on {'goal_pose' if self.goal_config.goal_source == 'pose' else 'goal_path'}"
+        if self.settings.robot_pose_source == "pose" and self.robot_pose is None:
+            return "no robot pose yet on amcl_pose"
+        return None
+
+    def step(self, stamp: float, odometry: Odometry, arrived: float) -> None:
         start = time.perf_counter()
-        tracks = _latest(self.tracks, stamp) or TrackedAgentArray(header=Header(frame_id=self.settings.frame_id))
+        # latest: the budget runs from the odometry's arrival, so the command's latency stays bounded.
+        deadline = (arrived if self.live else start) + self.settings.time_budget_s
+        tracks = ((_newest(self.tracks) if self.live else _latest(self.tracks, stamp))
+                  or TrackedAgentArray(header=Header(frame_id=self.settings.planning_frame)))
+        beliefs = _newest(self.beliefs) if self.live else _latest(self.beliefs, stamp)
         result: PlanResult | None = None
-        linear, yaw_rate = np.zeros(2), 0.0
-        try:
-            obs, _ = conversions.observation_from_msgs(odometry, tracks, _latest(self.beliefs, stamp),
-                                                       self.num_personalities, self.settings.frame_id)
-            result = self.planner.plan(obs, deadline=start + self.settings.time_budget_s)
-            linear, yaw_rate = body_command(result.command_mps, obs.robot_yaw, self.planner.config)
-        except (PlannerError, EstimatorError, ValueError) as err:
-            self.get_logger().warning(f"step {stamp:.3f} s: cannot plan ({err}); commanding a stop")
-        self.cmd_pub.publish(conversions.twist_from_command(linear, yaw_rate))
+        desired: np.ndarray | None = None
+        reason = self.stop_reason()
+        if reason is not None:
+            self.get_logger().warning(f"step {stamp:.3f} s: {reason}; commanding a stop",
+                                      throttle_duration_sec=LOG_THROTTLE_S)
+        else:
+            try:
+                robot_pose = self.robot_pose if self.settings.robot_pose_source == "pose" else None
+                obs, _ = conversions.observation_from_msgs(odometry, tracks, beliefs, self.num_personalities,
+                                                           self.settings.planning_frame, robot_pose)
+                if self.planner.arrived(obs.robot_position):
+                    self.report_arrival(obs.robot_position)
+                    desired = np.zeros(3)              # hold, within the acceleration limits
+                else:
+                    result = self.planner.plan(obs, deadline=deadline)
+                    desired = np.array([*result.body_velocity_mps, result.yaw_rate_rps])
+            except (PlannerError, EstimatorError, ValueError) as err:
+                self.get_logger().warning(f"step {stamp:.3f} s: cannot plan ({err}); commanding a stop",
+                                          throttle_duration_sec=LOG_THROTTLE_S)
+        self.publish_command(desired, odometry.header.stamp)
         compute_s = time.perf_counter() - start
         over = result is not None and result.over_budget
         if over:
             self.get_logger().warning(f"step {stamp:.3f} s over budget: rollout cut at step {result.steps_done} "
                                       f"of {self.planner.config.horizon_steps}", throttle_duration_sec=LOG_THROTTLE_S)
-        header = Header(stamp=odometry.header.stamp, frame_id=self.settings.frame_id)
+        header = Header(stamp=odometry.header.stamp, frame_id=self.settings.planning_frame)
         self.diag_pub.publish(conversions.diagnostics_to_msg(result, header, self.planner.config.mode,
                                                              self.planner.config.num_samples, compute_s, over))
         if result is not None:
             self.marker_pub.publish(conversions.plan_to_markers(result, header))
 
+    def report_arrival(self, position: np.ndarray) -> None:
+        if self.arrival_reported:
+            return
+        self.arrival_reported = True
+        self.arrived_pub.publish(Bool(data=True))
+        self.get_logger().info(f"arrived at ({position[0]:.2f}, {position[1]:.2f}) m, within "
+                               f"{self.goal_config.goal_tolerance_m:.2f} m of the goal: holding")
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
+    # Own signal handling: rclpy's would shut the context down before the stop command could go out.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGTERM, _interrupt)
     node: PlannerNode | None = None
     code = 0
     try:
@@ -200,6 +436,8 @@ def main(args: list[str] | None = None) -> None:
         code = 2
     finally:
         if node is not None:
+            if rclpy.ok():
+                node.stop_robot()
             node.destroy_node()
         rclpy.try_shutdown()
     sys.exit(code)
