@@ -24,3 +24,17 @@ def ros():
         rclpy.init(args=["--ros-args", *overrides] if overrides else None)
     yield start
     rclpy.try_shutdown()
+
+
+@pytest.fixture()
+def model_file(tmp_path):
+    """A tiny untrained behaviour model on disk (fast to load and to run)."""
+    import torch
+    from personality_estimator.model import BehaviourModel, ModelConfig, save_model
+
+    torch.manual_seed(0)
+    config = ModelConfig(state_hidden=8, ray_channels=2, ray_code_size=8, neighbour_hidden=8, latent_size=8,
+                         head_hidden=8, filter_hidden=8)
+    path = tmp_path / "tiny.pt"
+    save_model(path, BehaviourModel(config), config, {"calibration": {"sigma_mps": 0.2, "sigma_speed_mps": 0.2, "alpha": 50.0}})
+    return path

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
-import torch  # noqa: E402
 from active_planner.errors import PlannerError  # noqa: E402
 from active_planner.planner_node import PlannerNode  # noqa: E402
 from builtin_interfaces.msg import Time  # noqa: E402
@@ -20,7 +19,6 @@ from geometry_msgs.msg import Twist  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from personality_estimator import personality  # noqa: E402
 from personality_estimator.errors import ModelLoadError  # noqa: E402
-from personality_estimator.model import BehaviourModel, ModelConfig, save_model  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from ros_helpers import spin_until  # noqa: E402
 from rclpy.node import Node  # noqa: E402
@@ -31,16 +29,6 @@ from visualization_msgs.msg import MarkerArray  # noqa: E402
 pytestmark = pytest.mark.ros
 GRID = personality.representative_grid(27, 0)
 ROBOT = np.array([10.8, -10.8])          # the room's first waypoint
-
-
-@pytest.fixture()
-def model_file(tmp_path):
-    torch.manual_seed(0)
-    config = ModelConfig(state_hidden=8, ray_channels=2, ray_code_size=8, neighbour_hidden=8, latent_size=8,
-                         head_hidden=8, filter_hidden=8)
-    path = tmp_path / "tiny.pt"
-    save_model(path, BehaviourModel(config), config, {"calibration": {"sigma_mps": 0.2, "sigma_speed_mps": 0.2, "alpha": 50.0}})
-    return path
 
 
 class Peer:
