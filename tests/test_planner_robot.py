@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import time
+from pathlib import Path as FilePath
 
 import numpy as np
 import pytest
@@ -23,6 +24,7 @@ from ros_helpers import LiveRobot, latency_summary, spin_until  # noqa: E402
 from std_msgs.msg import Bool, Header  # noqa: E402
 
 pytestmark = pytest.mark.ros
+REPO = FilePath(__file__).resolve().parents[1]
 ROBOT = np.array([10.8, -10.8])          # the room's first waypoint
 BUDGET_S = 0.25
 
@@ -213,3 +215,16 @@ def test_live_rate_inputs_keep_the_command_latency_bounded(ros, model_file) -> N
     assert summary["p95_s"] <= BUDGET_S + 1.0 / 20.0, summary
     assert summary["p95_last_s"] <= summary["p95_first_s"] + 0.05, summary
     assert planner.dropped_odometries > 0 and summary["commands"] > LIVE_S / (2 * BUDGET_S)
+
+
+def test_the_example_robot_parameters_file_loads(model_file) -> None:
+    rclpy.init(args=["--ros-args", "--params-file", str(REPO / "config" / "robot_planner.yaml"),
+                     "-p", f"model_path:={model_file}"])
+    try:
+        planner = PlannerNode()
+        assert (planner.settings.sync, planner.planner.drive.drive, planner.goal_config.goal_source) == \
+            ("latest", "differential", "pose")
+        assert planner.planner.limits.max_linear_accel_mps2 == 0.5
+        planner.destroy_node()
+    finally:
+        rclpy.try_shutdown()

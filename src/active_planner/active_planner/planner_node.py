@@ -24,7 +24,7 @@ from __future__ import annotations
 import signal
 import sys
 import time
-from collections import OrderedDict
+from collections import OrderedDict, deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -70,6 +70,8 @@ MARKER_QOS = QoSProfile(depth=1)
 LATCHED_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 KEPT_STAMPS = 200
 TIMER_PERIOD_S = 0.01
+LIVE_TIMER_PERIOD_S = 0.005   # latest: an odometry is planned about one tick after the queue is drained
+TAIL_WINDOW = 20              # latest: plans whose run past the deadline is reserved from the next budget
 LOG_THROTTLE_S = 5.0
 DROP_LOG_PERIOD_S = 10.0
 
@@ -140,6 +142,7 @@ class PlannerNode(Node):
         self.newest_odometry: tuple[Odometry, float] | None = None                 # latest: the one to plan next
         self.odometry_since_tick = False     # latest: an odometry was taken since the last timer tick
         self.dropped_odometries = 0        # latest: older odometries never planned
+        self.tails_s: deque[float] = deque(maxlen=TAIL_WINDOW)   # latest: how long recent cut plans ran past their deadline
         self._dropped_logged = 0
         self.tracks: OrderedDict[float, TrackedAgentArray] = OrderedDict()
         self.beliefs: OrderedDict[float, dict[int, np.ndarray]] = OrderedDict()
@@ -172,7 +175,7 @@ class PlannerNode(Node):
         self.diag_pub = self.create_publisher(PlannerDiagnostics, "planner/diagnostics", OUTPUT_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, "visualization/plan", MARKER_QOS)
         self.arrived_pub = self.create_publisher(Bool, "planner/arrived", LATCHED_QOS)
-        self.create_timer(TIMER_PERIOD_S, self.on_timer)
+        self.create_timer(LIVE_TIMER_PERIOD_S if self.live else TIMER_PERIOD_S, self.on_timer)
         if self.live:
             self.create_timer(DROP_LOG_PERIOD_S, self.log_drops)
         self.get_logger().info(f"planning ({config.mode}, K={config.num_samples}, T_R={config.horizon_steps}, "
@@ -370,8 +373,10 @@ class PlannerNode(Node):
 
     def step(self, stamp: float, odometry: Odometry, arrived: float) -> None:
         start = time.perf_counter()
-        # latest: the budget runs from the odometry's arrival, so the command's latency stays bounded.
-        deadline = (arrived if self.live else start) + self.settings.time_budget_s
+        # latest: the budget runs from the odometry's arrival, less what recent plans needed after their
+        # deadline (finishing a rollout step, selection, NN_f), so the command's latency stays within it.
+        deadline = (arrived + self.settings.time_budget_s - max(self.tails_s, default=0.0) if self.live
+                    else start + self.settings.time_budget_s)
         tracks = ((_newest(self.tracks) if self.live else _latest(self.tracks, stamp))
                   or TrackedAgentArray(header=Header(frame_id=self.settings.planning_frame)))
         beliefs = _newest(self.beliefs) if self.live else _latest(self.beliefs, stamp)
@@ -398,6 +403,8 @@ class PlannerNode(Node):
         self.publish_command(desired, odometry.header.stamp)
         compute_s = time.perf_counter() - start
         over = result is not None and result.over_budget
+        if over:
+            self.tails_s.append(max(start + compute_s - deadline, 0.0))
         if over:
             self.get_logger().warning(f"step {stamp:.3f} s over budget: rollout cut at step {result.steps_done} "
                                       f"of {self.planner.config.horizon_steps}", throttle_duration_sec=LOG_THROTTLE_S)
