@@ -47,12 +47,15 @@ class Robot:
         self.node.create_subscription(Bool, "planner/arrived", lambda m: self.arrived.append(m.data),
                                       QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL))
 
-    def publish_step(self, step: int, position=ROBOT, frame: str = "map", yaw: float = 0.0) -> Time:
+    def publish_step(self, step: int, position=ROBOT, frame: str = "map", yaw: float = 0.0,
+                     tracks: bool = True) -> Time:
         stamp = Time(sec=step // 4, nanosec=(step % 4) * 250_000_000)
         msg = Odometry(header=Header(stamp=stamp, frame_id=frame), child_frame_id="base_link")
         msg.pose.pose.position.x, msg.pose.pose.position.y = float(position[0]), float(position[1])
         msg.pose.pose.orientation.z, msg.pose.pose.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
         self.odom.publish(msg)
+        if not tracks:
+            return stamp
         agent = TrackedAgent(track_id=0, radius_m=0.3)
         agent.pose.pose.position.x, agent.pose.pose.position.y = float(ROBOT[0] - 4.0), float(ROBOT[1] + 4.0)
         self.tracks.publish(TrackedAgentArray(header=Header(stamp=stamp, frame_id="map"), agents=[agent]))
@@ -186,6 +189,19 @@ def test_shutdown_and_silent_inputs_command_a_stop(robot_graph) -> None:
     assert spin_until(executor, lambda: math.hypot(*linear(robot.commands[-1])[:2]) > 0)
     planner.stop_robot()
     assert spin_until(executor, lambda: linear(robot.commands[-1]) == (0.0, 0.0, 0.0))
+
+
+def test_odometry_without_fresh_tracks_is_answered_with_a_stop(robot_graph) -> None:
+    planner, robot, executor = robot_graph(sync="latest", stale_after_s=0.3)
+    robot.publish_step(0)
+    assert spin_until(executor, lambda: any(math.hypot(*linear(c)[:2]) > 0 for c in robot.commands))
+    silent = time.monotonic()
+    step = 1
+    while time.monotonic() - silent < 0.8:                         # the tracker goes quiet, odometry goes on
+        robot.publish_step(step, tracks=False)
+        spin_until(executor, lambda: False, timeout_s=0.05)
+        step += 1
+    assert linear(robot.commands[-1]) == (0.0, 0.0, 0.0)
 
 
 LIVE_S = 25.0

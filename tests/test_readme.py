@@ -13,6 +13,8 @@ README = (REPO / "README.md").read_text()
 def node_configs():
     from active_planner.comfort import ComfortConfig
     from active_planner.coverage import CoverageConfig
+    from active_planner.drive import DriveConfig
+    from active_planner.goals import GoalConfig
     from active_planner.patrol import PatrolConfig
     from active_planner.patrol_node import PatrolNodeConfig
     from active_planner.planner import CostConfig, PlannerConfig
@@ -23,7 +25,8 @@ def node_configs():
     from personality_estimator.estimator import EstimatorConfig
     from personality_estimator.estimator_node import EstimatorNodeConfig
     return [SimNodeConfig, SimConfig, EstimatorNodeConfig, EstimatorConfig, PatrolNodeConfig, PatrolConfig,
-            PlannerNodeConfig, PlannerConfig, CostConfig, RolloutConfig, ComfortConfig, CoverageConfig]
+            PlannerNodeConfig, PlannerConfig, CostConfig, RolloutConfig, ComfortConfig, CoverageConfig, GoalConfig,
+            DriveConfig]
 
 
 @pytest.mark.ros

@@ -2,8 +2,8 @@
 
 One step (`ActivePlanner.plan`): sample K curves from the robot's state toward a carrot on
 the waypoint loop or a pose or path goal (`goals`; for a differential base each curve becomes
-the motion the unicycle makes tracking it, `drive`), keep K_f finalists by model-free costs and a lower bound of the full cost
-(`finalist_rows`), predict the crowd and its tentative beliefs along each finalist
+the motion the unicycle makes tracking it, `drive`), keep K_f finalists by model-free costs
+and a lower bound of the full cost (`finalist_rows`), predict the crowd and its tentative beliefs along each finalist
 (`rollout`), score them (`costs`), take the lowest-cost curve (or the MPPI average), pass its
 first action through NN_f with the robot's own rays, and return everything as a `PlanResult`.
 The rollout is most of a step's time and grows with the candidates, so the screen cuts the

@@ -21,6 +21,7 @@ Published commands keep the speed limits and the acceleration limits (`DriveConf
 
 from __future__ import annotations
 
+import re
 import signal
 import sys
 import time
@@ -191,9 +192,10 @@ class PlannerNode(Node):
         """Whether an input is in the expected frame; if not, one throttled line per topic says so."""
         if frame_id == expected:
             return True
-        logger = self._input_loggers.setdefault(topic, self.get_logger().get_child(topic.replace("/", "_")))
-        logger.warning(f"{topic} in frame {frame_id!r}, expected {expected!r}: refused",
-                       throttle_duration_sec=LOG_THROTTLE_S)
+        if topic not in self._input_loggers:     # a throttle of its own per topic
+            self._input_loggers[topic] = self.get_logger().get_child(re.sub(r"\W", "_", topic))
+        self._input_loggers[topic].warning(f"{topic} in frame {frame_id!r}, expected {expected!r}: refused",
+                                           throttle_duration_sec=LOG_THROTTLE_S)
         return False
 
     def on_grid(self, msg: PersonalityGrid) -> None:
@@ -214,7 +216,7 @@ class PlannerNode(Node):
         if self.settings.robot_pose_source == "odometry":
             good = self._in_frame("robot/odom", msg.header.frame_id, self.settings.planning_frame)
         else:   # the twist is turned by the pose's yaw: it must be the base's own
-            good = self._in_frame("robot/odom child", msg.child_frame_id, self.settings.base_frame_id)
+            good = self._in_frame("robot/odom child_frame_id", msg.child_frame_id, self.settings.base_frame_id)
         if not good:
             self.publish_command(None, msg.header.stamp)     # answered (lock-step waits for it) with a stop
             return
