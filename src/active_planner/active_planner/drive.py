@@ -78,39 +78,41 @@ def limit_command(desired: np.ndarray, previous: np.ndarray, dt_s: float, limits
 def unicycle_paths(paths: torch.Tensor, yaw: float, speed_mps: float, yaw_rate_rps: float, dt_s: float,
                    limits: CommandLimits) -> tuple[torch.Tensor, torch.Tensor]:
     """Positions (K, T+1, 2) a unicycle base reaches tracking paths (K, T+1, 2), and its controls
-    (K, T, 2) as (forward speed m/s, yaw rate rad/s) per step.
+    (K, T, 2) as (forward speed m/s, yaw rate rad/s) per step (float64).
 
     It starts at paths[:, 0] with heading `yaw`, forward speed `speed_mps` and `yaw_rate_rps`.
     Each step it turns toward the curve's next point as fast as the yaw-rate (and angular
     acceleration) limit lets it, drives forward (never backward: the sensors face forward) by
     what brings it nearest that point along the arc it turns on, within the speed (and linear
-    acceleration) limit, and moves on that arc exactly.
+    acceleration) limit, and moves on that arc exactly. In numpy: on K of about 64 its many small
+    operations cost less than torch's per-call overhead.
     """
-    k, steps = paths.shape[0], paths.shape[1] - 1
-    position = paths[:, 0].clone()
-    heading = torch.full((k,), float(yaw), dtype=paths.dtype)
-    speed = torch.full((k,), float(speed_mps), dtype=paths.dtype)
-    turn = torch.full((k,), float(yaw_rate_rps), dtype=paths.dtype)
-    out, controls = [position], []
+    targets = paths.detach().double().numpy()
+    k, steps = targets.shape[0], targets.shape[1] - 1
+    position = targets[:, 0].copy()
+    heading, speed, turn = np.full(k, float(yaw)), np.full(k, float(speed_mps)), np.full(k, float(yaw_rate_rps))
+    out = np.empty((k, steps + 1, 2))
+    controls = np.empty((k, steps, 2))
+    out[:, 0] = position
     for t in range(steps):
-        to = paths[:, t + 1] - position
-        moving = to.norm(dim=-1) > STILL_M
-        error = torch.remainder(torch.atan2(to[:, 1], to[:, 0]) - heading + math.pi, 2 * math.pi) - math.pi
-        wanted_turn = torch.where(moving, error / dt_s, torch.zeros_like(error))
+        to = targets[:, t + 1] - position
+        moving = np.hypot(to[:, 0], to[:, 1]) > STILL_M
+        error = np.remainder(np.arctan2(to[:, 1], to[:, 0]) - heading + math.pi, 2 * math.pi) - math.pi
+        wanted_turn = np.where(moving, error / dt_s, 0.0)
         if limits.max_angular_accel_rps2 > 0:
             step = limits.max_angular_accel_rps2 * dt_s
-            wanted_turn = wanted_turn.clamp(turn - step, turn + step)
-        turn = wanted_turn.clamp(-limits.max_yaw_rate_rps, limits.max_yaw_rate_rps)
+            wanted_turn = np.clip(wanted_turn, turn - step, turn + step)
+        turn = np.clip(wanted_turn, -limits.max_yaw_rate_rps, limits.max_yaw_rate_rps)
         half = 0.5 * turn * dt_s
-        chord = dt_s * torch.sinc(half / math.pi)             # distance per unit speed along the arc's chord
-        direction = torch.stack([torch.cos(heading + half), torch.sin(heading + half)], dim=-1)
-        wanted_speed = torch.where(moving, (to * direction).sum(-1) / chord, torch.zeros_like(chord))
+        chord = dt_s * np.sinc(half / math.pi)                # distance per unit speed along the arc's chord
+        direction = np.stack([np.cos(heading + half), np.sin(heading + half)], axis=-1)
+        wanted_speed = np.where(moving, (to * direction).sum(-1) / chord, 0.0)
         if limits.max_linear_accel_mps2 > 0:
             step = limits.max_linear_accel_mps2 * dt_s
-            wanted_speed = wanted_speed.clamp(speed - step, speed + step)
-        speed = wanted_speed.clamp(0.0, limits.max_speed_mps)
+            wanted_speed = np.clip(wanted_speed, speed - step, speed + step)
+        speed = np.clip(wanted_speed, 0.0, limits.max_speed_mps)
         position = position + (speed * chord)[:, None] * direction
         heading = heading + turn * dt_s
-        out.append(position)
-        controls.append(torch.stack([speed, turn], dim=-1))
-    return torch.stack(out, dim=1), torch.stack(controls, dim=1).reshape(k, steps, 2)
+        out[:, t + 1] = position
+        controls[:, t, 0], controls[:, t, 1] = speed, turn
+    return torch.from_numpy(out), torch.from_numpy(controls)
