@@ -10,7 +10,8 @@ from personality_estimator import personality
 from personality_estimator.errors import EstimatorError
 from personality_estimator.estimator import (EstimatorConfig, Observation, PersonalityEstimator, crowd_proportions,
                                              scored_proportions)
-from personality_estimator.resample import TickResampler
+from personality_estimator.estimator import TrackHistories
+from personality_estimator.resample import SampledHistories, TickResampler
 from personality_estimator.units import DT_S
 
 
@@ -135,3 +136,28 @@ def test_unscored_people_have_no_category_in_the_crowd_shares():
     assert counted == 2
     np.testing.assert_allclose(shares, crowd_proportions(report.probabilities[:2], estimator.grid))
     assert not np.allclose(shares, crowd_proportions(report.probabilities, estimator.grid))
+
+
+def test_sampled_histories_equal_the_step_histories_on_model_steps():
+    rng = np.random.default_rng(4)
+    stepped, sampled = TrackHistories(0.375), SampledHistories(0.375)
+    for k in range(30):
+        ids = np.array([i for i in range(5) if rng.random() > 0.2])      # people drop out and come back
+        positions, robot = rng.normal(size=(len(ids), 2)), rng.normal(size=2)
+        for histories in (stepped, sampled):
+            histories.update(k * DT_S, ids, positions, robot)
+        velocities = rng.normal(size=(len(ids), 2))
+        expected, _ = stepped.arrays(ids, velocities, np.zeros(2))
+        got, _ = sampled.arrays(ids, velocities, np.zeros(2))
+        np.testing.assert_allclose(got, expected, atol=1e-12)
+
+
+def test_sampled_histories_at_20_hz_are_model_steps_apart():
+    histories = SampledHistories(0.375)
+    for k in range(60):
+        t = k / 20
+        histories.update(t, np.array([7]), walker(t, ids=[7]).positions, np.array([t, 0.0]))
+    hist, _ = histories.arrays(np.array([7]), np.zeros((1, 2)), np.zeros(2))
+    times = 59 / 20 - DT_S * np.arange(hist.shape[0] - 1, -1, -1)
+    np.testing.assert_allclose(hist[:, 0], np.stack([walker(t, ids=[7]).positions[0] for t in times]), atol=1e-12)
+    np.testing.assert_allclose(hist[:, 1, 0], times, atol=1e-12)      # the robot

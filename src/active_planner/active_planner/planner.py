@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from personality_estimator import belief
 from personality_estimator.config import param
-from personality_estimator.estimator import TrackHistories
+from personality_estimator.resample import SampledHistories
 from personality_estimator.scenarios import Scenario
 from personality_estimator.units import (BODY_RADIUS_M, COLLISION_DISTANCE_M, D_H_M, D_SAFE_M, DT_S, T_R,
                                          paper_sq_to_m2)
@@ -189,14 +189,14 @@ class ActivePlanner:
         self.comfort = ComfortSchedule(comfort)
         self.generator = torch.Generator().manual_seed(config.seed)
         self.carrots: Carrot = LoopCarrot(scenario.waypoints, config.carrot_lookahead_m, config.waypoint_tolerance_m)
-        self.histories = TrackHistories(config.max_gap_s)
+        self.histories = SampledHistories(config.max_gap_s)   # plans may come at any rate
         self.previous: torch.Tensor | None = None      # last chosen control points (warm start)
         self._stamp = -math.inf
 
     def reset(self) -> None:
         """Forget the warm start, the tracks and the comfort state (a new run)."""
         self.previous, self._stamp = None, -math.inf
-        self.histories = TrackHistories(self.config.max_gap_s)
+        self.histories = SampledHistories(self.config.max_gap_s)
         self.comfort.reset()
         self.coverage.reset()
 

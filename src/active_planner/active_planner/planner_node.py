@@ -35,11 +35,12 @@ import torch
 from crowd_msgs.msg import PersonalityBeliefArray, PersonalityGrid, PlannerDiagnostics, TrackedAgentArray
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry, Path
-from personality_estimator.config import param
+from personality_estimator.config import param, parameter_defaults
 from personality_estimator.errors import EstimatorError
 from personality_estimator.estimator import SHIPPED_MODEL
 from personality_estimator.model import load_model
-from personality_estimator.ros_params import declare_config
+from personality_estimator.conversions import check_header
+from personality_estimator.ros_params import declare_config, refuse_unknown_parameters
 from personality_estimator.scenarios import ScenarioError, make_scenario
 from personality_estimator.units import DT_S
 from rclpy.executors import ExternalShutdownException
@@ -89,6 +90,7 @@ class PlannerNodeConfig:
     command_type: str = param("twist", "cmd_vel type: twist (geometry_msgs/Twist) or twist_stamped (geometry_msgs/TwistStamped, stamped with its odometry's stamp)")
     robot_pose_source: str = param("odometry", "odometry (its pose is in planning_frame) or pose (position and yaw from the latest geometry_msgs/PoseWithCovarianceStamped on amcl_pose, velocity from the odometry's twist)")
     sync: str = param("lockstep", "lockstep: answer every odometry in order on the tracks and beliefs of its stamp (the simulator); latest: plan only the newest odometry on the newest tracks and beliefs, dropping and counting older odometries (a live robot)")
+    max_clock_skew_s: float = param(5.0, "refuse robot/odom and tracked_agents stamped more than this ahead of the node's clock (s): such a stamp would move the node's notion of now for good; 0 = no check")
     stale_after_s: float = param(0.5, "latest: command a stop while robot/odom or tracked_agents are older than this on the node's clock (s); 0 = off")
 
     def validate(self) -> None:
@@ -98,10 +100,15 @@ class PlannerNodeConfig:
         for name, allowed in (("sync", SYNCS), ("command_type", COMMAND_TYPES), ("robot_pose_source", ROBOT_POSE_SOURCES)):
             if getattr(self, name) not in allowed:
                 raise PlannerError(f"{name}: {getattr(self, name)!r} is not one of {', '.join(allowed)}")
-        if not self.stale_after_s >= 0:
-            raise PlannerError(f"stale_after_s: must be >= 0, got {self.stale_after_s}")
+        for name in ("stale_after_s", "max_clock_skew_s"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise PlannerError(f"{name}: must be finite and >= 0, got {getattr(self, name)}")
         if not (self.planning_frame and self.base_frame_id):
             raise PlannerError("planning_frame and base_frame_id: must not be empty")
+
+
+PARAMETERS = parameter_defaults(PlannerNodeConfig, RolloutConfig, PlannerConfig, CostConfig, ComfortConfig,
+                                CoverageConfig, GoalConfig, DriveConfig)   # what the orchestrator checks a run against
 
 
 def _keep(store: OrderedDict[float, Any], stamp: float, value: Any, kept: int) -> None:
@@ -133,6 +140,7 @@ class PlannerNode(Node):
         coverage = declare_config(self, CoverageConfig())
         self.goal_config = declare_config(self, GoalConfig())
         drive = declare_config(self, DriveConfig())
+        refuse_unknown_parameters(self)
         torch.set_num_threads(self.settings.torch_threads)
         self.model, self.metadata = load_model(self.settings.model_path or SHIPPED_MODEL)
         self.scenario = make_scenario(self.settings.scenario)
@@ -192,11 +200,20 @@ class PlannerNode(Node):
         """Whether an input is in the expected frame; if not, one throttled line per topic says so."""
         if frame_id == expected:
             return True
+        self._refuse(topic, f"in frame {frame_id!r}, expected {expected!r}")
+        return False
+
+    def _refuse(self, topic: str, problem: str) -> None:
         if topic not in self._input_loggers:     # a throttle of its own per topic
             self._input_loggers[topic] = self.get_logger().get_child(re.sub(r"\W", "_", topic))
-        self._input_loggers[topic].warning(f"{topic} in frame {frame_id!r}, expected {expected!r}: refused",
-                                           throttle_duration_sec=LOG_THROTTLE_S)
-        return False
+        self._input_loggers[topic].warning(f"{topic} {problem}: refused", throttle_duration_sec=LOG_THROTTLE_S)
+
+    def _in_time(self, topic: str, header: Header) -> bool:
+        """Whether an input's stamp is at most max_clock_skew_s ahead of the node's clock."""
+        problem = check_header(header, header.frame_id, self._now_s(), self.settings.max_clock_skew_s)
+        if problem:
+            self._refuse(topic, problem)
+        return not problem
 
     def on_grid(self, msg: PersonalityGrid) -> None:
         grid = conversions.grid_from_msg(msg)
@@ -220,6 +237,8 @@ class PlannerNode(Node):
         if not good:
             self.publish_command(None, msg.header.stamp)     # answered (lock-step waits for it) with a stop
             return
+        if not self._in_time("robot/odom", msg.header):
+            return                                           # its stamp is not "now": it answers nothing
         self.received_s["robot/odom"] = self._now_s()
         if self.live:
             if self.newest_odometry is not None:
@@ -231,6 +250,8 @@ class PlannerNode(Node):
         self.plan_ready(waited_out=False)
 
     def on_tracks(self, msg: TrackedAgentArray) -> None:
+        if not self._in_time("tracked_agents", msg.header):
+            return
         # A track in another frame is kept all the same: its step is then answered with a stop.
         if self._in_frame("tracked_agents", msg.header.frame_id, self.settings.planning_frame):
             self.received_s["tracked_agents"] = self._now_s()

@@ -18,7 +18,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .observation import Observation, check_observation
-from .units import DT_S
+from .units import DT_S, T_H
 
 STAMP_TOLERANCE_S = 1e-6   # stamps are integer nanoseconds; a tick this close to a stamp is that stamp
 
@@ -102,3 +102,54 @@ class TickResampler:
         for key in [k for k, (seen, _, _) in self._samples.items() if stamp - seen > self.max_gap_s]:
             del self._samples[key]   # too old to interpolate from: keeps memory bounded
         self._stamp = stamp
+
+
+class SampledHistories:
+    """The last T_H+1 positions of every track and of the robot, DT_S apart and ending at the
+    latest update, interpolated from samples at any rate (a planner that runs at its own pace).
+
+    The same interface as estimator.TrackHistories; on stamps DT_S apart both give the same
+    arrays. A track unseen for longer than `max_gap_s` restarts; times before a track's first
+    sample read its first position (standing still before).
+    """
+
+    def __init__(self, max_gap_s: float, step_s: float = DT_S) -> None:
+        self.max_gap_s = max_gap_s
+        self.step_s = step_s
+        self._samples: dict[int, tuple[list[float], list[np.ndarray]]] = {}
+        self._robot: tuple[list[float], list[np.ndarray]] | None = None
+        self._stamp = -math.inf
+
+    def _add(self, buffer: tuple[list[float], list[np.ndarray]] | None, stamp_s: float,
+             position: np.ndarray) -> tuple[list[float], list[np.ndarray]]:
+        if buffer is None or stamp_s - buffer[0][-1] > self.max_gap_s:
+            buffer = ([], [])               # new, or back after a gap: its old path says nothing now
+        buffer[0].append(stamp_s)
+        buffer[1].append(np.asarray(position, dtype=float).copy())
+        horizon = stamp_s - T_H * self.step_s
+        while len(buffer[0]) > 2 and buffer[0][1] <= horizon:   # keep one sample before the window
+            del buffer[0][0], buffer[1][0]
+        return buffer
+
+    def update(self, stamp_s: float, ids: np.ndarray, positions: np.ndarray, robot_position: np.ndarray | None) -> None:
+        """Add one instant: positions (N, 2) of `ids` (N,) and the robot's (2,) or None."""
+        for key, position in zip(np.asarray(ids).tolist(), positions):
+            self._samples[key] = self._add(self._samples.get(key), stamp_s, position)
+        self._robot = None if robot_position is None else self._add(self._robot, stamp_s, robot_position)
+        self._stamp = stamp_s
+        for key in [k for k, (stamps, _) in self._samples.items() if stamp_s - stamps[-1] > self.max_gap_s]:
+            del self._samples[key]
+
+    def _history(self, buffer: tuple[list[float], list[np.ndarray]]) -> np.ndarray:
+        times = self._stamp - self.step_s * np.arange(T_H, -1, -1)
+        stamps, points = np.asarray(buffer[0]), np.stack(buffer[1])
+        return np.stack([np.interp(times, stamps, points[:, axis]) for axis in (0, 1)], axis=1)
+
+    def arrays(self, ids: np.ndarray, velocities: np.ndarray,
+               robot_velocity: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """(T_H+1, A, 2) positions and (A, 2) velocities of `ids` (seen in the last update) then the robot (when known)."""
+        tracks = [self._history(self._samples[int(i)]) for i in ids]
+        if robot_velocity is not None and self._robot is not None:
+            tracks.append(self._history(self._robot))
+            velocities = np.concatenate([velocities, [np.asarray(robot_velocity, dtype=float)]])
+        return np.stack(tracks, axis=1) if tracks else np.zeros((T_H + 1, 0, 2)), velocities
