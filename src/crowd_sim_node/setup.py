@@ -33,6 +33,7 @@ setup(
             "recorder_node = crowd_sim_node.recorder_node:main",
             "crowd_run = crowd_sim_node.orchestrate:main",
             "replay = crowd_sim_node.replay:main",
+            "import_tracks = crowd_sim_node.import_tracks:main",
         ],
     },
 )
