@@ -22,7 +22,7 @@ annotated; with --step-s, one per tick of that step instead, each track's positi
 interpolated linearly between its annotations (so a tick sees up to one annotation ahead, as
 any resampling between annotations does). Velocities are causal: the backward difference of
 the track's positions (0 at a track's first sample), or with --velocities file the file's own
-columns. A track is published from its --confirm-steps-th sample on, as a tracker confirms a
+columns (the ETH obsmat's are central differences, which look one annotation ahead). A track is published from its --confirm-steps-th sample on, as a tracker confirms a
 new person; annotations of a track more than 1.5 data steps apart split it, and the part after
 the gap is confirmed anew. Ids that are integers in the uint32 range are kept; other ids (or
 all, with --renumber-ids) are numbered 0, 1, ... in order of first appearance.
@@ -500,7 +500,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                              f"(default {DEFAULT_DATA_STEP_S})")
     parser.add_argument("--step-s", type=float, help="resample every track to this step (s); default: the file's instants")
     parser.add_argument("--velocities", choices=("causal", "file"), default="causal",
-                        help="causal: backward difference of the positions; file: the file's vx, vy columns")
+                        help="causal: backward difference of the positions; file: the file's vx, vy columns "
+                             "(the ETH obsmat's look one annotation ahead)")
     parser.add_argument("--confirm-steps", type=int, default=2, help="publish a track from its N-th sample on")
     parser.add_argument("--centre", action="store_true", help="subtract the scene's mean position")
     parser.add_argument("--frame-id", default="map")
