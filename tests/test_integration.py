@@ -5,7 +5,9 @@ apart, and the offline replay reproducing the online beliefs."""
 from __future__ import annotations
 
 import dataclasses
+import multiprocessing
 import os
+import time
 import subprocess
 import sys
 from pathlib import Path
@@ -33,10 +35,10 @@ RUN_TIMEOUT_S = 500
 
 
 def _start(out_dir: Path, name: str, seed: int, steps: int, *extra: str,
-           humans: int = HUMANS) -> subprocess.Popen[str]:
+           humans: int = HUMANS, config: str = 'patrol.yaml') -> subprocess.Popen[str]:
     return subprocess.Popen(
         [sys.executable, '-m', 'crowd_sim_node.orchestrate',
-         '--config', str(REPO / 'config' / 'patrol.yaml'), '--out-dir', str(out_dir),
+         '--config', str(REPO / 'config' / config), '--out-dir', str(out_dir),
          '--name', name, '--seed', str(seed), '--steps', str(steps), '--humans', str(humans),
          '--scenario', 'room', *extra],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -158,3 +160,30 @@ def test_privacy_mode_lets_no_persons_belief_out(tmp_path: Path) -> None:
             assert (msg.num_tracked == 0) == (len(msg.proportions) == 0)
     assert set(sizes) - {0} and min(set(sizes) - {0}) >= 5   # withheld below 5 people, published above
     assert 0 in sizes
+
+
+def _hog(stop_at: float) -> None:
+    while time.monotonic() < stop_at:
+        pass
+
+
+def test_the_planner_graph_gives_the_same_bag_under_a_cpu_hog(tmp_path: Path) -> None:
+    """Learned humans, estimator and active planner, the same seed twice at once beside two busy
+    processes, with a time budget no plan can meet: lock-step plans are never cut, so the
+    commands and beliefs are the same, and the run records that nothing depended on the clock."""
+    hogs = [multiprocessing.Process(target=_hog, args=(time.monotonic() + 240,), daemon=True) for _ in range(2)]
+    for hog in hogs:
+        hog.start()
+    try:
+        sets = ('--set', 'planner_node.time_budget_s=0.001', '--set', 'sim_node.lockstep_timeout_s=20.0')
+        procs = [_start(tmp_path, name, 4, 30, *sets, humans=5, config='default.yaml') for name in ('a', 'b')]
+        outputs = [_finish(proc) for proc in procs]
+    finally:
+        for hog in hogs:
+            hog.terminate()
+    for name, output in zip('ab', outputs):
+        faults = yaml.safe_load((tmp_path / name / 'run.yaml').read_text())['faults']
+        assert faults == {'lockstep_timeouts': 0, 'planner_steps': 31, 'planner_over_budget': 0}, output
+        assert 'lock-step timeouts: 0   planner over budget: 0 of 31 steps' in output
+    for topic in ('cmd_vel', 'personality/beliefs', 'tracked_agents', 'planner/diagnostics'):
+        assert _payloads(tmp_path / 'a' / 'bag', topic) == _payloads(tmp_path / 'b' / 'bag', topic), topic

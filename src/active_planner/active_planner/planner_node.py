@@ -4,7 +4,8 @@ Two ways to pair inputs (`sync`):
 - lockstep (the simulator, the default): every robot/odom message gets exactly one cmd_vel
   (the simulator waits for it). For determinism it plans on the tracked agents and beliefs of
   the odometry's own stamp, waiting up to `beliefs_wait_s` (wall time) for them; after that
-  it plans with the latest it has and says so. A plan is cut `time_budget_s` after it started.
+  it plans with the latest it has and says so. Plans are never cut by the wall clock, so the
+  commands do not depend on how fast the machine is (the same seed gives the same bag).
 - latest (a live robot): only the newest input of each topic is kept; the newest odometry is
   planned on the newest tracks and beliefs, the older odometries that queued up meanwhile are
   dropped and counted (logged every DROP_LOG_PERIOD_S), and a plan is cut `time_budget_s`
@@ -82,7 +83,7 @@ DROP_LOG_PERIOD_S = 10.0
 class PlannerNodeConfig:
     scenario: str = param("room", "scenario whose waypoint loop and walls are used (room, ring, ring3x)")
     model_path: str = param("", "behaviour-model weights (.pt); empty = the model shipped with personality_estimator")
-    time_budget_s: float = param(0.25, "a plan is cut short (the best so far is commanded) after this much wall time (s): from its start (lockstep) or from its odometry's arrival (latest)")
+    time_budget_s: float = param(0.25, "latest: a plan is cut short (the best so far is commanded) this long after its odometry arrived (wall s); lockstep plans are never cut, so results do not depend on compute speed")
     beliefs_wait_s: float = param(0.1, "lockstep: wait this long for the tracks and beliefs of an odometry's stamp (wall s)")
     torch_threads: int = param(1, "torch intra-op threads (the graph shares few cores)")
     planning_frame: str = param("map", "frame every input must be in (the odometry with robot_pose_source odometry, the tracks, goal_pose, goal_path, the robot pose); others are refused")
@@ -399,7 +400,7 @@ class PlannerNode(Node):
         # latest: the budget runs from the odometry's arrival, less what recent plans needed after their
         # deadline (finishing a rollout step, selection, NN_f), so the command's latency stays within it.
         deadline = (arrived + self.settings.time_budget_s - max(self.tails_s, default=0.0) if self.live
-                    else start + self.settings.time_budget_s)
+                    else None)
         tracks = ((_newest(self.tracks) if self.live else _latest(self.tracks, stamp))
                   or TrackedAgentArray(header=Header(frame_id=self.settings.planning_frame)))
         beliefs = _newest(self.beliefs) if self.live else _latest(self.beliefs, stamp)
@@ -428,7 +429,6 @@ class PlannerNode(Node):
         over = result is not None and result.over_budget
         if over:
             self.tails_s.append(max(start + compute_s - deadline, 0.0))
-        if over:
             self.get_logger().warning(f"step {stamp:.3f} s over budget: rollout cut at step {result.steps_done} "
                                       f"of {self.planner.config.horizon_steps}", throttle_duration_sec=LOG_THROTTLE_S)
         header = Header(stamp=odometry.header.stamp, frame_id=self.settings.planning_frame)

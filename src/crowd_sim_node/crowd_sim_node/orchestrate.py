@@ -70,6 +70,8 @@ RUN_DEFAULTS: dict[str, Any] = {
 }
 RUN_KEYS = frozenset(RUN_DEFAULTS) | {'nodes', 'record'}
 PER_PERSON_TOPIC = 'personality/beliefs'
+PLANNER_DIAGNOSTICS = 'planner/diagnostics'
+LOCKSTEP_TIMEOUT_LINE = 'stepping with the last command'   # the sim's line for each lock-step timeout
 WORKSPACE_PACKAGES = ('crowd_sim_node', 'personality_estimator', 'active_planner', 'crowd_adapters')
 ROS_PARAMETERS = {'use_sim_time': False, 'start_type_description_service': True}   # every rclpy node has them
 PARAMS_KEY = 'ros__parameters'
@@ -718,7 +720,25 @@ def run(config: RunConfig, out_dir: Path, record_info: Mapping[str, Any],
             info['exit_code'] = code
             _write_yaml(run_dir / 'run.yaml', info)
     say(clean_shared_memory())
-    return finish_bag(bag_path, stops.get(config.recorder), code, say)
+    code = finish_bag(bag_path, stops.get(config.recorder), code, say)
+    if bag_path.exists():
+        info['faults'] = run_faults(bag_path, run_dir / 'logs' / f'{config.sim}.log')
+        _write_yaml(run_dir / 'run.yaml', info)
+        say(f"lock-step timeouts: {info['faults']['lockstep_timeouts']}   planner over budget: "
+            f"{info['faults']['planner_over_budget']} of {info['faults']['planner_steps']} steps")
+    return code
+
+
+def run_faults(bag_path: Path, sim_log: Path) -> dict[str, int]:
+    """What made a run depend on the machine: the sim's lock-step timeouts (steps taken without
+    the command or the estimate, from its log) and the planner's steps cut by its time budget."""
+    try:
+        timeouts = sum(LOCKSTEP_TIMEOUT_LINE in line for line in sim_log.read_text(errors='replace').splitlines())
+    except OSError:
+        timeouts = -1                                   # no log: unknown
+    diagnostics = [m for _, _, m in bag.read_messages(bag_path, [PLANNER_DIAGNOSTICS])]
+    return {'lockstep_timeouts': timeouts, 'planner_steps': len(diagnostics),
+            'planner_over_budget': sum(bool(m.over_budget) for m in diagnostics)}
 
 
 def finish_bag(bag_path: Path, recorder_stop: str | None, code: int,

@@ -163,7 +163,7 @@ class SimNode(Node):
                                                                 ("estimator output", self.have_estimate)) if not have)
                 self.get_logger().warning(
                     f"no {missing} for step {self.sim.step_index} within {timeout:.2f} s; "
-                    "stepping with the last command")
+                    "stepping with the last command")   # orchestrate.LOCKSTEP_TIMEOUT_LINE counts these
                 self.advance()
 
     def on_realtime_tick(self) -> None:
