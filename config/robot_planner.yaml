@@ -1,5 +1,5 @@
 # planner_node on a real robot (differential base, Nav2-style localisation and goals):
-#   ros2 run active_planner planner_node --ros-args --params-file config/robot_planner.yaml \
+#   python -m active_planner.planner_node --ros-args --params-file config/robot_planner.yaml \
 #     -r robot/odom:=/odom -r tracked_agents:=/people/tracks -r cmd_vel:=/cmd_vel
 # (the remaps name your robot's topics; goal_pose and amcl_pose already match RViz and Nav2's AMCL).
 # Every parameter not listed keeps its default (README, "Parameters", planner_node).

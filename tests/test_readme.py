@@ -12,6 +12,8 @@ README = (REPO / "README.md").read_text()
 
 def node_configs():
     from active_planner.comfort import ComfortConfig
+    from crowd_adapters.core import (HunavAdapterConfig, LegTrackerAdapterConfig, PeopleAdapterConfig,
+                                     SpencerAdapterConfig)
     from active_planner.coverage import CoverageConfig
     from active_planner.drive import DriveConfig
     from active_planner.goals import GoalConfig
@@ -26,7 +28,7 @@ def node_configs():
     from personality_estimator.estimator_node import EstimatorNodeConfig
     return [SimNodeConfig, SimConfig, EstimatorNodeConfig, EstimatorConfig, PatrolNodeConfig, PatrolConfig,
             PlannerNodeConfig, PlannerConfig, CostConfig, RolloutConfig, ComfortConfig, CoverageConfig, GoalConfig,
-            DriveConfig]
+            DriveConfig, SpencerAdapterConfig, HunavAdapterConfig, LegTrackerAdapterConfig, PeopleAdapterConfig]
 
 
 @pytest.mark.ros
