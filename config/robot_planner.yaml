@@ -5,7 +5,7 @@
 # Every parameter not listed keeps its default (README, "Parameters", planner_node).
 planner_node:
   ros__parameters:
-    scenario: room                 # the walls the plans keep clear of: the map the robot is in
+    map_topic: /map                # the walls the plans keep clear of: the building's map (latched OccupancyGrid)
     sync: latest                   # plan the newest odometry on the newest tracks; drop and count older odometries
     stale_after_s: 0.5             # stop while robot/odom or tracked_agents are older than this (node clock)
     time_budget_s: 0.25            # a command goes out at most this long after its odometry arrived

@@ -8,6 +8,11 @@ from personality_estimator.errors import ConfigError
 from personality_estimator.estimator import EstimatorConfig, configured_walls
 from personality_estimator.geometry import cast_rays
 from personality_estimator.maps import OccupancyMap, load_map_yaml
+from personality_estimator.scenarios import ScenarioError, make_world, map_world, open_world
+from active_planner.comfort import ComfortConfig
+from active_planner.errors import PlannerError
+from active_planner.planner import ActivePlanner, CostConfig, PlannerConfig, PlannerObservation
+from active_planner.rollout import ConstantVelocityCrowd
 
 
 def corridor() -> np.ndarray:
@@ -87,3 +92,36 @@ def test_the_open_world_has_no_walls_and_bad_maps_say_why(tmp_path):
         load_map_yaml(tmp_path / "map.yaml")
     with pytest.raises(ConfigError, match="cells for a"):
         OccupancyMap.from_grid_values(np.zeros(5), 3, 2, 0.05, (0.0, 0.0, 0.0))
+
+
+def test_map_and_open_worlds_know_their_free_space():
+    world = map_world(OccupancyMap(corridor(), 0.1, (-2.0, -0.5, 0.0)))
+    points = np.array([[-1.0, 0.0], [0.05, 0.0], [-1.0, 0.42], [-1.0, 0.3]])   # free, in the pillar, near a wall
+    assert world.contains(points, 0.05).tolist() == [True, False, False, True]
+    assert len(world.waypoints) == 0 and len(world.walls.segments) == 12
+    with pytest.raises(ScenarioError, match="not a simulation world"):
+        world.sample_free(3, np.random.default_rng(0), 0.3)
+    assert open_world().contains(points, 10.0).all() and len(make_world("open").walls.segments) == 0
+
+
+def test_the_planner_keeps_out_of_a_maps_walls_on_its_way_to_a_goal():
+    """A 1 m block between the robot and its goal: every commanded step stays out of it and clear of it."""
+    occupied = np.zeros((40, 40), dtype=bool)
+    occupied[18:22, 18:22] = True                                   # x, y in [-0.2, 0.2] m ... a 0.4 m pillar
+    occupied[15:25, 19:21] = True                                   # and a 1 m wall across the way
+    world = map_world(OccupancyMap(occupied, 0.1, (-2.0, -2.0, 0.0)))
+    planner = ActivePlanner(PlannerConfig(num_samples=32), CostConfig(), ComfortConfig(), world, ConstantVelocityCrowd())
+    with pytest.raises(PlannerError, match="no patrol loop"):
+        planner.plan(PlannerObservation(0.0, np.array([-1.5, 0.0]), np.zeros(2), 0.0, np.zeros(0, dtype=int),
+                                        np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 1))))
+    planner.follow(np.array([[1.5, 0.0]]), goal_tolerance_m=0.3)
+    position, velocity = np.array([-1.5, 0.0]), np.zeros(2)
+    for step in range(60):
+        result = planner.plan(PlannerObservation(step * 0.25, position, velocity, 0.0, np.zeros(0, dtype=int),
+                                                 np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 1))))
+        velocity = result.command_mps
+        position = position + 0.25 * velocity
+        assert world.contains(position[None], 0.0)[0], f"step {step}: the robot at {position} is inside the wall"
+        if planner.arrived(position):
+            break
+    assert planner.arrived(position), f"stuck at {position}"

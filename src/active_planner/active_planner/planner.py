@@ -178,20 +178,28 @@ class ActivePlanner:
         self.drive = drive
         self.limits = CommandLimits(config.max_speed_mps, config.max_yaw_rate_rps, drive.max_linear_accel_mps2,
                                     drive.max_angular_accel_rps2)
-        self.coverage = CoverageMap(scenario, coverage)
         self.config = config
         self.cost_config = costs
-        self.terms = costs.terms(scenario)
+        self.coverage_config = coverage
+        self.use_world(scenario)
         self.crowd = crowd
-        self.scenario = scenario
         self.sampler = BezierSampler(config.num_samples, config.horizon_steps, DT_S, config.bezier_degree,
                                      config.max_speed_mps, config.sample_spread)
         self.comfort = ComfortSchedule(comfort)
         self.generator = torch.Generator().manual_seed(config.seed)
-        self.carrots: Carrot = LoopCarrot(scenario.waypoints, config.carrot_lookahead_m, config.waypoint_tolerance_m)
+        # A map or the open world has no patrol loop: the goal then comes from `follow`.
+        self.carrots: Carrot | None = (LoopCarrot(scenario.waypoints, config.carrot_lookahead_m,
+                                                  config.waypoint_tolerance_m) if len(scenario.waypoints) else None)
         self.histories = SampledHistories(config.max_gap_s)   # plans may come at any rate
         self.previous: torch.Tensor | None = None      # last chosen control points (warm start)
         self._stamp = -math.inf
+
+    def use_world(self, scenario: Scenario) -> None:
+        """Keep clear of `scenario`'s walls from the next plan on (e.g. a map that just arrived); the
+        caller rebuilds a learned crowd, whose rays need them too (make_learned_crowd)."""
+        self.scenario = scenario
+        self.terms = self.cost_config.terms(scenario)
+        self.coverage = CoverageMap(scenario, self.coverage_config)
 
     def reset(self) -> None:
         """Forget the warm start, the tracks and the comfort state (a new run)."""
@@ -207,7 +215,7 @@ class ActivePlanner:
 
     def arrived(self, position: np.ndarray) -> bool:
         """Whether the robot at `position` has reached the end of its path (never on the patrol loop)."""
-        return self.carrots.arrived(np.asarray(position, dtype=float))
+        return self.carrots is not None and self.carrots.arrived(np.asarray(position, dtype=float))
 
     # ---- one step --------------------------------------------------------------------------
     def plan(self, obs: PlannerObservation, deadline: float | None = None) -> PlanResult:
@@ -217,6 +225,8 @@ class ActivePlanner:
         """
         start = time.perf_counter()
         ids = self._check(obs)
+        if self.carrots is None:
+            raise PlannerError(f"no goal: {self.scenario.name} has no patrol loop; give a goal (follow)")
         self.histories.update(obs.stamp_s, ids, np.asarray(obs.positions, dtype=float), np.asarray(obs.robot_position, dtype=float))
         self._stamp = obs.stamp_s
         if self.coverage.config.w_coverage > 0:   # off by default: no map work on the hot path

@@ -35,14 +35,16 @@ import rclpy
 import torch
 from crowd_msgs.msg import PersonalityBeliefArray, PersonalityGrid, PlannerDiagnostics, TrackedAgentArray
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped, Twist, TwistStamped
-from nav_msgs.msg import Odometry, Path
+from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from personality_estimator.config import param, parameter_defaults
 from personality_estimator.errors import EstimatorError
 from personality_estimator.estimator import SHIPPED_MODEL
 from personality_estimator.model import load_model
+from personality_estimator import conversions as estimator_conversions
 from personality_estimator.conversions import check_header
 from personality_estimator.ros_params import declare_config, refuse_unknown_parameters
-from personality_estimator.scenarios import ScenarioError, make_scenario
+from personality_estimator.errors import ConfigError
+from personality_estimator.scenarios import ScenarioError, make_world, map_world, open_world
 from personality_estimator.units import DT_S
 from rclpy.executors import ExternalShutdownException
 from rclpy.impl.rcutils_logger import RcutilsLogger
@@ -81,7 +83,9 @@ DROP_LOG_PERIOD_S = 10.0
 
 @dataclass(frozen=True)
 class PlannerNodeConfig:
-    scenario: str = param("room", "scenario whose waypoint loop and walls are used (room, ring, ring3x)")
+    scenario: str = param("room", "the built-in world whose waypoint loop and walls are used (room, ring, ring3x), or open (no walls, no loop)")
+    map_yaml: str = param("", "a map_server map (YAML + PGM) whose occupied cells are the walls; replaces scenario")
+    map_topic: str = param("", "a latched nav_msgs/OccupancyGrid topic (e.g. /map) whose occupied cells are the walls; no walls until it comes; replaces scenario")
     model_path: str = param("", "behaviour-model weights (.pt); empty = the model shipped with personality_estimator")
     time_budget_s: float = param(0.25, "latest: a plan is cut short (the best so far is commanded) this long after its odometry arrived (wall s); lockstep plans are never cut, so results do not depend on compute speed")
     beliefs_wait_s: float = param(0.1, "lockstep: wait this long for the tracks and beliefs of an odometry's stamp (wall s)")
@@ -144,10 +148,15 @@ class PlannerNode(Node):
         refuse_unknown_parameters(self)
         torch.set_num_threads(self.settings.torch_threads)
         self.model, self.metadata = load_model(self.settings.model_path or SHIPPED_MODEL)
-        self.scenario = make_scenario(self.settings.scenario)
+        # With a map topic the walls come with the map; until then there are none (not a built-in world's).
+        self.scenario = open_world() if self.settings.map_topic else make_world(self.settings.scenario,
+                                                                                self.settings.map_yaml)
+        if self.goal_config.goal_source == "patrol" and not len(self.scenario.waypoints):
+            raise PlannerError(f"goal_source patrol: {self.scenario.name} has no patrol loop; use pose or path")
         self.planner = ActivePlanner(config, costs, comfort, self.scenario, ConstantVelocityCrowd(), coverage, drive)
         self.live = self.settings.sync == "latest"
         self.num_personalities = 1
+        self.grid: np.ndarray | None = None      # the estimator's, once it came
         self.pending: OrderedDict[float, tuple[Odometry, float]] = OrderedDict()   # lockstep: stamp -> (odometry, wall arrival)
         self.newest_odometry: tuple[Odometry, float] | None = None                 # latest: the one to plan next
         self.odometry_since_tick = False     # latest: an odometry was taken since the last timer tick
@@ -173,6 +182,8 @@ class PlannerNode(Node):
         self.create_subscription(TrackedAgentArray, "tracked_agents", self.on_tracks, input_qos)
         self.create_subscription(PersonalityBeliefArray, "personality/beliefs", self.on_beliefs, input_qos)
         self.create_subscription(PersonalityGrid, "personality/grid", self.on_grid, LATCHED_QOS)
+        if self.settings.map_topic:
+            self.create_subscription(OccupancyGrid, self.settings.map_topic, self.on_map, LATCHED_QOS)
         self.create_subscription(Bool, "planner/stop", self.on_stop, LATEST_QOS)
         if self.goal_config.goal_source == "pose":
             self.create_subscription(PoseStamped, "goal_pose", self.on_goal_pose, LATEST_QOS)
@@ -216,6 +227,22 @@ class PlannerNode(Node):
             self._refuse(topic, problem)
         return not problem
 
+    def on_map(self, msg: OccupancyGrid) -> None:
+        if not self._in_frame(self.settings.map_topic, msg.header.frame_id, self.settings.planning_frame):
+            return
+        try:
+            world = map_world(estimator_conversions.occupancy_from_msg(msg), name=self.settings.map_topic)
+        except ConfigError as err:
+            self.get_logger().warning(f"{self.settings.map_topic} skipped: {err}")
+            return
+        self.scenario = world
+        self.planner.use_world(world)
+        if self.grid is not None:                 # the learned crowd's rays need the walls too
+            self.planner.crowd = make_learned_crowd(self.model, self.metadata, torch.as_tensor(self.grid), world,
+                                                    self.rollout_config)
+        self.get_logger().info(f"walls from {self.settings.map_topic}: {msg.info.width} x {msg.info.height} cells, "
+                               f"{len(world.polygons)} wall segments")
+
     def on_grid(self, msg: PersonalityGrid) -> None:
         grid = conversions.grid_from_msg(msg)
         try:
@@ -226,6 +253,7 @@ class PlannerNode(Node):
             self.get_logger().warning(f"personality/grid skipped: {err}")
             return
         self.planner.crowd = crowd
+        self.grid = grid
         self.num_personalities = len(grid)
         reuse = "" if crowd.reuses_codes else " (model internals changed: pair codes are not reused)"
         self.get_logger().info(f"predicting the crowd with the learned model over M={len(grid)} personalities{reuse}")

@@ -36,7 +36,6 @@ TICK_GAP_S = 1.5 * DT_S   # a prediction scores the next model step only
 SHIPPED_MODEL = Path(__file__).resolve().parent / "models" / "behaviour.pt"
 LIKELIHOODS = tuple(LIKELIHOOD_SCALES)
 GRIDS = ("prior", "categories")
-OPEN_WORLD = "open"
 
 
 @dataclass(frozen=True)
@@ -96,14 +95,9 @@ def make_grid(config: EstimatorConfig) -> tuple[np.ndarray, list[str]]:
 
 def configured_walls(config: EstimatorConfig) -> Walls:
     """The walls of `map_yaml` when set, else of the built-in `scenario` ('open': none)."""
-    from .maps import load_map_yaml           # only needed when no walls are given
-    from .scenarios import make_scenario
+    from .scenarios import make_world          # only needed when no walls are given
 
-    if config.map_yaml:
-        return load_map_yaml(config.map_yaml).walls()
-    if config.scenario == OPEN_WORLD:
-        return Walls(np.zeros((0, 2, 2)))
-    return make_scenario(config.scenario).walls
+    return make_world(config.scenario, config.map_yaml).walls
 
 
 def likelihood_scales(config: EstimatorConfig, metadata: dict[str, Any]) -> dict[str, float]:

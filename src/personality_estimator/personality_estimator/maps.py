@@ -45,6 +45,19 @@ class OccupancyMap:
             raise ConfigError(f"map: {values.size} cells for a {width} x {height} grid")
         return OccupancyMap(values.reshape(height, width) >= occupied_percent, float(resolution_m), origin)
 
+    def occupied_at(self, points: np.ndarray) -> np.ndarray:
+        """Whether each point (P, 2) of the map frame lies in an occupied cell (outside the grid: no)."""
+        x0, y0, yaw = self.origin
+        relative = np.asarray(points, dtype=float) - np.array([x0, y0])
+        c, s = math.cos(yaw), math.sin(yaw)
+        cell = np.floor(np.stack([c * relative[:, 0] + s * relative[:, 1], -s * relative[:, 0] + c * relative[:, 1]],
+                                 axis=1) / self.resolution_m).astype(np.int64)
+        height, width = self.occupied.shape
+        inside = (cell[:, 0] >= 0) & (cell[:, 0] < width) & (cell[:, 1] >= 0) & (cell[:, 1] < height)
+        out = np.zeros(len(cell), dtype=bool)
+        out[inside] = self.occupied[cell[inside, 1], cell[inside, 0]]
+        return out
+
     def walls(self) -> Walls:
         """Every boundary of the occupied cells as merged straight segments, map frame."""
         padded = np.pad(self.occupied, 1)

@@ -10,10 +10,13 @@ estimator casts rays in it, the planners patrol its waypoints.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
+
 from .geometry import Walls
+from .maps import OccupancyMap, load_map_yaml
 
 WALL_THICKNESS_M = 0.5
 RING_SEGMENTS = 48
@@ -33,15 +36,21 @@ class Scenario:
     kind: str                 # "room" or "ring"
     half_size_m: float        # room: half side; ring: outer radius
     inner_radius_m: float     # ring only (0 for the room)
-    waypoints: np.ndarray     # (P, 2) robot waypoint loop, visited cyclically
+    waypoints: np.ndarray     # (P, 2) robot waypoint loop, visited cyclically (none for a map or the open world)
+    occupancy: OccupancyMap | None = field(default=None, compare=False)   # kind "map" only
 
-    @property
+    @cached_property
     def walls(self) -> Walls:
         return Walls.from_polygons(self.polygons)
 
     def contains(self, points: np.ndarray, margin_m: float) -> np.ndarray:
         """Whether points (P, 2) lie in free space at least `margin_m` from every wall."""
         points = np.asarray(points, dtype=float)
+        if self.kind == "open":
+            return np.ones(len(points), dtype=bool)
+        if self.kind == "map":
+            assert self.occupancy is not None
+            return ~self.occupancy.occupied_at(points) & (self.walls.distance_to(points) >= margin_m)
         if self.kind == "room":
             return np.all(np.abs(points) <= self.half_size_m - margin_m, axis=1)
         radius = np.linalg.norm(points, axis=1)
@@ -49,6 +58,8 @@ class Scenario:
 
     def sample_free(self, count: int, rng: np.random.Generator, margin_m: float) -> np.ndarray:
         """`count` points (count, 2) uniform over free space with a wall margin."""
+        if self.kind not in ("room", "ring"):
+            raise ScenarioError(f"{self.name}: not a simulation world (no free space to sample people in)")
         out = np.zeros((0, 2))
         while len(out) < count:
             candidates = rng.uniform(-self.half_size_m, self.half_size_m, size=(4 * count + 8, 2))
@@ -108,3 +119,26 @@ def make_scenario(name: str) -> Scenario:
 
 
 SCENARIOS = ("room", "ring", "ring3x")
+OPEN_WORLD = "open"
+OPEN_HALF_SIZE_M = 100.0   # the open world has no bounds; coverage maps need some
+
+
+def open_world() -> Scenario:
+    """No walls anywhere (a real scene without a map)."""
+    return Scenario(OPEN_WORLD, (), "open", OPEN_HALF_SIZE_M, 0.0, np.zeros((0, 2)))
+
+
+def map_world(occupancy: OccupancyMap, name: str = "map") -> Scenario:
+    """A robot's map: its occupied cells' boundaries are the walls (2-vertex polygons, two-sided)."""
+    segments = occupancy.walls().segments
+    half = float(np.abs(segments).max()) if len(segments) else OPEN_HALF_SIZE_M
+    return Scenario(name, tuple(segments), "map", half, 0.0, np.zeros((0, 2)), occupancy)
+
+
+def make_world(scenario: str, map_yaml: str = "") -> Scenario:
+    """The world a robot's nodes work in: the map of `map_yaml` when set, else `open`, else a built-in scenario."""
+    if map_yaml:
+        return map_world(load_map_yaml(map_yaml), name=map_yaml)
+    if scenario == OPEN_WORLD:
+        return open_world()
+    return make_scenario(scenario)
