@@ -26,6 +26,7 @@ from visualization_msgs.msg import MarkerArray
 from . import conversions
 from .errors import CrowdSimError
 from .motion import make_motion_model
+from .realtime import RealtimeStats
 from .simulation import SimConfig, Simulation
 
 STATE_QOS = QoSProfile(depth=10)
@@ -88,9 +89,11 @@ class SimNode(Node):
         self.have_command = False                # lock-step: the command of the current step arrived
         self.have_estimate = not self.settings.lockstep_wait_for_estimator
         self.done = False
+        self.realtime: RealtimeStats | None = None
         if self.settings.clock_mode == "lockstep":
             self.create_timer(0.05, self.check_timeout)
         else:
+            self.realtime = RealtimeStats(self.settings.realtime_factor / config.dt_s)
             self.create_timer(config.dt_s / self.settings.realtime_factor, self.on_realtime_tick)
         self.get_logger().info(
             f"scenario={config.scenario} humans={config.num_humans} crowd={config.crowd} motion={config.motion_model} "
@@ -139,6 +142,8 @@ class SimNode(Node):
             linear, yaw_rate = np.zeros(2), 0.0
         self.command = (linear, yaw_rate)
         self.have_command = True
+        if self.realtime is not None:
+            self.realtime.command(time.monotonic())
         self.advance_when_ready()
 
     def on_estimate(self, msg: CrowdCategoryProportions) -> None:
@@ -169,6 +174,10 @@ class SimNode(Node):
     def on_realtime_tick(self) -> None:
         if self.running:
             self.advance()
+            if self.realtime is not None and self.realtime.behind():
+                self.get_logger().warning(
+                    f"realtime: falling behind, {self.realtime.recent_rate_hz():.2f} Hz over the last ticks of "
+                    f"{self.realtime.target_rate_hz:.2f} Hz wanted (the world runs slow)", throttle_duration_sec=5.0)
 
     def advance(self) -> None:
         """Finish the current step: exit after the last, else step the world and publish it."""
@@ -177,6 +186,8 @@ class SimNode(Node):
             self.running = False
             self.done = True
             self.get_logger().info(f"finished {self.sim.step_index} steps ({self.sim.time_s:.2f} s simulated)")
+            if self.realtime is not None:
+                self.get_logger().info(self.realtime.line())
             return
         self.sim.step(*self.command)
         self.publish_state()
@@ -191,6 +202,8 @@ class SimNode(Node):
         self.truth_pub.publish(conversions.ground_truth_to_msg(sim, stamp))
         walls = sim.step_index % self.settings.wall_marker_period_steps == 0
         self.marker_pub.publish(conversions.markers_to_msg(sim, stamp, include_walls=walls))
+        if self.realtime is not None:
+            self.realtime.tick(time.monotonic())
         if self.settings.clock_mode == "lockstep":
             self.have_command = False
             self.have_estimate = not self.settings.lockstep_wait_for_estimator
