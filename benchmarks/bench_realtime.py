@@ -6,8 +6,9 @@ Writes benchmarks/results/realtime.json. The default graph (learned-model humans
 active planner, recorder; config/default.yaml) with the simulator at `clock_mode: realtime`
 (4 Hz wanted) and the planner at `sync: latest`, so each plan takes the newest odometry. From
 the simulator's own account (its last log line): the achieved tick rate, the command latency
-(wall time from a tick's publication to the first command after it) p50 / p95, and the ticks
-no command answered before the next. The baseline row, in the same run, is the planner at
+(wall time from a tick's publication to the command stamped for it: both run with
+`command_type: twist_stamped`) p50 / p95, the ticks no command answered before the next, and
+the commands that came for an older tick (late). The baseline row, in the same run, is the planner at
 `sync: lockstep` (every queued odometry answered in order), how real time ran before.
 """
 
@@ -26,7 +27,7 @@ import _common
 CONFIG = _common.REPO_ROOT / 'config' / 'default.yaml'
 RUN_TIMEOUT_S = 900
 LINE = re.compile(r'realtime: ([\d.]+) Hz achieved of ([\d.]+) Hz over (\d+) ticks; command latency p50 ([\d.na]+) s, '
-                  r'p95 ([\d.na]+) s; (\d+) ticks unanswered')
+                  r'p95 ([\d.na]+) s; (\d+) ticks unanswered, (\d+) late commands')
 
 
 def realtime_run(out_dir: Path, humans: int, steps: int, sync: str) -> dict[str, float | int | str]:
@@ -35,17 +36,19 @@ def realtime_run(out_dir: Path, humans: int, steps: int, sync: str) -> dict[str,
         [sys.executable, '-m', 'crowd_sim_node.orchestrate', '--config', str(CONFIG), '--out-dir', str(out_dir),
          '--name', name, '--humans', str(humans), '--steps', str(steps), '--seed', '0',
          '--set', 'sim_node.clock_mode=realtime', '--set', 'sim_node.lockstep_wait_for_estimator=false',
-         '--set', f'planner_node.sync={sync}', '--set', 'planner_node.time_budget_s=0.2'],
+         '--set', f'planner_node.sync={sync}', '--set', 'planner_node.time_budget_s=0.2',
+         # Stamped commands name the tick they answer: a late answer is not taken for a fast one.
+         '--set', 'sim_node.command_type=twist_stamped', '--set', 'planner_node.command_type=twist_stamped'],
         capture_output=True, text=True, timeout=RUN_TIMEOUT_S, check=False,
         env=dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path)))
     log = (out_dir / name / 'logs' / 'sim_node.log').read_text(errors='replace') if (out_dir / name).exists() else ''
     found = LINE.findall(log)
     if done.returncode != 0 or not found:
         raise SystemExit(f'run {name} failed:\n{done.stdout[-3000:]}{done.stderr[-2000:]}')
-    achieved, target, ticks, p50, p95, unanswered = found[-1]
+    achieved, target, ticks, p50, p95, unanswered, late = found[-1]
     return {'humans': humans, 'planner sync': sync, 'target Hz': float(target), 'achieved Hz': float(achieved),
             'ticks': int(ticks), 'latency p50 s': float(p50), 'latency p95 s': float(p95),
-            'unanswered ticks': int(unanswered), 'behind warnings': log.count('realtime: falling behind')}
+            'unanswered ticks': int(unanswered), 'late commands': int(late), 'behind warnings': log.count('realtime: falling behind')}
 
 
 def main() -> None:

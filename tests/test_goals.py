@@ -64,3 +64,4 @@ def test_planner_patrols_until_it_follows_a_goal() -> None:
     planner.follow(np.array([[1.0, 2.0]]), goal_tolerance_m=0.5)
     np.testing.assert_allclose(planner.carrots.carrot(np.array([1.0, 0.0])), [1.0, 2.0])
     assert planner.arrived(np.array([1.2, 2.1]))
+

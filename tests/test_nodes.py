@@ -78,6 +78,32 @@ def test_sim_node_survives_non_finite_commands_and_keeps_stepping(ros):
         peer.destroy_node()
 
 
+def test_a_stamped_command_for_another_step_does_not_advance_the_lockstep_sim(ros):
+    from geometry_msgs.msg import TwistStamped
+
+    sim = make(ros, SimNode, num_humans=2, lockstep_timeout_s=5.0, command_type="twist_stamped")
+    peer = Node("peer")
+    cmd = peer.create_publisher(TwistStamped, "cmd_vel", 10)
+    executor = SingleThreadedExecutor()
+    executor.add_node(sim)
+    executor.add_node(peer)
+    try:
+        assert spin_until(executor, lambda: cmd.get_subscription_count() > 0)
+        answer = TwistStamped()
+        cmd.publish(answer)                                         # stamped 0: answers step 0
+        assert spin_until(executor, lambda: sim.sim.step_index == 1)
+        cmd.publish(answer)                                         # step 0's again, a duplicate: ignored
+        spin_until(executor, lambda: False, timeout_s=1.0)
+        assert sim.sim.step_index == 1
+        answer.header.stamp.nanosec = 250_000_000                   # step 1's own
+        cmd.publish(answer)
+        assert spin_until(executor, lambda: sim.sim.step_index == 2)
+    finally:
+        executor.shutdown()
+        sim.destroy_node()
+        peer.destroy_node()
+
+
 def _tracks(stamp_s: float, ids, positions) -> TrackedAgentArray:
     msg = TrackedAgentArray()
     msg.header.frame_id = "map"

@@ -244,3 +244,14 @@ def test_the_example_robot_parameters_file_loads(model_file) -> None:
         planner.destroy_node()
     finally:
         rclpy.try_shutdown()
+
+
+def test_beyond_max_agents_the_farthest_people_are_dropped() -> None:
+    from active_planner.planner import PlannerObservation, nearest_people
+
+    positions = np.array([[10.0, 0.0], [1.0, 0.0], [5.0, 0.0], [2.0, 0.0]])
+    obs = PlannerObservation(0.0, np.zeros(2), np.zeros(2), 0.0, np.array([4, 5, 6, 7]), positions, np.zeros((4, 2)),
+                             np.log(np.full((4, 3), 1 / 3)))
+    kept, dropped = nearest_people(obs, 2)
+    assert dropped == 2 and kept.ids.tolist() == [5, 7] and kept.log_beliefs.shape == (2, 3)
+    assert nearest_people(obs, 4) == (obs, 0)

@@ -156,6 +156,17 @@ class PlanResult:
     timings_s: dict[str, float] = field(default_factory=dict)
 
 
+def nearest_people(obs: PlannerObservation, max_agents: int) -> tuple[PlannerObservation, int]:
+    """`obs` with at most `max_agents` people, the nearest to the robot, and how many were dropped."""
+    excess = len(obs.ids) - max_agents
+    if excess <= 0:
+        return obs, 0
+    distance = np.linalg.norm(np.asarray(obs.positions, dtype=float) - np.asarray(obs.robot_position, dtype=float), axis=1)
+    keep = np.sort(np.argsort(np.nan_to_num(distance, nan=np.inf), kind="stable")[:max_agents])
+    return replace(obs, ids=np.asarray(obs.ids)[keep], positions=np.asarray(obs.positions)[keep],
+                   velocities=np.asarray(obs.velocities)[keep], log_beliefs=np.asarray(obs.log_beliefs)[keep]), excess
+
+
 def body_command(velocity: np.ndarray, yaw: float, config: PlannerConfig) -> tuple[np.ndarray, float]:
     """Body-frame linear velocity (2,) and a yaw rate that turns the robot toward its motion."""
     c, s = math.cos(yaw), math.sin(yaw)

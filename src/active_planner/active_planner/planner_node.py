@@ -60,7 +60,7 @@ from .coverage import CoverageConfig
 from .drive import DriveConfig, limit_command
 from .errors import PlannerError
 from .goals import GoalConfig
-from .planner import ActivePlanner, CostConfig, PlannerConfig, PlanResult
+from .planner import ActivePlanner, CostConfig, PlannerConfig, PlanResult, nearest_people
 from .rollout import ConstantVelocityCrowd, RolloutConfig, make_learned_crowd
 
 SYNCS = ("lockstep", "latest")
@@ -96,6 +96,7 @@ class PlannerNodeConfig:
     robot_pose_source: str = param("odometry", "odometry (its pose is in planning_frame) or pose (position and yaw from the latest geometry_msgs/PoseWithCovarianceStamped on amcl_pose, velocity from the odometry's twist)")
     sync: str = param("lockstep", "lockstep: answer every odometry in order on the tracks and beliefs of its stamp (the simulator); latest: plan only the newest odometry on the newest tracks and beliefs, dropping and counting older odometries (a live robot)")
     max_clock_skew_s: float = param(5.0, "refuse robot/odom and tracked_agents stamped more than this ahead of the node's clock (s): such a stamp would move the node's notion of now for good; 0 = no check")
+    max_agents: int = param(200, "people per step beyond this, farthest from the robot first, are dropped and counted (bounds the step time)")
     stale_after_s: float = param(0.5, "latest: command a stop while robot/odom or tracked_agents are older than this on the node's clock (s); 0 = off")
 
     def validate(self) -> None:
@@ -108,6 +109,8 @@ class PlannerNodeConfig:
         for name in ("stale_after_s", "max_clock_skew_s"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise PlannerError(f"{name}: must be finite and >= 0, got {getattr(self, name)}")
+        if self.max_agents < 1:
+            raise PlannerError(f"max_agents: must be >= 1, got {self.max_agents}")
         if not (self.planning_frame and self.base_frame_id):
             raise PlannerError("planning_frame and base_frame_id: must not be empty")
 
@@ -443,6 +446,11 @@ class PlannerNode(Node):
                 robot_pose = self.robot_pose if self.settings.robot_pose_source == "pose" else None
                 obs, _ = conversions.observation_from_msgs(odometry, tracks, beliefs, self.num_personalities,
                                                            self.settings.planning_frame, robot_pose)
+                obs, dropped = nearest_people(obs, self.settings.max_agents)
+                if dropped:
+                    self.get_logger().warning(f"step {stamp:.3f} s: {dropped} people beyond max_agents "
+                                              f"{self.settings.max_agents} dropped, farthest first",
+                                              throttle_duration_sec=LOG_THROTTLE_S)
                 if self.planner.arrived(obs.robot_position):
                     self.report_arrival(obs.robot_position)
                     desired = np.zeros(3)              # hold, within the acceleration limits

@@ -70,6 +70,7 @@ RUN_DEFAULTS: dict[str, Any] = {
 }
 RUN_KEYS = frozenset(RUN_DEFAULTS) | {'nodes', 'record'}
 PER_PERSON_TOPIC = 'personality/beliefs'
+COMMAND_TOPIC, STAMPED_COMMAND = 'cmd_vel', 'geometry_msgs/msg/TwistStamped'
 PLANNER_DIAGNOSTICS = 'planner/diagnostics'
 LOCKSTEP_TIMEOUT_LINE = 'stepping with the last command'   # the sim's line for each lock-step timeout
 WORKSPACE_PACKAGES = ('crowd_sim_node', 'personality_estimator', 'active_planner', 'crowd_adapters')
@@ -263,6 +264,10 @@ def parse_config(raw: Mapping[str, Any]) -> RunConfig:
     if any(values.get('crowd_level') is True for values in params.values()):
         # Privacy mode publishes no per-person belief: waiting for its publisher would time the run out.
         config = replace(config, record=tuple(t for t in config.record if t.name != PER_PERSON_TOPIC))
+    if any(values.get('command_type') == 'twist_stamped' for values in params.values()):
+        # The recorder subscribes by type: a stamped command would go unheard (and the run never connect).
+        config = replace(config, record=tuple(t._replace(msgtype=STAMPED_COMMAND) if t.name == COMMAND_TOPIC else t
+                                              for t in config.record))
     return config
 
 

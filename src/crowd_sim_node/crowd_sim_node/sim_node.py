@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import rclpy
 from crowd_msgs.msg import CrowdCategoryProportions, CrowdGroundTruth, TrackedAgentArray
-from geometry_msgs.msg import Twist
+from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from personality_estimator.config import param, parameter_defaults
 from personality_estimator.conversions import stamp_from_seconds
@@ -32,12 +32,15 @@ from .simulation import SimConfig, Simulation
 STATE_QOS = QoSProfile(depth=10)
 MARKER_QOS = QoSProfile(depth=1)
 CLOCK_MODES = ("lockstep", "realtime")
+COMMAND_TYPES = ("twist", "twist_stamped")
+LOG_THROTTLE_S = 5.0
 
 
 @dataclass(frozen=True)
 class SimNodeConfig:
     """How the node drives the simulation."""
 
+    command_type: str = param("twist", "cmd_vel type: twist, or twist_stamped (each command names the step it answers: lock-step advances only on the current step's, real time measures its latency)")
     clock_mode: str = param("lockstep", "lockstep: step when the robot's command arrives (or on timeout); realtime: fixed rate")
     lockstep_timeout_s: float = param(1.0, "lockstep: step anyway with the last command after this wall time (s)")
     lockstep_first_timeout_s: float = param(15.0, "lockstep: the same for step 0, which also waits for every node's warm-up (model loading, compilation) (s)")
@@ -49,6 +52,8 @@ class SimNodeConfig:
     model_path: str = param("", "behaviour-model weights for motion_model 'learned' (empty: the shipped model)")
 
     def validate(self) -> None:
+        if self.command_type not in COMMAND_TYPES:
+            raise CrowdSimError(f"command_type: {self.command_type!r} is not one of {', '.join(COMMAND_TYPES)}")
         if self.clock_mode not in CLOCK_MODES:
             raise CrowdSimError(f"clock_mode: {self.clock_mode!r} is not one of {', '.join(CLOCK_MODES)}")
         for name in ("lockstep_timeout_s", "lockstep_first_timeout_s"):
@@ -78,7 +83,10 @@ class SimNode(Node):
         self.marker_pub = self.create_publisher(MarkerArray, "visualization/crowd", MARKER_QOS)
         self.state_publishers = (self.clock_pub, self.odom_pub, self.scan_pub, self.tracks_pub, self.truth_pub,
                                  self.marker_pub)
-        self.create_subscription(Twist, "cmd_vel", self.on_cmd_vel, STATE_QOS)
+        if self.settings.command_type == "twist_stamped":
+            self.create_subscription(TwistStamped, "cmd_vel", self.on_cmd_vel_stamped, STATE_QOS)
+        else:
+            self.create_subscription(Twist, "cmd_vel", self.on_cmd_vel, STATE_QOS)
         self.create_service(Trigger, "sim/start", self.on_start)
         if self.settings.lockstep_wait_for_estimator:
             self.create_subscription(CrowdCategoryProportions, "personality/crowd_proportions", self.on_estimate,
@@ -134,7 +142,15 @@ class SimNode(Node):
         self.running = True
         self.publish_state()
 
-    def on_cmd_vel(self, msg: Twist) -> None:
+    def on_cmd_vel_stamped(self, msg: TwistStamped) -> None:
+        key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if self.settings.clock_mode == "lockstep" and key != self.current_stamp():
+            self.get_logger().warning(f"cmd_vel stamped {key[0] + key[1] * 1e-9:.3f} s answers another step than "
+                                      f"{self.sim.time_s:.3f} s: ignored", throttle_duration_sec=LOG_THROTTLE_S)
+            return
+        self.on_cmd_vel(msg.twist, key)
+
+    def on_cmd_vel(self, msg: Twist, key: tuple[int, int] | None = None) -> None:
         linear, yaw_rate = conversions.twist_from_msg(msg)
         if not (np.all(np.isfinite(linear)) and np.isfinite(yaw_rate)):
             self.get_logger().warning(
@@ -143,7 +159,7 @@ class SimNode(Node):
         self.command = (linear, yaw_rate)
         self.have_command = True
         if self.realtime is not None:
-            self.realtime.command(time.monotonic())
+            self.realtime.command(time.monotonic(), key)
         self.advance_when_ready()
 
     def on_estimate(self, msg: CrowdCategoryProportions) -> None:
@@ -203,7 +219,7 @@ class SimNode(Node):
         walls = sim.step_index % self.settings.wall_marker_period_steps == 0
         self.marker_pub.publish(conversions.markers_to_msg(sim, stamp, include_walls=walls))
         if self.realtime is not None:
-            self.realtime.tick(time.monotonic())
+            self.realtime.tick(time.monotonic(), (stamp.sec, stamp.nanosec))
         if self.settings.clock_mode == "lockstep":
             self.have_command = False
             self.have_estimate = not self.settings.lockstep_wait_for_estimator
