@@ -270,6 +270,17 @@ def test_a_killed_recorders_bag_is_recovered_and_summarised(
     assert lines[-1] == 'extra bag'
 
 
+def test_a_bag_nobody_closed_is_recovered_from_the_command_line(tmp_path: Path,
+                                                                capsys: pytest.CaptureFixture[str]) -> None:
+    _killed_recording(tmp_path / 'bag', 5)
+    with pytest.raises(bag.BagError):
+        bag.message_counts(tmp_path / 'bag')              # no summary: unreadable as it is
+    assert bag.main(['recover', str(tmp_path / 'bag')]) == 0
+    assert 'recovered, dropped the last 0 bytes; 5 messages' in capsys.readouterr().out
+    assert sum(bag.message_counts(tmp_path / 'bag').values()) == 5
+    assert bag.main(['recover', str(tmp_path / 'missing')]) == 2
+
+
 def test_a_failing_summary_fails_the_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     _killed_recording(tmp_path / 'bag', 3)
     lines: list[str] = []

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import os
 import struct
+import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -508,3 +509,31 @@ def recover_bag(path: Path | str) -> RecoveryReport:
             mcap_path.unlink()
         os.replace(new_path / 'metadata.yaml', path / 'metadata.yaml')
     return RecoveryReport(path, False, counts, dropped)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """`python -m crowd_sim_node.bag recover BAG...`: close bags whose recorder died (and whose
+    orchestrator could not recover them), keeping every message that reached the disk."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog='python -m crowd_sim_node.bag', description=main.__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest='command', required=True)
+    recover = sub.add_parser('recover', help='make bags complete and indexed, rewrite metadata.yaml')
+    recover.add_argument('bags', type=Path, nargs='+')
+    args = parser.parse_args(argv)
+    code = 0
+    for path in args.bags:
+        try:
+            report = recover_bag(path)
+        except BagError as err:
+            print(f'{path}: {err}', file=sys.stderr)
+            code = 2
+            continue
+        state = ('already complete' if report.was_complete else
+                 f'recovered, dropped the last {report.dropped_bytes} bytes')
+        print(f'{path}: {state}; {report.total} messages')
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -70,6 +70,7 @@ RUN_DEFAULTS: dict[str, Any] = {
 }
 RUN_KEYS = frozenset(RUN_DEFAULTS) | {'nodes', 'record'}
 PER_PERSON_TOPIC = 'personality/beliefs'
+SHM_DIR = Path('/dev/shm')
 COMMAND_TOPIC, STAMPED_COMMAND = 'cmd_vel', 'geometry_msgs/msg/TwistStamped'
 PLANNER_DIAGNOSTICS = 'planner/diagnostics'
 LOCKSTEP_TIMEOUT_LINE = 'stepping with the last command'   # the sim's line for each lock-step timeout
@@ -499,6 +500,7 @@ def clean_shared_memory() -> str:
     tool = str(beside) if beside.exists() else shutil.which('fastdds')
     if tool is None:
         return 'shared memory: fastdds tool not found, nothing cleaned'
+    before = _shm_files()
     try:
         done = subprocess.run([tool, 'shm', 'clean'], capture_output=True, text=True,
                               timeout=60, check=False)
@@ -506,7 +508,17 @@ def clean_shared_memory() -> str:
         return f'shared memory: fastdds shm clean failed: {err}'
     if done.returncode != 0:
         return f'shared memory: fastdds shm clean exited {done.returncode}'
-    return 'shared memory: cleaned'
+    left = _shm_files()
+    # Say what is left: segments of live processes (other runs) stay, and so may a killed node's.
+    return (f'shared memory: removed {len(before - left)} Fast DDS segments, {len(left)} left '
+            f'(in use by live processes, or not removable)')
+
+
+def _shm_files() -> set[str]:
+    try:
+        return {p.name for p in SHM_DIR.iterdir() if p.name.startswith('fastrtps_')}
+    except OSError:
+        return set()
 
 
 # ---- summary ------------------------------------------------------------------------------
