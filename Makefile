@@ -11,7 +11,7 @@ ARGS ?=
 PYTEST_ARGS ?=
 IN_ENV := source tools/env.sh &&
 
-.PHONY: setup test run bench train experiments clean distclean
+.PHONY: setup test run bench train experiments faults clean distclean
 
 setup:
 	@bash tools/setup.sh
@@ -29,6 +29,10 @@ bench: setup
 	@$(IN_ENV) shopt -s nullglob; benches=(benchmarks/bench_*.py); \
 	  if [ $${#benches[@]} = 0 ]; then echo "make bench: no benchmarks/bench_*.py"; fi; \
 	  for bench in "$${benches[@]}"; do echo "== $$bench"; python "$$bench"; done
+
+# Injects faults into a live estimator + planner graph and prints case | expected | observed | ok.
+faults: setup
+	@$(IN_ENV) python tools/fault_injection.py $(ARGS)
 
 # Reproduces the shipped behaviour model: ORCA training and held-out sets, training with the
 # squared error (the model predicts the mean velocity), a fine-tuning with the error length
