@@ -27,6 +27,7 @@ import numpy as np
 import torch
 from personality_estimator import belief
 from personality_estimator.config import param
+from personality_estimator.geometry import nearest_rows
 from personality_estimator.resample import SampledHistories
 from personality_estimator.scenarios import Scenario
 from personality_estimator.units import (BODY_RADIUS_M, COLLISION_DISTANCE_M, D_H_M, D_SAFE_M, DT_S, T_R,
@@ -161,8 +162,7 @@ def nearest_people(obs: PlannerObservation, max_agents: int) -> tuple[PlannerObs
     excess = len(obs.ids) - max_agents
     if excess <= 0:
         return obs, 0
-    distance = np.linalg.norm(np.asarray(obs.positions, dtype=float) - np.asarray(obs.robot_position, dtype=float), axis=1)
-    keep = np.sort(np.argsort(np.nan_to_num(distance, nan=np.inf), kind="stable")[:max_agents])
+    keep = nearest_rows(obs.positions, obs.robot_position, max_agents)
     return replace(obs, ids=np.asarray(obs.ids)[keep], positions=np.asarray(obs.positions)[keep],
                    velocities=np.asarray(obs.velocities)[keep], log_beliefs=np.asarray(obs.log_beliefs)[keep]), excess
 

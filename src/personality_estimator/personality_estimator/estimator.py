@@ -24,7 +24,7 @@ from .belief import BeliefConfig
 from .config import param
 from .errors import ConfigError, EstimatorError
 from .features import Features, build_features, estimate_heading, facing_yaw, to_world
-from .geometry import Walls, cast_rays
+from .geometry import Walls, cast_rays, nearest_rows
 from .likelihood import LIKELIHOOD_SCALES, named_log_likelihood
 from .model import BehaviourModel, load_model
 from .observation import Observation, check_observation
@@ -178,8 +178,7 @@ class PersonalityEstimator:
         if excess <= 0:
             return obs
         centre = obs.robot_position if obs.robot_position is not None else np.nanmedian(positions, axis=0)
-        distance = np.nan_to_num(np.linalg.norm(positions - np.asarray(centre, dtype=float), axis=1), nan=np.inf)
-        keep = np.sort(np.argsort(distance, kind="stable")[:self.config.max_agents])
+        keep = nearest_rows(positions, centre, self.config.max_agents)
         self.dropped_agents += excess
         return Observation(obs.stamp_s, np.asarray(obs.ids)[keep], positions[keep],
                            np.asarray(obs.velocities, dtype=float)[keep], obs.robot_position, obs.robot_velocity)

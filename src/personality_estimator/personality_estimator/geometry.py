@@ -116,3 +116,9 @@ def _cast(origins, cos, sin, segments, centres, radii, max_range, own):  # type:
                         best = t
             out[a, r] = best
     return out
+
+
+def nearest_rows(positions: np.ndarray, centre: np.ndarray, max_count: int) -> np.ndarray:
+    """Indices (sorted) of the at most `max_count` positions (P, 2) nearest `centre` (2,); NaN rows last."""
+    distance = np.linalg.norm(np.asarray(positions, dtype=float) - np.asarray(centre, dtype=float), axis=1)
+    return np.sort(np.argsort(np.nan_to_num(distance, nan=np.inf), kind="stable")[:max_count])
