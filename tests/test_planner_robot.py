@@ -255,3 +255,16 @@ def test_beyond_max_agents_the_farthest_people_are_dropped() -> None:
     kept, dropped = nearest_people(obs, 2)
     assert dropped == 2 and kept.ids.tolist() == [5, 7] and kept.log_beliefs.shape == (2, 3)
     assert nearest_people(obs, 4) == (obs, 0)
+
+
+def test_an_odometry_stamped_days_ahead_is_refused_and_changes_nothing(robot_graph) -> None:
+    planner, robot, executor = robot_graph()
+    future = Odometry(header=Header(stamp=Time(sec=int(time.time()) + 1_000_000), frame_id="map"),
+                      child_frame_id="base_link")
+    robot.odom.publish(future)                                           # 11.6 days ahead: no answer
+    spin_until(executor, lambda: False, timeout_s=0.5)
+    assert robot.commands == []
+    for step in range(3):                                                # later odometry is planned as usual
+        robot.publish_step(step)
+        assert spin_until(executor, lambda: len(robot.commands) == step + 1)
+    assert any(linear(c) != (0.0, 0.0, 0.0) for c in robot.commands)

@@ -129,3 +129,10 @@ def test_sensing_sees_what_is_in_range():
     assert rays.shape == (len(visible), 32) and np.all(rays <= sim.config.human_range_m)
     scan = sim.robot_scan()
     assert scan.shape == (181,) and np.all((scan > 0) & (scan <= sim.config.robot_range_m))
+
+
+def test_an_overflowing_command_is_clipped_to_the_robots_speed_not_turned_into_a_stop():
+    sim = Simulation(SimConfig(num_humans=0, seed=0))
+    start = sim.robot_position.copy()
+    sim.step(np.array([1e308, 1e308]), 0.0)
+    assert np.linalg.norm(sim.robot_position - start) == pytest.approx(sim.config.robot_max_speed_mps * sim.config.dt_s)

@@ -161,3 +161,19 @@ def test_sampled_histories_at_20_hz_are_model_steps_apart():
     times = 59 / 20 - DT_S * np.arange(hist.shape[0] - 1, -1, -1)
     np.testing.assert_allclose(hist[:, 0], np.stack([walker(t, ids=[7]).positions[0] for t in times]), atol=1e-12)
     np.testing.assert_allclose(hist[:, 1, 0], times, atol=1e-12)      # the robot
+
+
+def test_a_simulator_at_another_step_is_scored_on_the_models_steps():
+    """dt_s 0.5 against the model's 0.25 s: every model step between two messages is interpolated and scored."""
+    estimator = PersonalityEstimator(EstimatorConfig(grid="categories"))
+    reports = [r for k in range(8) for r in estimator.observe(walker(0.5 * k))]
+    assert [r.stamp_s for r in reports] == [0.25 * k for k in range(15)]
+    assert reports[-1].num_updates.tolist() == [14, 14]
+
+
+def test_beyond_max_agents_the_farthest_people_are_dropped_and_counted():
+    estimator = PersonalityEstimator(EstimatorConfig(grid="categories", max_agents=2))
+    ids = np.array([1, 2, 3, 4])
+    positions = np.array([[9.0, 0.0], [1.0, 0.0], [3.0, 0.0], [0.5, 0.0]])
+    (report,) = estimator.observe(Observation(0.0, ids, positions, np.zeros((4, 2)), np.zeros(2), np.zeros(2)))
+    assert report.ids.tolist() == [2, 4] and estimator.dropped_agents == 2
