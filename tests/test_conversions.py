@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 pytest.importorskip("rclpy")
+pytest.importorskip("crowd_msgs.msg", reason="the workspace is not built and sourced (make test)")
 from builtin_interfaces.msg import Time  # noqa: E402
 from crowd_sim_node import conversions as sim_conversions  # noqa: E402
 from crowd_sim_node.simulation import SimConfig, Simulation  # noqa: E402

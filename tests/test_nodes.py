@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
+pytest.importorskip("crowd_msgs.msg", reason="the workspace is not built and sourced (make test)")
 from crowd_msgs.msg import CrowdGroundTruth, PersonalityBeliefArray, TrackedAgent, TrackedAgentArray  # noqa: E402
 from crowd_sim_node.errors import CrowdSimError  # noqa: E402
 from crowd_sim_node.sim_node import SimNode  # noqa: E402

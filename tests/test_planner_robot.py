@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
+pytest.importorskip("crowd_msgs.msg", reason="the workspace is not built and sourced (make test)")
 from active_planner.planner_node import PlannerNode  # noqa: E402
 from builtin_interfaces.msg import Time  # noqa: E402
 from crowd_msgs.msg import TrackedAgent, TrackedAgentArray  # noqa: E402

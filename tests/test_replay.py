@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 pytest.importorskip("rclpy")
+pytest.importorskip("crowd_msgs.msg", reason="the workspace is not built and sourced (make test)")
 from crowd_msgs.msg import TrackedAgent, TrackedAgentArray  # noqa: E402
 from crowd_sim_node import bag  # noqa: E402
 from crowd_sim_node.replay import NO_USABLE_TRACKS_EXIT  # noqa: E402
