@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
-from crowd_sim_node import bag, experiments, orchestrate
+from crowd_sim_node import bag, experiments, orchestrate, sweep
 from crowd_sim_node.bag import BagWriter, TopicSpec
 from crowd_sim_node.experiments import RunSpec, Status
 
@@ -134,33 +134,95 @@ class FakeOrchestrator:
         return 1 if name in self.fail else 0
 
 
+def threads(jobs: int) -> experiments.EngineFactory:
+    return lambda on_start: sweep.ThreadEngine(jobs, on_start)
+
+
 def test_execute_skips_complete_runs_and_redoes_the_others(tmp_path: Path) -> None:
     specs = experiments.plan_runs(TINY)[:6]
     configs = {s.name: experiments.run_config(s, PATROL, TINY) for s in specs}
     space = experiments.Workspace(tmp_path, TINY)
     broken = specs[1].name
     first = FakeOrchestrator(fail=frozenset({broken}))
-    outcomes = experiments.execute(specs, configs, space, launcher=first, jobs=2, progress=False)
-    assert sorted(first.launched) == sorted(configs)
+    outcomes = experiments.execute(specs, configs, space, launcher=first, progress=False, engine=threads(2))
+    assert sorted(first.launched) == sorted([*configs, broken])  # the failed run was retried once
     assert [o.spec.name for o in outcomes] == [s.name for s in specs]  # in plan order
-    assert [o.status for o in outcomes].count(Status.INCOMPLETE) == 1
+    failed = [o for o in outcomes if o.status is not Status.COMPLETE]
+    assert [(o.spec.name, o.status, o.attempts, o.log_tail) for o in failed] == [(broken, Status.INCOMPLETE, 2, 'fake')]
+    # each failed attempt is kept aside; no run directory, staging or lock is left for it
+    assert sorted(p.name for p in space.replaced.iterdir()) == [f'{broken}.0', f'{broken}.1']
+    assert sorted(p.name for p in space.runs.iterdir() if not p.name.endswith('.lock')) == sorted(
+        set(configs) - {broken})
     timings = space.load_timings()
     assert set(timings) == set(configs)
-    # a second pass reruns only the failed run, and keeps the failed attempt aside
+    summary = yaml.safe_load(space.sweep.read_text())
+    assert summary['engine'] == 'threads of this process' and summary['status'] == {'complete': 5, 'incomplete': 1}
+    assert sum(h['runs'] for h in summary['hosts'].values()) == 6
+    assert {r['name']: r['attempts'] for r in summary['per_run']}[broken] == 2
+    # a second pass reruns only the failed run
     second = FakeOrchestrator()
-    outcomes = experiments.execute(specs, configs, space, launcher=second, jobs=2, progress=False)
+    outcomes = experiments.execute(specs, configs, space, launcher=second, progress=False, engine=threads(2))
     assert second.launched == [broken]
     assert all(o.status is Status.COMPLETE for o in outcomes)
     assert [o.launched for o in outcomes].count(False) == 5
-    assert (space.replaced / f'{broken}.0' / 'run.yaml').is_file()
     # a changed config makes every run stale: all rerun
     changed = {n: experiments.run_config(s, PATROL, TINY, ['sim_node.lockstep_timeout_s=3.0'])
                for n, s in zip(configs, specs)}
     third = FakeOrchestrator()
-    experiments.execute(specs, changed, space, launcher=third, jobs=1, progress=False)
+    experiments.execute(specs, changed, space, launcher=third, progress=False, engine=threads(1))
     assert sorted(third.launched) == sorted(configs)
     with pytest.raises(experiments.ExperimentError, match='--jobs'):
-        experiments.execute(specs, configs, space, launcher=third, jobs=0, progress=False)
+        experiments.execute(specs, configs, space, launcher=third, jobs=0, progress=False, engine=threads(1))
+
+
+def test_a_run_appears_only_when_complete_and_a_held_run_is_left_alone(tmp_path: Path) -> None:
+    specs = experiments.plan_runs(TINY)[:2]
+    configs = {s.name: experiments.run_config(s, PATROL, TINY) for s in specs}
+    space = experiments.Workspace(tmp_path, TINY)
+    seen: list[bool] = []
+
+    class Watching(FakeOrchestrator):
+        def __call__(self, config_path: Path, runs_dir: Path, log_path: Path) -> int:
+            code = super().__call__(config_path, runs_dir, log_path)
+            name = self.launched[-1]
+            seen.append(space.run_dir(specs[0]).exists() if name == specs[0].name else True)
+            assert runs_dir.parent == space.runs and runs_dir.name.startswith(f'.{name}.tmp-')
+            return code
+
+    held = sweep.RunLock(space.run_dir(specs[1]))
+    assert held.acquire()  # another sweep is running specs[1]
+    try:
+        launcher = Watching()
+        outcomes = experiments.execute(specs, configs, space, launcher=launcher, progress=False, engine=threads(1))
+    finally:
+        held.release()
+    assert seen == [False]  # while its orchestrator ran, the run was not in place yet
+    assert launcher.launched == [specs[0].name]
+    assert [o.status for o in outcomes] == [Status.COMPLETE, Status.ELSEWHERE]
+    assert outcomes[1].attempts == 1 and not outcomes[1].launched  # not retried
+    assert not list(space.runs.glob('.*'))  # no staging left
+    assert experiments.run_status(space.run_dir(specs[0]), configs[specs[0].name])[0] is Status.COMPLETE
+
+
+def test_a_run_lock_excludes_other_processes_and_dies_with_its_holder(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    run_dir = tmp_path / 'runs' / 'grid-ring-n1-active-s0'
+    script = ('import pathlib, time\nfrom crowd_sim_node.sweep import RunLock\n'
+              f'lock = RunLock(pathlib.Path({str(run_dir)!r}))\nassert lock.acquire()\n'
+              'print("held", flush=True)\ntime.sleep(60)')
+    holder = subprocess.Popen([sys.executable, '-c', script], stdout=subprocess.PIPE, text=True,
+                              env={'PYTHONPATH': str(Path(sweep.__file__).parents[1]), 'PATH': '/usr/bin:/bin'})
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == 'held'
+        assert not sweep.RunLock(run_dir).acquire()
+    finally:
+        holder.kill()
+        holder.wait()
+    lock = sweep.RunLock(run_dir)
+    assert lock.acquire()  # the kernel dropped the dead holder's lock
+    lock.release()
 
 
 def _fake_evaluations(specs: list[RunSpec], pe: dict[str, float]) -> dict[str, Any]:

@@ -20,10 +20,16 @@ The controller is ``active_planner.planner_node`` (parameter ``mode`` = active |
 ``--controller auto`` falls back to ``active_planner.patrol_node`` for both modes while the
 planner node does not exist, and RESULTS.md says so.
 
-Runs go ``--jobs`` at a time, with a progress bar. Resume: a run whose directory holds a
-run.yaml with exit code 0 and the same resolved config, and a readable bag whose ground
-truth reaches the last step, is skipped; any other run directory of the same name is moved
-to ``<out>/<preset>/replaced/`` and the run starts again.
+Each run is a task on Dask distributed: by default a local cluster of ``--jobs`` single-threaded
+worker processes, with ``--scheduler ADDRESS`` (or DASK_SCHEDULER_ADDRESS) an existing cluster
+whose workers share the output folder. A task holds ``<run>.lock`` beside its run directory
+while it runs (a second sweep into the same folder skips the run: 'running elsewhere'), runs
+the orchestrator into a hidden sibling directory and renames the run into place only when it
+is complete. A failed run is retried once. Resume: a run whose directory holds a run.yaml with
+exit code 0 and the same resolved config, and a readable bag whose ground truth reaches the
+last step, is skipped; any other run directory of the same name is moved to
+``<out>/<preset>/replaced/`` and the run starts again. ``<out>/<preset>/sweep.yaml`` says which
+host ran each run and its wall time.
 """
 
 from __future__ import annotations
@@ -34,13 +40,18 @@ import datetime
 import importlib.util
 import json
 import math
+import os
 import platform
+import queue
 import shutil
 import subprocess
 import sys
+import tempfile
 import time
+import uuid
+from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
@@ -51,7 +62,7 @@ import yaml
 from personality_estimator import metrics, personality
 from tqdm import tqdm
 
-from . import bag, evaluate, orchestrate, plots
+from . import bag, evaluate, orchestrate, plots, sweep
 from .errors import CrowdSimError
 
 REPO = Path(__file__).resolve().parents[3]
@@ -230,6 +241,7 @@ class Status(Enum):
     COMPLETE = 'complete'
     INCOMPLETE = 'incomplete'   # failed, killed or truncated
     STALE = 'stale'             # finished with another config
+    ELSEWHERE = 'running elsewhere'  # another sweep holds the run's lock
 
 
 def run_status(run_dir: Path, config: Mapping[str, Any]) -> tuple[Status, str]:
@@ -265,16 +277,25 @@ class Outcome:
     detail: str
     launched: bool
     wall_s: float
+    host: str = ''        # where the task ran (hostname and Dask worker address)
+    started: str = ''     # when it started (UTC, ISO 8601)
+    attempts: int = 1
+    log_tail: str = ''    # the orchestrator's last lines, for a run that did not complete
 
 
 Launcher = Callable[[Path, Path, Path], int]  # (config file, runs dir, log file) -> exit code
+RETRIES = 1
+FAILURE_TAIL_LINES = 10
 
 
 def launch_orchestrator(config_path: Path, runs_dir: Path, log_path: Path) -> int:
-    """Run one orchestrated run as a child process; its output goes to ``log_path``."""
+    """Run one orchestrated run as a child process; its output goes to ``log_path``. The
+    orchestrator gets SIGTERM (and stops its nodes) if the process that launched it dies, so a
+    killed worker leaves no run behind it."""
     with log_path.open('w') as log:
         done = subprocess.run([sys.executable, '-m', 'crowd_sim_node.orchestrate', '--config', str(config_path),
-                               '--out-dir', str(runs_dir)], stdout=log, stderr=subprocess.STDOUT, check=False)
+                               '--out-dir', str(runs_dir)], stdout=log, stderr=subprocess.STDOUT, check=False,
+                              preexec_fn=orchestrate._die_with_parent)
     return done.returncode
 
 
@@ -300,6 +321,7 @@ class Workspace:
         self.evaluations = self.root / 'eval'
         self.timings = self.root / 'timings.json'
         self.wall = self.root / 'wall.json'  # the last invocation that ran every run of the preset
+        self.sweep = self.root / 'sweep.yaml'  # the last invocation: which host ran what
 
     def run_dir(self, spec: RunSpec) -> Path:
         return self.runs / spec.name
@@ -311,52 +333,170 @@ class Workspace:
             return {}
 
 
-def execute_one(spec: RunSpec, config: Mapping[str, Any], space: Workspace, launcher: Launcher) -> Outcome:
-    """Skip a complete run; otherwise set an old attempt aside, run it and check the result."""
+def _no_announce(run: str, host: str) -> None:
+    """The start hook of a run executed outside any engine."""
+
+
+def execute_one(spec: RunSpec, config: Mapping[str, Any], space: Workspace, launcher: Launcher,
+                announce: sweep.StartHook = _no_announce) -> Outcome:
+    """Skip a complete run or one another sweep holds; otherwise, holding the run's lock, set an
+    old attempt aside, run it in a hidden sibling directory and rename it into place when it is
+    complete (a failed attempt goes to ``replaced/``)."""
     run_dir = space.run_dir(spec)
+    host = sweep.current_host()
     status, detail = run_status(run_dir, config)
     if status is Status.COMPLETE:
-        return Outcome(spec, status, 'skipped: ' + detail, False, 0.0)
-    if status is not Status.MISSING:
-        set_aside(run_dir, space.replaced)
-    for folder in (space.runs, space.configs, space.logs):
-        folder.mkdir(parents=True, exist_ok=True)
-    config_path = space.configs / f'{spec.name}.yaml'
-    config_path.write_text(yaml.safe_dump(dict(config), sort_keys=False))
-    start = time.monotonic()
-    code = launcher(config_path, space.runs, space.logs / f'{spec.name}.log')
-    wall_s = time.monotonic() - start
-    status, detail = run_status(run_dir, config)
-    if status is not Status.COMPLETE:
-        detail = f'orchestrator exit {code}: {detail} (log {space.logs / (spec.name + ".log")})'
-    return Outcome(spec, status, detail, True, wall_s)
+        return Outcome(spec, status, 'skipped: ' + detail, False, 0.0, host)
+    lock = sweep.RunLock(run_dir)
+    if not lock.acquire():
+        return Outcome(spec, Status.ELSEWHERE, f'{lock.path.name} is held by another sweep', False, 0.0, host)
+    try:
+        announce(spec.name, host)
+        status, detail = run_status(run_dir, config)  # another sweep may have finished it meanwhile
+        if status is Status.COMPLETE:
+            return Outcome(spec, status, 'skipped: ' + detail, False, 0.0, host)
+        if status is not Status.MISSING:
+            set_aside(run_dir, space.replaced)
+        for folder in (space.runs, space.configs, space.logs):
+            folder.mkdir(parents=True, exist_ok=True)
+        for stale in space.runs.glob(f'.{spec.name}.tmp-*'):  # left by a task whose worker died
+            shutil.rmtree(stale, ignore_errors=True)
+        config_path = space.configs / f'{spec.name}.yaml'
+        config_path.write_text(yaml.safe_dump(dict(config), sort_keys=False))
+        log_path = space.logs / f'{spec.name}.log'
+        staging = Path(tempfile.mkdtemp(prefix=f'.{spec.name}.tmp-', dir=space.runs))
+        started = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='milliseconds')
+        start = time.monotonic()
+        code = launcher(config_path, staging, log_path)
+        wall_s = time.monotonic() - start
+        attempt = staging / spec.name
+        status, detail = run_status(attempt, config)
+        tail = ''
+        if status is Status.COMPLETE:
+            attempt.rename(run_dir)  # one rename on one file system: readers see no run or a whole one
+        else:
+            if attempt.exists():
+                set_aside(attempt, space.replaced)
+            detail = f'orchestrator exit {code}: {detail} (log {log_path})'
+            tail = orchestrate.log_tail(log_path, FAILURE_TAIL_LINES)
+        shutil.rmtree(staging, ignore_errors=True)
+        return Outcome(spec, status, detail, True, wall_s, host, started, log_tail=tail)
+    finally:
+        lock.release()
+
+
+EngineFactory = Callable[[sweep.StartHook], sweep.Engine]
+
+
+def dask_engine(jobs: int, scheduler: str | None) -> EngineFactory:
+    """Tasks on the cluster at ``scheduler``, else on a local cluster of ``jobs`` workers."""
+    return lambda on_start: sweep.DaskEngine(jobs, on_start, scheduler)
+
+
+def _failed_task(spec: RunSpec, err: BaseException) -> Outcome:
+    """The outcome of a task that raised instead of returning (its worker died too often)."""
+    return Outcome(spec, Status.INCOMPLETE, f'task failed: {type(err).__name__}: {err}', True, 0.0)
 
 
 def execute(specs: Sequence[RunSpec], configs: Mapping[str, Mapping[str, Any]], space: Workspace,
-            launcher: Launcher = launch_orchestrator, jobs: int = 2, progress: bool = True) -> list[Outcome]:
-    """Run (or skip) every spec, ``jobs`` at a time; run wall times accumulate in timings.json."""
+            launcher: Launcher = launch_orchestrator, jobs: int = 2, progress: bool = True,
+            engine: EngineFactory | None = None) -> list[Outcome]:
+    """Run (or skip) every spec as a task of ``engine`` (default: a local Dask cluster of
+    ``jobs`` workers), retrying a failed run once; run wall times accumulate in timings.json."""
     if jobs < 1:
         msg = f'--jobs: must be >= 1, got {jobs}'
         raise ExperimentError(msg)
     timings = space.load_timings()
-    outcomes: list[Outcome] = []
-    with ThreadPoolExecutor(max_workers=jobs) as pool, \
-            tqdm(total=len(specs), desc=f'experiments ({space.root.name})', unit='run', disable=not progress) as bar:
-        futures = [pool.submit(execute_one, spec, configs[spec.name], space, launcher) for spec in specs]
-        for future in as_completed(futures):
-            outcome = future.result()
-            outcomes.append(outcome)
-            if outcome.launched:
-                timings[outcome.spec.name] = round(outcome.wall_s, 1)
-                space.root.mkdir(parents=True, exist_ok=True)
-                space.timings.write_text(json.dumps(timings, indent=1, sort_keys=True) + '\n')
-            if outcome.status is not Status.COMPLETE:
-                bar.write(f'{outcome.spec.name}: {outcome.status.value}: {outcome.detail}')
-            bar.update(1)
-            bar.set_postfix(ran=sum(o.launched for o in outcomes),
-                            failed=sum(o.status is not Status.COMPLETE for o in outcomes))
+    events: queue.Queue[tuple[Any, ...]] = queue.Queue()
+    token = uuid.uuid4().hex[:8]  # task keys unique on a cluster that other sweeps share
+    running: dict[str, str] = {}
+    outcomes: dict[str, Outcome] = {}
+    hosts: Counter[str] = Counter()
+    start = time.monotonic()
+    pool = (engine or dask_engine(jobs, None))(lambda run, host: events.put(('start', run, host)))
+
+    def submit(spec: RunSpec, attempt: int) -> None:
+        future = pool.submit(execute_one, spec, configs[spec.name], space, launcher,
+                             key=f'{spec.name}-{token}-{attempt}')
+        future.add_done_callback(lambda f: events.put(('done', spec, attempt, f)))
+
+    try:
+        with tqdm(total=len(specs), desc=f'experiments ({space.root.name})', unit='run',
+                  disable=not progress) as bar:
+            for spec in specs:
+                submit(spec, 1)
+            while len(outcomes) < len(specs):
+                event = events.get()
+                if event[0] == 'start':
+                    running[event[1]] = event[2]
+                else:
+                    _, spec, attempt, future = event
+                    running.pop(spec.name, None)
+                    try:
+                        outcome = dataclasses.replace(future.result(), attempts=attempt)
+                    except Exception as err:  # noqa: BLE001 - any task error is this run's failure
+                        outcome = dataclasses.replace(_failed_task(spec, err), attempts=attempt)
+                    if outcome.launched and outcome.status is not Status.COMPLETE and attempt <= RETRIES:
+                        bar.write(f'{spec.name}: {outcome.status.value}: {outcome.detail}; retrying')
+                        submit(spec, attempt + 1)
+                        continue
+                    outcomes[spec.name] = outcome
+                    if outcome.launched:
+                        hosts[outcome.host] += 1
+                        timings[spec.name] = round(outcome.wall_s, 1)
+                        space.root.mkdir(parents=True, exist_ok=True)
+                        space.timings.write_text(json.dumps(timings, indent=1, sort_keys=True) + '\n')
+                    if outcome.status is not Status.COMPLETE:
+                        tail = ('\n  ' + outcome.log_tail.replace('\n', '\n  ')) if outcome.log_tail else ''
+                        bar.write(f'{spec.name}: {outcome.status.value} (attempt {attempt}): {outcome.detail}{tail}')
+                    bar.update(1)
+                done = list(outcomes.values())
+                bar.set_postfix_str(
+                    f'done {sum(o.status is Status.COMPLETE for o in done)} running {len(running)} '
+                    f'failed {sum(o.status not in (Status.COMPLETE, Status.ELSEWHERE) for o in done)} '
+                    f'elsewhere {sum(o.status is Status.ELSEWHERE for o in done)} | '
+                    + ' '.join(f'{host}: {n}' for host, n in sorted(hosts.items())))
+        where = pool.where
+    finally:
+        pool.close()
     order = {spec.name: i for i, spec in enumerate(specs)}
-    return sorted(outcomes, key=lambda o: order[o.spec.name])
+    ordered = sorted(outcomes.values(), key=lambda o: order[o.spec.name])
+    summary = sweep_summary(ordered, where, time.monotonic() - start)
+    space.root.mkdir(parents=True, exist_ok=True)
+    space.sweep.write_text(yaml.safe_dump(summary, sort_keys=False))
+    print_sweep_summary(summary)
+    return ordered
+
+
+def sweep_summary(outcomes: Sequence[Outcome], where: str, elapsed_s: float) -> dict[str, Any]:
+    """What ran where: per host the runs it ran and their wall time, per run its host, status,
+    attempts, start and wall time (skipped runs name the host that checked them)."""
+    hosts: dict[str, dict[str, Any]] = {}
+    for o in outcomes:
+        if o.launched:
+            entry = hosts.setdefault(o.host, {'runs': 0, 'wall_s': 0.0})
+            entry['runs'] += 1
+            entry['wall_s'] = round(entry['wall_s'] + o.wall_s, 1)
+    counts = Counter(o.status.value for o in outcomes)
+    return {
+        'engine': where, 'elapsed_s': round(elapsed_s, 1), 'runs': len(outcomes), 'status': dict(counts),
+        'hosts': hosts,
+        'per_run': [{'name': o.spec.name, 'status': o.status.value, 'launched': o.launched, 'host': o.host,
+                     'started': o.started, 'wall_s': round(o.wall_s, 1), 'attempts': o.attempts,
+                     'detail': o.detail} for o in outcomes],
+    }
+
+
+def print_sweep_summary(summary: Mapping[str, Any]) -> None:
+    print(f'experiments: sweep on {summary["engine"]}: '
+          + ', '.join(f'{n} {status}' for status, n in summary['status'].items())
+          + f' in {summary["elapsed_s"] / 60:.1f} min')
+    for host, entry in summary['hosts'].items():
+        print(f'  {host}: {entry["runs"]} runs, {entry["wall_s"] / 60:.1f} min of run time')
+    for run in summary['per_run']:
+        if run['launched'] or run['status'] != Status.COMPLETE.value:
+            print(f'  {run["name"]}: {run["status"]} on {run["host"]}, {run["wall_s"]:.0f} s'
+                  + (f' ({run["attempts"]} attempts)' if run['attempts'] > 1 else ''))
 
 
 # ---- evaluation and tables ----------------------------------------------------------------
@@ -821,7 +961,11 @@ def write_results(context: Context, specs: Sequence[RunSpec], evaluations: Mappi
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='python -m crowd_sim_node.experiments', description=__doc__.splitlines()[0])
     parser.add_argument('--preset', choices=sorted(PRESETS), default='quick')
-    parser.add_argument('--jobs', type=int, default=2, help='runs at a time (default 2)')
+    parser.add_argument('--jobs', type=int, default=2,
+                        help='runs at a time: workers of the local Dask cluster (default 2)')
+    parser.add_argument('--scheduler', default=os.environ.get(sweep.SCHEDULER_ENV) or None, metavar='ADDRESS',
+                        help=f'run on the Dask cluster of this scheduler (default ${sweep.SCHEDULER_ENV}, '
+                        'else a local cluster of --jobs workers)')
     parser.add_argument('--controller', default='auto', help='auto, planner or patrol (default auto)')
     parser.add_argument('--out', type=Path, default=Path('bags') / 'experiments', help='runs and evaluations')
     parser.add_argument('--results', type=Path, default=Path('RESULTS.md'), help='the report to write')
@@ -830,6 +974,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help='override a node parameter of every run (repeatable)')
     parser.add_argument('--only', default='', help='comma-separated experiments to run (default: all)')
     parser.add_argument('--steps', type=int, default=None, help="override the preset's steps (smoke tests)")
+    parser.add_argument('--seeds', default=None, help="override the preset's seeds, e.g. 0,1 (smoke tests)")
+    parser.add_argument('--humans', type=int, default=None,
+                        help="override every N of the preset (grid, side runs, crowd; smoke tests)")
     parser.add_argument('--no-progress', action='store_true')
     args = parser.parse_args(argv)
     start = time.monotonic()
@@ -839,16 +986,29 @@ def main(argv: Sequence[str] | None = None) -> int:
             if args.steps < 1:
                 raise ExperimentError(f'--steps: must be >= 1, got {args.steps}')
             preset = dataclasses.replace(preset, steps=args.steps)
+        if args.seeds is not None:
+            try:
+                seeds = tuple(int(v) for v in args.seeds.split(','))
+            except ValueError as err:
+                raise ExperimentError(f'--seeds: not comma-separated integers: {args.seeds!r}') from err
+            preset = dataclasses.replace(preset, seeds=seeds, side_seeds=seeds)
+        if args.humans is not None:
+            if args.humans < 1:
+                raise ExperimentError(f'--humans: must be >= 1, got {args.humans}')
+            preset = dataclasses.replace(preset, grid_humans=(args.humans,), side_humans=args.humans,
+                                         crowd_humans=args.humans)
         controller = resolve_controller(args.controller)
         specs = plan_runs(preset)
         if args.only:
             wanted = set(args.only.split(','))
             specs = [s for s in specs if s.experiment in wanted]
         configs = {s.name: run_config(s, controller, preset, args.sets) for s in specs}
-        space = Workspace(args.out, preset)
+        space = Workspace(args.out.resolve(), preset)  # absolute: workers on other hosts share it
+        where = f'the cluster of {args.scheduler}' if args.scheduler else f'{args.jobs} local workers'
         print(f'experiments: preset {preset.name}, {len(specs)} runs, controller {controller.module}, '
-              f'{args.jobs} at a time, in {space.root}')
-        outcomes = execute(specs, configs, space, jobs=args.jobs, progress=not args.no_progress)
+              f'on {where}, in {space.root}')
+        outcomes = execute(specs, configs, space, jobs=args.jobs, progress=not args.no_progress,
+                           engine=dask_engine(args.jobs, args.scheduler))
         evaluations = evaluate_runs(specs, space, args.jobs)
     except ExperimentError as err:
         print(f'experiments: {err}', file=sys.stderr)
