@@ -2,7 +2,7 @@
 # then runs inside tools/env.sh: the venv, the built workspace and the ROS variables.
 #   make test [PYTEST_ARGS="-m 'not slow'"]
 #   make run [ARGS="--steps 500"]      make train [ARGS="..."]      make bench
-#   make experiments [PRESET=quick|full] [ARGS="--jobs 2"]
+#   make experiments [PRESET=quick|full] [ARGS="--jobs 2"] [ARGS="--scheduler tcp://HOST:8786"]
 SHELL := /bin/bash
 .SHELLFLAGS := -eo pipefail -c
 .DEFAULT_GOAL := test
@@ -59,6 +59,7 @@ train: setup
 
 # The paper's simulation experiments through the orchestrator, evaluated from the bags into
 # RESULTS.md and results/$(PRESET)/; complete runs under bags/experiments/ are skipped (resume).
+# Each run is a Dask task: a local cluster of --jobs workers, or the cluster of --scheduler.
 PRESET ?= quick
 experiments: setup
 	@$(IN_ENV) python -m crowd_sim_node.experiments --preset $(PRESET) $(ARGS)

@@ -1,8 +1,8 @@
 """The paper's simulation experiments: run them through the orchestrator, evaluate the bags,
 write RESULTS.md and its plots.
 
-    python -m crowd_sim_node.experiments --preset quick|full [--jobs 2] [--controller auto]
-        [--out bags/experiments] [--results RESULTS.md] [--plots results] [--set NODE.PARAM=VALUE]...
+    python -m crowd_sim_node.experiments --preset quick|full [--jobs 2 | --scheduler tcp://HOST:8786]
+        [--controller auto] [--out bags/experiments] [--results RESULTS.md] [--plots results] [--set NODE.PARAM=VALUE]...
 
 Experiments (each run: sim_node + estimator_node + one controller + recorder, its own
 ROS_DOMAIN_ID through the orchestrator):
