@@ -442,7 +442,7 @@ def execute(specs: Sequence[RunSpec], configs: Mapping[str, Mapping[str, Any]], 
                         continue
                     outcomes[spec.name] = outcome
                     if outcome.launched:
-                        hosts[outcome.host] += 1
+                        hosts[outcome.host or 'unknown host'] += 1  # a task that raised names none
                         timings[spec.name] = round(outcome.wall_s, 1)
                         space.root.mkdir(parents=True, exist_ok=True)
                         space.timings.write_text(json.dumps(timings, indent=1, sort_keys=True) + '\n')
