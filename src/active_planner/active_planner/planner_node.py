@@ -41,7 +41,7 @@ from personality_estimator.errors import EstimatorError
 from personality_estimator.estimator import SHIPPED_MODEL
 from personality_estimator.model import load_model
 from personality_estimator import conversions as estimator_conversions
-from personality_estimator.conversions import check_header
+from personality_estimator.conversions import stamp_ahead
 from personality_estimator.ros_params import declare_config, refuse_unknown_parameters
 from personality_estimator.errors import ConfigError
 from personality_estimator.scenarios import ScenarioError, make_world, map_world, open_world
@@ -225,7 +225,7 @@ class PlannerNode(Node):
 
     def _in_time(self, topic: str, header: Header) -> bool:
         """Whether an input's stamp is at most max_clock_skew_s ahead of the node's clock."""
-        problem = check_header(header, header.frame_id, self._now_s(), self.settings.max_clock_skew_s)
+        problem = stamp_ahead(header, self._now_s(), self.settings.max_clock_skew_s)
         if problem:
             self._refuse(topic, problem)
         return not problem

@@ -32,10 +32,16 @@ def stamp_from_seconds(seconds: float) -> Time:
 
 
 def check_header(header: Any, frame_id: str, now_s: float, max_skew_s: float) -> str:
-    """Why a message's header cannot be used ('' when it can): another frame, or a stamp more
-    than `max_skew_s` ahead of `now_s` (0 = no check), which would move "now" for good."""
+    """Why a message's header cannot be used ('' when it can): another frame, or a stamp ahead of
+    the clock (`stamp_ahead`)."""
     if header.frame_id != frame_id:
         return f"in frame {header.frame_id!r}, expected {frame_id!r}"
+    return stamp_ahead(header, now_s, max_skew_s)
+
+
+def stamp_ahead(header: Any, now_s: float, max_skew_s: float) -> str:
+    """'' unless the stamp is more than `max_skew_s` ahead of `now_s` (0 = no check): such a
+    stamp would move a node's "now" for good."""
     stamp_s = stamp_to_seconds(header.stamp)
     if max_skew_s > 0 and stamp_s - now_s > max_skew_s:
         return f"stamped {stamp_s - now_s:.1f} s ahead of this node's clock (max_clock_skew_s {max_skew_s:g})"

@@ -12,7 +12,6 @@ import math
 import time
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 from crowd_msgs.msg import CrowdCategoryProportions, PersonalityBeliefArray, PersonalityGrid, TrackedAgentArray
 from nav_msgs.msg import OccupancyGrid, Odometry
@@ -23,10 +22,10 @@ from std_msgs.msg import Header
 from . import conversions
 from .config import param, parameter_defaults
 from .errors import ConfigError, EstimatorError
-from .geometry import Walls
 from .estimator import EstimatorConfig, PersonalityEstimator, scored_proportions
 from .node_main import run_node
 from .pairing import OdometryPairing
+from .scenarios import open_world
 from .ros_params import declare_config, refuse_unknown_parameters
 
 # Lock-step simulation sends one message per step and waits; a live tracker's backlog beyond
@@ -88,7 +87,7 @@ class EstimatorNode(Node):
         grid_pub.publish(conversions.grid_to_msg(self.estimator.grid, self.estimator.labels, description,
                                                  self.get_clock().now().to_msg()))
         if self.settings.map_topic:   # no walls until the map comes: a built-in world's would be phantoms
-            self.estimator.use_walls(Walls(np.zeros((0, 2, 2))))
+            self.estimator.use_walls(open_world().walls)
             self.create_subscription(OccupancyGrid, self.settings.map_topic, self.on_map, LATCHED_QOS)
         self.create_timer(PAIRING_WAIT_S / 2, self.on_pairing_timer)
         self.get_logger().info(f"estimating over {description}; crowd_level={self.settings.crowd_level}")
