@@ -175,7 +175,8 @@ def test_the_planner_graph_gives_the_same_bag_under_a_cpu_hog(tmp_path: Path) ->
     for hog in hogs:
         hog.start()
     try:
-        sets = ('--set', 'planner_node.time_budget_s=0.001', '--set', 'sim_node.lockstep_timeout_s=20.0')
+        sets = ('--set', 'planner_node.time_budget_s=0.001', '--set', 'sim_node.lockstep_timeout_s=20.0',
+                '--set', 'planner_node.beliefs_wait_s=10.0')
         procs = [_start(tmp_path, name, 4, 30, *sets, humans=5, config='default.yaml') for name in ('a', 'b')]
         outputs = [_finish(proc) for proc in procs]
     finally:
@@ -183,7 +184,8 @@ def test_the_planner_graph_gives_the_same_bag_under_a_cpu_hog(tmp_path: Path) ->
             hog.terminate()
     for name, output in zip('ab', outputs):
         faults = yaml.safe_load((tmp_path / name / 'run.yaml').read_text())['faults']
-        assert faults == {'lockstep_timeouts': 0, 'planner_steps': 31, 'planner_over_budget': 0}, output
-        assert 'lock-step timeouts: 0   planner over budget: 0 of 31 steps' in output
+        assert faults == {'lockstep_timeouts': 0, 'planner_steps': 31, 'planner_over_budget': 0,
+                          'planner_inputs_late': 0}, output
+        assert 'lock-step timeouts: 0   planner over budget: 0 of 31 steps   inputs late: 0' in output
     for topic in ('cmd_vel', 'personality/beliefs', 'tracked_agents', 'planner/diagnostics'):
         assert _payloads(tmp_path / 'a' / 'bag', topic) == _payloads(tmp_path / 'b' / 'bag', topic), topic

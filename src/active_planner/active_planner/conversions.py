@@ -98,10 +98,11 @@ def twist_stamped_from_command(linear_body: np.ndarray, yaw_rate: float, header:
 
 
 def diagnostics_to_msg(result: PlanResult | None, header: Header, mode: str, num_candidates: int,
-                       compute_time_s: float, over_budget: bool) -> PlannerDiagnostics:
+                       compute_time_s: float, over_budget: bool, inputs_late: bool = False) -> PlannerDiagnostics:
     """PlannerDiagnostics of one step (result None: no plan, the robot was stopped)."""
     msg = PlannerDiagnostics(header=header, mode=mode, num_candidates=num_candidates,
-                             compute_time_s=float(compute_time_s), over_budget=bool(over_budget))
+                             compute_time_s=float(compute_time_s), over_budget=bool(over_budget),
+                             inputs_late=bool(inputs_late))
     if result is not None:
         msg.cost_total = float(result.total_cost)
         msg.cost_goal = float(result.costs.get("goal", 0.0))

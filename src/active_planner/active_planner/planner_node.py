@@ -4,7 +4,8 @@ Two ways to pair inputs (`sync`):
 - lockstep (the simulator, the default): every robot/odom message gets exactly one cmd_vel
   (the simulator waits for it). For determinism it plans on the tracked agents and beliefs of
   the odometry's own stamp, waiting up to `beliefs_wait_s` (wall time) for them; after that
-  it plans with the latest it has and says so. Plans are never cut by the wall clock, so the
+  it plans with the latest it has, says so, and flags the step `inputs_late` in its diagnostics
+  (the run's faults count them: such a step depended on the machine's speed). Plans are never cut by the wall clock, so the
   commands do not depend on how fast the machine is (the same seed gives the same bag).
 - latest (a live robot): only the newest input of each topic is kept; the newest odometry is
   planned on the newest tracks and beliefs, the older odometries that queued up meanwhile are
@@ -88,7 +89,7 @@ class PlannerNodeConfig:
     map_topic: str = param("", "a latched nav_msgs/OccupancyGrid topic (e.g. /map) whose occupied cells are the walls; no walls until it comes; replaces scenario")
     model_path: str = param("", "behaviour-model weights (.pt); empty = the model shipped with personality_estimator")
     time_budget_s: float = param(0.25, "latest: a plan is cut short (the best so far is commanded) this long after its odometry arrived (wall s); lockstep plans are never cut, so results do not depend on compute speed")
-    beliefs_wait_s: float = param(0.1, "lockstep: wait this long for the tracks and beliefs of an odometry's stamp (wall s)")
+    beliefs_wait_s: float = param(0.5, "lockstep: wait this long for the tracks and beliefs of an odometry's stamp (wall s)")
     torch_threads: int = param(1, "torch intra-op threads (the graph shares few cores)")
     planning_frame: str = param("map", "frame every input must be in (the odometry with robot_pose_source odometry, the tracks, goal_pose, goal_path, the robot pose); others are refused")
     base_frame_id: str = param("base_link", "the robot's body frame: frame_id of a twist_stamped command, and the odometry's child frame with robot_pose_source pose")
@@ -412,7 +413,7 @@ class PlannerNode(Node):
                 self.get_logger().warning(
                     f"step {stamp:.3f} s: tracks or beliefs of this stamp missing after "
                     f"{self.settings.beliefs_wait_s:.2f} s; planning with the latest", throttle_duration_sec=LOG_THROTTLE_S)
-            self.step(stamp, odometry, arrived)
+            self.step(stamp, odometry, arrived, inputs_late=not complete)
 
     def stop_reason(self) -> str | None:
         """Why this step is answered with a stop instead of a plan (None: plan)."""
@@ -426,7 +427,7 @@ class PlannerNode(Node):
             return "no robot pose yet on amcl_pose"
         return None
 
-    def step(self, stamp: float, odometry: Odometry, arrived: float) -> None:
+    def step(self, stamp: float, odometry: Odometry, arrived: float, inputs_late: bool = False) -> None:
         start = time.perf_counter()
         # latest: the budget runs from the odometry's arrival, less what recent plans needed after their
         # deadline (finishing a rollout step, selection, NN_f), so the command's latency stays within it.
@@ -469,7 +470,8 @@ class PlannerNode(Node):
                                       f"of {self.planner.config.horizon_steps}", throttle_duration_sec=LOG_THROTTLE_S)
         header = Header(stamp=odometry.header.stamp, frame_id=self.settings.planning_frame)
         self.diag_pub.publish(conversions.diagnostics_to_msg(result, header, self.planner.config.mode,
-                                                             self.planner.config.num_samples, compute_s, over))
+                                                             self.planner.config.num_samples, compute_s, over,
+                                                             inputs_late))
         if result is not None:
             self.marker_pub.publish(conversions.plan_to_markers(result, header))
 

@@ -10,3 +10,4 @@ uint32 num_candidates          # K candidate curves scored
 uint32 num_humans_considered   # humans rolled out
 float64 compute_time_s         # wall time of this planning step (s)
 bool over_budget               # true when compute_time_s exceeded the step budget
+bool inputs_late               # lock-step: planned without this stamp's tracks or beliefs (beliefs_wait_s ran out)

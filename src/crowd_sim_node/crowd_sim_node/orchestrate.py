@@ -742,20 +742,23 @@ def run(config: RunConfig, out_dir: Path, record_info: Mapping[str, Any],
         info['faults'] = run_faults(bag_path, run_dir / 'logs' / f'{config.sim}.log')
         _write_yaml(run_dir / 'run.yaml', info)
         say(f"lock-step timeouts: {info['faults']['lockstep_timeouts']}   planner over budget: "
-            f"{info['faults']['planner_over_budget']} of {info['faults']['planner_steps']} steps")
+            f"{info['faults']['planner_over_budget']} of {info['faults']['planner_steps']} steps   "
+            f"inputs late: {info['faults']['planner_inputs_late']}")
     return code
 
 
 def run_faults(bag_path: Path, sim_log: Path) -> dict[str, int]:
     """What made a run depend on the machine: the sim's lock-step timeouts (steps taken without
-    the command or the estimate, from its log) and the planner's steps cut by its time budget."""
+    the command or the estimate, from its log), the planner's steps cut by its time budget and
+    its lock-step steps planned without their stamp's tracks or beliefs."""
     try:
         timeouts = sum(LOCKSTEP_TIMEOUT_LINE in line for line in sim_log.read_text(errors='replace').splitlines())
     except OSError:
         timeouts = -1                                   # no log: unknown
     diagnostics = [m for _, _, m in bag.read_messages(bag_path, [PLANNER_DIAGNOSTICS])]
     return {'lockstep_timeouts': timeouts, 'planner_steps': len(diagnostics),
-            'planner_over_budget': sum(bool(m.over_budget) for m in diagnostics)}
+            'planner_over_budget': sum(bool(m.over_budget) for m in diagnostics),
+            'planner_inputs_late': sum(bool(m.inputs_late) for m in diagnostics)}
 
 
 def finish_bag(bag_path: Path, recorder_stop: str | None, code: int,
