@@ -7,6 +7,7 @@
   <license>Apache-2.0</license>
 
   <!-- Python libraries (numpy, torch, ...) come from the workspace's requirements.txt. -->
+  <exec_depend>crowd_wiring</exec_depend>
   <exec_depend>personality_estimator</exec_depend>
   <exec_depend>crowd_msgs</exec_depend>
   <exec_depend>rclpy</exec_depend>

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from personality_estimator.config import param
+from crowd_wiring.config import param
 from personality_estimator.units import D_H_M
 
 from .errors import PlannerError

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from personality_estimator.config import param
+from crowd_wiring.config import param
 from personality_estimator.scenarios import Scenario
 from personality_estimator.units import D_R_M, DT_S
 

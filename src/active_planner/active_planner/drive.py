@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from personality_estimator.config import param
+from crowd_wiring.config import param
 
 from .errors import PlannerError
 

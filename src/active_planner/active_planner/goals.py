@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-from personality_estimator.config import param
+from crowd_wiring.config import param
 
 from .errors import PlannerError
 from .patrol import WaypointLoop

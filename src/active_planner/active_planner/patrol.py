@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from personality_estimator.config import param
+from crowd_wiring.config import param
 
 from .errors import PlannerError
 

@@ -10,11 +10,11 @@ import numpy as np
 from crowd_msgs.msg import PlannerDiagnostics
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
-from personality_estimator.config import param
+from crowd_wiring.config import param
 from personality_estimator.conversions import robot_from_odometry
-from personality_estimator.node_main import run_node
-from personality_estimator.config import parameter_defaults
-from personality_estimator.ros_params import declare_config, refuse_unknown_parameters
+from crowd_wiring.node_main import run_node
+from crowd_wiring.config import parameter_defaults
+from crowd_wiring.ros_params import declare_config, refuse_unknown_parameters
 from personality_estimator.scenarios import make_scenario
 from rclpy.node import Node
 from rclpy.qos import QoSProfile

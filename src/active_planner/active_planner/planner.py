@@ -26,7 +26,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import torch
 from personality_estimator import belief
-from personality_estimator.config import param
+from crowd_wiring.config import param
 from personality_estimator.geometry import nearest_rows
 from personality_estimator.resample import SampledHistories
 from personality_estimator.scenarios import Scenario

@@ -37,13 +37,13 @@ import torch
 from crowd_msgs.msg import PersonalityBeliefArray, PersonalityGrid, PlannerDiagnostics, TrackedAgentArray
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped, Twist, TwistStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
-from personality_estimator.config import param, parameter_defaults
+from crowd_wiring.config import param, parameter_defaults
 from personality_estimator.errors import EstimatorError
 from personality_estimator.estimator import SHIPPED_MODEL
 from personality_estimator.model import load_model
 from personality_estimator import conversions as estimator_conversions
 from personality_estimator.conversions import stamp_ahead
-from personality_estimator.ros_params import declare_config, refuse_unknown_parameters
+from crowd_wiring.ros_params import declare_config, refuse_unknown_parameters
 from personality_estimator.errors import ConfigError
 from personality_estimator.scenarios import ScenarioError, make_world, map_world, open_world
 from personality_estimator.units import DT_S

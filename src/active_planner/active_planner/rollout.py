@@ -40,7 +40,7 @@ from typing import Any, Protocol
 
 import torch
 from personality_estimator import belief
-from personality_estimator.config import param
+from crowd_wiring.config import param
 from personality_estimator.errors import ConfigError
 from personality_estimator.estimator import LIKELIHOODS, EstimatorConfig, likelihood_scales
 from personality_estimator.features import MIN_FACING_SPEED_MPS, NEIGHBOUR_CHANNELS

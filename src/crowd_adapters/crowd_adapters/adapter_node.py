@@ -12,7 +12,7 @@ from __future__ import annotations
 from typing import Any, Generic, TypeVar
 
 from crowd_msgs.msg import TrackedAgentArray
-from personality_estimator.ros_params import declare_config, refuse_unknown_parameters
+from crowd_wiring.ros_params import declare_config, refuse_unknown_parameters
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 

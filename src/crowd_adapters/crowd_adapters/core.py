@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from typing import Hashable, Iterable, Sequence
 
 import numpy as np
-from personality_estimator.config import param
+from crowd_wiring.config import param
 from personality_estimator.errors import ConfigError
 from personality_estimator.units import BODY_RADIUS_M
 

@@ -6,8 +6,8 @@ from __future__ import annotations
 from typing import Any
 
 from leg_tracker.msg import PersonArray
-from personality_estimator.config import parameter_defaults
-from personality_estimator.node_main import run_node
+from crowd_wiring.config import parameter_defaults
+from crowd_wiring.node_main import run_node
 
 from . import conversions
 from .adapter_node import TrackerAdapterNode

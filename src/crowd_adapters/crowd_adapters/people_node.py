@@ -5,8 +5,8 @@ from __future__ import annotations
 from typing import Any
 
 from people_msgs.msg import People
-from personality_estimator.config import parameter_defaults
-from personality_estimator.node_main import run_node
+from crowd_wiring.config import parameter_defaults
+from crowd_wiring.node_main import run_node
 
 from . import conversions
 from .adapter_node import TrackerAdapterNode

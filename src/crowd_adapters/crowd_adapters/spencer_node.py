@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from personality_estimator.config import parameter_defaults
-from personality_estimator.node_main import run_node
+from crowd_wiring.config import parameter_defaults
+from crowd_wiring.node_main import run_node
 from spencer_tracking_msgs.msg import TrackedPersons
 
 from . import conversions

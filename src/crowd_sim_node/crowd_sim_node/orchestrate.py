@@ -278,7 +278,7 @@ def checked_parameters(config: RunConfig, params: Mapping[str, Mapping[str, Any]
     a module runs it) and integers given for float
     parameters made floats, before anything starts. Raises OrchestrationError naming an
     unknown parameter and the closest known one."""
-    from personality_estimator.config import unknown_parameter
+    from crowd_wiring.config import unknown_parameter
 
     out = {}
     for node in config.nodes:

@@ -16,8 +16,8 @@ from __future__ import annotations
 import functools
 import importlib
 
-from personality_estimator.node_main import run_node
-from personality_estimator.ros_params import refuse_unknown_parameters
+from crowd_wiring.node_main import run_node
+from crowd_wiring.ros_params import refuse_unknown_parameters
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.clock import Clock, ClockType

@@ -30,7 +30,7 @@ from typing import Any, Sequence
 import yaml
 from builtin_interfaces.msg import Time
 from personality_estimator import conversions
-from personality_estimator.config import replace_checked
+from crowd_wiring.config import replace_checked
 from personality_estimator.errors import EstimatorError
 from personality_estimator.estimator import EstimatorConfig, PersonalityEstimator, scored_proportions
 from personality_estimator.estimator_node import EstimatorNodeConfig

@@ -10,11 +10,11 @@ import rclpy
 from crowd_msgs.msg import CrowdCategoryProportions, CrowdGroundTruth, TrackedAgentArray
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
-from personality_estimator.config import param, parameter_defaults
+from crowd_wiring.config import param, parameter_defaults
 from personality_estimator.conversions import stamp_from_seconds
 from personality_estimator.errors import EstimatorError
-from personality_estimator.node_main import run_node
-from personality_estimator.ros_params import declare_config, refuse_unknown_parameters
+from crowd_wiring.node_main import run_node
+from crowd_wiring.ros_params import declare_config, refuse_unknown_parameters
 from rclpy.node import Node
 from rclpy.duration import Duration
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data

@@ -13,7 +13,7 @@ from typing import Protocol
 
 import numpy as np
 from personality_estimator import personality
-from personality_estimator.config import param
+from crowd_wiring.config import param
 from personality_estimator.geometry import cast_rays
 from personality_estimator.scenarios import SCENARIOS, Scenario, make_scenario
 from personality_estimator.units import BODY_RADIUS_M, D_H_M, D_R_M, DT_S, NUM_RAYS, T_H

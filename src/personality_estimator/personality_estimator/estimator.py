@@ -21,7 +21,7 @@ import torch
 
 from . import belief, personality
 from .belief import BeliefConfig
-from .config import param
+from crowd_wiring.config import param
 from .errors import ConfigError, EstimatorError
 from .features import Features, build_features, estimate_heading, facing_yaw, to_world
 from .geometry import Walls, cast_rays, nearest_rows

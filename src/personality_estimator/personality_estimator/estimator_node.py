@@ -20,13 +20,13 @@ from rclpy.qos import DurabilityPolicy, QoSProfile
 from std_msgs.msg import Header
 
 from . import conversions
-from .config import param, parameter_defaults
+from crowd_wiring.config import param, parameter_defaults
 from .errors import ConfigError, EstimatorError
 from .estimator import EstimatorConfig, PersonalityEstimator, scored_proportions
-from .node_main import run_node
+from crowd_wiring.node_main import run_node
 from .pairing import OdometryPairing
 from .scenarios import open_world
-from .ros_params import declare_config, refuse_unknown_parameters
+from crowd_wiring.ros_params import declare_config, refuse_unknown_parameters
 
 # Lock-step simulation sends one message per step and waits; a live tracker's backlog beyond
 # a few messages is stale, and the model steps interpolate across a dropped one.
