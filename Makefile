@@ -23,7 +23,7 @@ test: setup
 	  exit "$${rc:-0}"; }
 
 run: setup
-	@$(IN_ENV) python -m crowd_sim_node.main_job $(ARGS)
+	@$(IN_ENV) python -m crowd_tools.main_job $(ARGS)
 
 bench: setup
 	@$(IN_ENV) shopt -s nullglob; benches=(benchmarks/bench_*.py); \
@@ -43,9 +43,9 @@ faults: setup
 MODEL ?= src/personality_estimator/personality_estimator/models/behaviour.pt
 DATA_DIR ?= data
 train: setup
-	@$(IN_ENV) python -m crowd_sim_node.dataset --out $(DATA_DIR)/orca_train.npz --episodes 160 --seed 0 && \
-	  python -m crowd_sim_node.dataset --out $(DATA_DIR)/orca_heldout.npz --episodes 30 --seed 1 && \
-	  python -m crowd_sim_node.dataset --out $(DATA_DIR)/orca_counterfactual.npz --episodes 160 --seed 3 \
+	@$(IN_ENV) python -m crowd_tools.dataset --out $(DATA_DIR)/orca_train.npz --episodes 160 --seed 0 && \
+	  python -m crowd_tools.dataset --out $(DATA_DIR)/orca_heldout.npz --episodes 30 --seed 1 && \
+	  python -m crowd_tools.dataset --out $(DATA_DIR)/orca_counterfactual.npz --episodes 160 --seed 3 \
 	    --probing-share 0.5 --near-robot-first --counterfactuals 2 && \
 	  python -m personality_estimator.train --data $(DATA_DIR)/orca_train.npz --out $(DATA_DIR)/behaviour_l2.pt \
 	    --max-epochs 60 --patience-epochs 8 --batch-size 1024 --learning-rate 2e-3 $(ARGS) && \
@@ -55,14 +55,14 @@ train: setup
 	  python -m personality_estimator.train --data $(DATA_DIR)/orca_counterfactual.npz --out $(MODEL) \
 	    --init $(DATA_DIR)/behaviour_l1.pt --loss l1 --max-epochs 8 --patience-epochs 3 --batch-size 1024 \
 	    --learning-rate 1e-3 --num-threads 2 $(ARGS) && \
-	  python -m crowd_sim_node.calibrate --model $(MODEL) --data $(DATA_DIR)/orca_heldout.npz
+	  python -m crowd_tools.calibrate --model $(MODEL) --data $(DATA_DIR)/orca_heldout.npz
 
 # The paper's simulation experiments through the orchestrator, evaluated from the bags into
 # RESULTS.md and results/$(PRESET)/; complete runs under bags/experiments/ are skipped (resume).
 # Each run is a Dask task: a local cluster of --jobs workers, or the cluster of --scheduler.
 PRESET ?= quick
 experiments: setup
-	@$(IN_ENV) python -m crowd_sim_node.experiments --preset $(PRESET) $(ARGS)
+	@$(IN_ENV) python -m crowd_tools.experiments --preset $(PRESET) $(ARGS)
 
 # Build outputs only; the venv (slow to recreate) stays. distclean removes it too.
 clean:

@@ -18,7 +18,7 @@ from typing import Any
 REPO_ROOT = Path(__file__).resolve().parents[1]
 RESULTS_DIR = REPO_ROOT / "benchmarks" / "results"
 
-for _package in ("personality_estimator", "crowd_sim_node", "active_planner"):
+for _package in ("crowd_wiring", "crowd_bags", "personality_estimator", "crowd_sim_node", "active_planner", "crowd_tools"):
     _path = str(REPO_ROOT / "src" / _package)
     if _path not in sys.path:
         sys.path.insert(0, _path)

@@ -6,7 +6,7 @@
 Each cell (scenario, N, humans) runs the same seeds in both modes: the same crowd, the same
 personalities, the same noise, so the difference active - inactive of a seed is a paired
 sample. Everything runs in-process (simulator, estimator, planner on one torch thread each;
-`--jobs` runs at a time), with the metrics of `crowd_sim_node.evaluate`: PE and BE at the
+`--jobs` runs at a time), with the metrics of `crowd_tools.evaluate`: PE and BE at the
 last step over every human of the crowd (a human never observed counts with the uniform
 belief), #Itr = pair-steps closer than 0.3 d_H among the robot and the humans it tracks,
 collisions = robot-human contact onsets. Rows: one per run, one per cell (mean paired
@@ -32,7 +32,7 @@ from active_planner.planner import CostConfig, PlannerConfig
 from active_planner.rollout import RolloutConfig
 from bench_planner import Loop, shipped
 from personality_estimator import belief
-from personality_estimator.metrics import (mean_ci, observed_interactions, onsets, paired_reduction,
+from crowd_tools.metrics import (mean_ci, observed_interactions, onsets, paired_reduction,
                                            prediction_error, in_contact)
 from tqdm import tqdm
 

@@ -20,7 +20,7 @@ from pathlib import Path
 import _common
 import numpy as np
 import yaml
-from crowd_sim_node import bag
+from crowd_bags import bag
 from crowd_sim_node.simulation import OrcaMotion, SimConfig, Simulation
 
 CONFIG = _common.REPO_ROOT / 'config' / 'patrol.yaml'
@@ -42,7 +42,7 @@ def graph_run(out_dir: Path, humans: int, steps: int) -> dict[str, float | int]:
     name = f'bench-n{humans}'
     started = time.perf_counter()
     done = subprocess.run(
-        [sys.executable, '-m', 'crowd_sim_node.orchestrate', '--config', str(CONFIG),
+        [sys.executable, '-m', 'crowd_tools.orchestrate', '--config', str(CONFIG),
          '--out-dir', str(out_dir), '--name', name, '--humans', str(humans),
          '--steps', str(steps), '--seed', '0'],
         capture_output=True, text=True, timeout=RUN_TIMEOUT_S, check=False,

@@ -214,7 +214,7 @@ def spread_rows(model, metadata, grid: np.ndarray) -> list[dict[str, Any]]:
     M personalities in the same state (`dataset.counterfactual_velocities`) against the model's
     M predictions from the same inputs; the one-step expected information of a stranger from
     each, by the robot's distance and bearing (ahead: within 45 degrees of the person's heading)."""
-    from crowd_sim_node.dataset import ProbingRobot, counterfactual_velocities
+    from crowd_tools.dataset import ProbingRobot, counterfactual_velocities
     from crowd_sim_node.simulation import SimConfig, Simulation
     from personality_estimator import personality
     from personality_estimator.features import build_features, estimate_heading, facing_yaw, to_ego

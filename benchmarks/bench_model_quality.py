@@ -29,11 +29,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-from crowd_sim_node.calibrate import calibrate  # noqa: E402
-from crowd_sim_node.dataset import DatasetConfig, generate  # noqa: E402
+from crowd_tools.calibrate import calibrate  # noqa: E402
+from crowd_tools.dataset import DatasetConfig, generate  # noqa: E402
 from crowd_sim_node.motion import make_motion_model  # noqa: E402
 from crowd_sim_node.simulation import SimConfig, Simulation  # noqa: E402
-from personality_estimator import metrics, personality  # noqa: E402
+from crowd_tools import metrics  # noqa: E402
+from personality_estimator import personality  # noqa: E402
 from personality_estimator.estimator import SHIPPED_MODEL, EstimatorConfig, Observation, PersonalityEstimator  # noqa: E402
 from personality_estimator.model import load_model  # noqa: E402
 

@@ -33,7 +33,7 @@ from crowd_sim_node.simulation import SimConfig, Simulation
 from personality_estimator import belief
 from personality_estimator.errors import ModelLoadError
 from personality_estimator.estimator import SHIPPED_MODEL, EstimatorConfig, Observation, PersonalityEstimator
-from personality_estimator.metrics import prediction_error
+from crowd_tools.metrics import prediction_error
 from personality_estimator.model import BehaviourModel, load_model
 from personality_estimator.scenarios import make_scenario
 from scipy.stats import spearmanr

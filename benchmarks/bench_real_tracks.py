@@ -42,9 +42,10 @@ from pathlib import Path
 import _common
 import numpy as np
 import torch
-from crowd_sim_node import bag
-from crowd_sim_node.import_tracks import ImportOptions, import_tracks
-from personality_estimator import metrics, personality
+from crowd_bags import bag
+from crowd_bags.import_tracks import ImportOptions, import_tracks
+from crowd_tools import metrics
+from personality_estimator import personality
 from personality_estimator.conversions import observation_from_msgs
 from personality_estimator.estimator import EstimatorConfig, PersonalityEstimator
 from personality_estimator.observation import Observation

@@ -33,7 +33,7 @@ LINE = re.compile(r'realtime: ([\d.]+) Hz achieved of ([\d.]+) Hz over (\d+) tic
 def realtime_run(out_dir: Path, humans: int, steps: int, sync: str) -> dict[str, float | int | str]:
     name = f'rt-n{humans}-{sync}'
     done = subprocess.run(
-        [sys.executable, '-m', 'crowd_sim_node.orchestrate', '--config', str(CONFIG), '--out-dir', str(out_dir),
+        [sys.executable, '-m', 'crowd_tools.orchestrate', '--config', str(CONFIG), '--out-dir', str(out_dir),
          '--name', name, '--humans', str(humans), '--steps', str(steps), '--seed', '0',
          '--set', 'sim_node.clock_mode=realtime', '--set', 'sim_node.lockstep_wait_for_estimator=false',
          '--set', f'planner_node.sync={sync}', '--set', 'planner_node.time_budget_s=0.2',

@@ -1,5 +1,5 @@
-# One run of the whole loop: `python -m crowd_sim_node.orchestrate` runs it once;
-# `make run` (python -m crowd_sim_node.main_job) runs it in active and inactive mode on one seed.
+# One run of the whole loop: `python -m crowd_tools.orchestrate` runs it once;
+# `make run` (python -m crowd_tools.main_job) runs it in active and inactive mode on one seed.
 # config/patrol.yaml is the same graph with ORCA humans and the plain patrol controller.
 #
 # run:            how the run is started; the command line overrides it (--steps, --seed,
@@ -23,7 +23,7 @@ run:
   graph_timeout_s: 60.0   # wall-clock limit for the graph to connect (s)
   stop_grace_s: 5.0       # SIGINT, then SIGTERM, then SIGKILL, this far apart (s)
   nodes:                  # started in this order, each `python -m MODULE`
-    - {name: recorder, module: crowd_sim_node.recorder_node}
+    - {name: recorder, module: crowd_bags.recorder_node}
     - {name: sim_node, module: crowd_sim_node.sim_node}
     - {name: estimator_node, module: personality_estimator.estimator_node}
     - {name: planner_node, module: active_planner.planner_node}

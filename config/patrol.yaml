@@ -1,5 +1,5 @@
 # The plain graph: ORCA humans, the estimator and the go-to-waypoint patrol controller.
-# python -m crowd_sim_node.orchestrate --config config/patrol.yaml
+# python -m crowd_tools.orchestrate --config config/patrol.yaml
 #
 # run:            how the run is started; the command line overrides it (--steps, --seed,
 #                 --name, --scenario, --humans, --set run.KEY=VALUE).
@@ -22,7 +22,7 @@ run:
   graph_timeout_s: 60.0   # wall-clock limit for the graph to connect (s)
   stop_grace_s: 5.0       # SIGINT, then SIGTERM, then SIGKILL, this far apart (s)
   nodes:                  # started in this order, each `python -m MODULE`
-    - {name: recorder, module: crowd_sim_node.recorder_node}
+    - {name: recorder, module: crowd_bags.recorder_node}
     - {name: sim_node, module: crowd_sim_node.sim_node}
     - {name: estimator_node, module: personality_estimator.estimator_node}
     - {name: patrol_node, module: active_planner.patrol_node}

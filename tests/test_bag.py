@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 import yaml
 
-from crowd_sim_node import bag
-from crowd_sim_node.bag import BagError, BagWriter, TopicQos, TopicSpec
+from crowd_bags import bag
+from crowd_bags.bag import BagError, BagWriter, TopicQos, TopicSpec
 
 TYPESTORE = bag.make_typestore()
 TYPES = TYPESTORE.types
@@ -223,8 +223,8 @@ def test_truncated_bag_recovers_a_prefix(tmp_path: Path) -> None:
 
 WRITER_CHILD = textwrap.dedent('''
     import sys, time
-    from crowd_sim_node import bag
-    from crowd_sim_node.bag import BagWriter, TopicSpec
+    from crowd_bags import bag
+    from crowd_bags.bag import BagWriter, TopicSpec
     ts = bag.make_typestore()
     Time = ts.types['builtin_interfaces/msg/Time']
     with BagWriter(sys.argv[1], [TopicSpec('/clock', 'rosgraph_msgs/msg/Clock')],

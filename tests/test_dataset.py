@@ -3,8 +3,8 @@ goes to people, and the options keep the plain set as it was."""
 
 import numpy as np
 import pytest
-from crowd_sim_node.dataset import (DatasetConfig, ProbingRobot, choose_subjects, counterfactual_velocities, generate)
-from crowd_sim_node.errors import CrowdSimError
+from crowd_tools.dataset import (DatasetConfig, ProbingRobot, choose_subjects, counterfactual_velocities, generate)
+from crowd_tools.errors import CrowdToolsError
 from crowd_sim_node.simulation import SimConfig, Simulation
 from personality_estimator import personality
 
@@ -69,5 +69,5 @@ def test_counterfactuals_add_labels_for_the_same_inputs() -> None:
     for group in range(3):
         rows = np.flatnonzero(index.ravel() == group)
         assert len(np.unique(augmented.phi[rows], axis=0)) == 3
-    with pytest.raises(CrowdSimError, match="counterfactuals"):
+    with pytest.raises(CrowdToolsError, match="counterfactuals"):
         DatasetConfig(counterfactuals=-1).validate()

@@ -18,8 +18,9 @@ import pytest
 import yaml
 from rosbags.interfaces import Nodetype
 
-from crowd_sim_node import bag, evaluate
-from crowd_sim_node.bag import BagWriter, TopicSpec
+from crowd_bags import bag
+from crowd_tools import evaluate
+from crowd_bags.bag import BagWriter, TopicSpec
 
 TS = bag.make_typestore()
 DT_NS = 250_000_000

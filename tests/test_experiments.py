@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 import yaml
 
-from crowd_sim_node import bag, experiments, orchestrate, sweep
-from crowd_sim_node.bag import BagWriter, TopicSpec
-from crowd_sim_node.experiments import RunSpec, Status
+from crowd_bags import bag
+from crowd_tools import experiments, orchestrate, sweep
+from crowd_bags.bag import BagWriter, TopicSpec
+from crowd_tools.experiments import RunSpec, Status
 
 TS = bag.make_typestore()
 PATROL = experiments.CONTROLLERS['patrol']
@@ -209,7 +210,7 @@ def test_a_run_lock_excludes_other_processes_and_dies_with_its_holder(tmp_path: 
     import sys
 
     run_dir = tmp_path / 'runs' / 'grid-ring-n1-active-s0'
-    script = ('import pathlib, time\nfrom crowd_sim_node.sweep import RunLock\n'
+    script = ('import pathlib, time\nfrom crowd_tools.sweep import RunLock\n'
               f'lock = RunLock(pathlib.Path({str(run_dir)!r}))\nassert lock.acquire()\n'
               'print("held", flush=True)\ntime.sleep(60)')
     holder = subprocess.Popen([sys.executable, '-c', script], stdout=subprocess.PIPE, text=True,
@@ -274,7 +275,7 @@ def test_throughput_fit_and_preset_estimates(tmp_path: Path) -> None:
 def test_results_markdown_has_the_paper_tables_and_small_plots(tmp_path: Path) -> None:
     from test_evaluate import scene_messages, write_bag
 
-    from crowd_sim_node import evaluate
+    from crowd_tools import evaluate
 
     specs = experiments.plan_runs(TINY)
     per_person = evaluate.evaluate_bag(write_bag(tmp_path / 'a', scene_messages(categories=('aggressive', 'shy'))))
@@ -282,7 +283,7 @@ def test_results_markdown_has_the_paper_tables_and_small_plots(tmp_path: Path) -
                                                                                  crowd_level=True)))
     evaluations = {s.name: crowd_level if s.crowd_level else per_person for s in specs}
     outcomes = [experiments.Outcome(s, Status.COMPLETE, 'complete', True, 2.0) for s in specs]
-    context = experiments.Context(TINY, PATROL, 2, 'python -m crowd_sim_node.experiments --preset tiny', 60.0,
+    context = experiments.Context(TINY, PATROL, 2, 'python -m crowd_tools.experiments --preset tiny', 60.0,
                                   {s.name: 2.0 for s in specs}, outcomes, None, 180.0)
     md = experiments.write_results(context, specs, evaluations, tmp_path / 'RESULTS.md', tmp_path / 'results')
     text = md.read_text()

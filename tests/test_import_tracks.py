@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from crowd_sim_node import bag
-from crowd_sim_node.import_tracks import (ImportOptions, TrackImportError, convert, detect_format, main,
+from crowd_bags import bag
+from crowd_bags.import_tracks import (ImportOptions, TrackImportError, convert, detect_format, main,
                                           parse_columns)
 
 HOTEL_OBSMAT = Path("/work/shared/data/pedestrians/hotel_obsmat.txt")
@@ -202,11 +202,11 @@ def module_run(module: str, *args: str) -> subprocess.CompletedProcess:
 @pytest.mark.skipif(not HOTEL_OBSMAT.is_file(), reason="the recorded scenes are not on this machine")
 def test_the_real_hotel_scene_imports_and_replays_to_scored_beliefs(tmp_path):
     pytest.importorskip("rclpy")
-    imported = module_run("crowd_sim_node.import_tracks", str(HOTEL_OBSMAT), "--out", str(tmp_path / "tracks"),
+    imported = module_run("crowd_bags.import_tracks", str(HOTEL_OBSMAT), "--out", str(tmp_path / "tracks"),
                           "--no-progress")
     assert imported.returncode == 0, imported.stderr
     assert "390 people" in imported.stdout and "1168 messages every 0.4 s" in imported.stdout
-    replayed = module_run("crowd_sim_node.replay", str(tmp_path / "tracks"), "--out", str(tmp_path / "beliefs"),
+    replayed = module_run("personality_estimator.replay", str(tmp_path / "tracks"), "--out", str(tmp_path / "beliefs"),
                           "--set", "scenario=open", "--no-progress")
     assert replayed.returncode == 0, replayed.stderr
     assert "without the robot" in replayed.stdout

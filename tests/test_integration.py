@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import yaml
 
-from crowd_sim_node import bag
+from crowd_bags import bag
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -37,7 +37,7 @@ RUN_TIMEOUT_S = 500
 def _start(out_dir: Path, name: str, seed: int, steps: int, *extra: str,
            humans: int = HUMANS, config: str = 'patrol.yaml') -> subprocess.Popen[str]:
     return subprocess.Popen(
-        [sys.executable, '-m', 'crowd_sim_node.orchestrate',
+        [sys.executable, '-m', 'crowd_tools.orchestrate',
          '--config', str(REPO / 'config' / config), '--out-dir', str(out_dir),
          '--name', name, '--seed', str(seed), '--steps', str(steps), '--humans', str(humans),
          '--scenario', 'room', *extra],
@@ -115,7 +115,7 @@ def test_another_seed_gives_another_crowd(two_runs: tuple[Path, Path], tmp_path:
 def test_replay_reproduces_the_online_beliefs(two_runs: tuple[Path, Path], tmp_path: Path) -> None:
     run_dir = two_runs[0]
     result = subprocess.run(
-        [sys.executable, '-m', 'crowd_sim_node.replay', str(run_dir / 'bag'), '--out', str(tmp_path / 'replay'),
+        [sys.executable, '-m', 'personality_estimator.replay', str(run_dir / 'bag'), '--out', str(tmp_path / 'replay'),
          '--no-progress'], capture_output=True, text=True, timeout=RUN_TIMEOUT_S,
         env=dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path)))
     assert result.returncode == 0, result.stderr

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from personality_estimator import metrics, personality
+from crowd_tools import metrics
+from personality_estimator import personality
 from personality_estimator.units import COLLISION_DISTANCE_M, INTERACTION_DISTANCE_M
 
 

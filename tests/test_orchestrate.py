@@ -12,9 +12,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from crowd_sim_node import bag
-from crowd_sim_node import orchestrate as orch
-from crowd_sim_node.orchestrate import NodeDied, OrchestrationError
+from crowd_bags import bag
+from crowd_tools import orchestrate as orch
+from crowd_tools.orchestrate import NodeDied, OrchestrationError
 
 REPO = Path(__file__).resolve().parents[1]
 TESTS = Path(__file__).resolve().parent
@@ -296,7 +296,7 @@ def _talker_config(steps: int, extra_nodes: list[dict] | None = None) -> orch.Ru
     raw = _config(
         name='talk-{seed}', steps=steps, sim='talker', graph_timeout_s=30.0,
         timeout_s=60.0, stop_grace_s=3.0,
-        nodes=[{'name': 'recorder', 'module': 'crowd_sim_node.recorder_node'},
+        nodes=[{'name': 'recorder', 'module': 'crowd_bags.recorder_node'},
                {'name': 'talker', 'module': 'nodes.talker'}, *(extra_nodes or [])],
         record=['/clock:rosgraph_msgs/msg/Clock', 'chatter:std_msgs/msg/String'])
     for section in ('sim_node', 'estimator_node', 'patrol_node'):

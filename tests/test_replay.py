@@ -14,8 +14,8 @@ import pytest
 pytest.importorskip("rclpy")
 pytest.importorskip("crowd_msgs.msg", reason="the workspace is not built and sourced (make test)")
 from crowd_msgs.msg import TrackedAgent, TrackedAgentArray  # noqa: E402
-from crowd_sim_node import bag  # noqa: E402
-from crowd_sim_node.replay import NO_USABLE_TRACKS_EXIT  # noqa: E402
+from crowd_bags import bag  # noqa: E402
+from personality_estimator.replay import NO_USABLE_TRACKS_EXIT  # noqa: E402
 from personality_estimator.conversions import stamp_from_seconds  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 from test_time_base import orca_crowd  # noqa: E402
@@ -46,7 +46,7 @@ def write_tracks_bag(path: Path, topic: str, period_s: float, frame_id: str = "m
 
 
 def run_replay(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "crowd_sim_node.replay", *args, "--no-progress"],
+    return subprocess.run([sys.executable, "-m", "personality_estimator.replay", *args, "--no-progress"],
                           capture_output=True, text=True, timeout=240,
                           env=dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path)))
 

@@ -17,7 +17,7 @@ import yaml
 
 pytest.importorskip('distributed')
 
-from crowd_sim_node import evaluate, experiments  # noqa: E402
+from crowd_tools import evaluate, experiments  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 REPO = Path(__file__).resolve().parents[1]
@@ -77,7 +77,7 @@ def cluster(tmp_path: Path) -> Iterator[tuple[str, dict[str, subprocess.Popen[by
 
 
 def _sweep(address: str, out: Path, seeds: str) -> list[str]:
-    return [sys.executable, '-m', 'crowd_sim_node.experiments', *SMALL, '--seeds', seeds, '--scheduler', address,
+    return [sys.executable, '-m', 'crowd_tools.experiments', *SMALL, '--seeds', seeds, '--scheduler', address,
             '--out', str(out), '--results', str(out / 'RESULTS.md'), '--plots', str(out / 'plots')]
 
 

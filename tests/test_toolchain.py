@@ -14,7 +14,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 MSG_DIR = ROOT / "src" / "crowd_msgs" / "msg"
 INSTALL = ROOT / "install"
-PYTHON_PACKAGES = ("personality_estimator", "crowd_sim_node", "active_planner", "crowd_adapters")
+PYTHON_PACKAGES = ("crowd_wiring", "crowd_bags", "personality_estimator", "crowd_sim_node", "active_planner",
+                   "crowd_adapters", "crowd_tools")
 
 pytestmark = pytest.mark.ros
 

@@ -24,7 +24,7 @@ from typing import Callable
 import numpy as np
 import rclpy
 from crowd_msgs.msg import CrowdCategoryProportions, PersonalityBeliefArray, TrackedAgent, TrackedAgentArray
-from crowd_sim_node import orchestrate
+from crowd_tools import orchestrate
 from crowd_sim_node.simulation import SimConfig, Simulation
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
@@ -228,7 +228,7 @@ def process_cases(env: dict[str, str], out_dir: Path) -> list[Outcome]:
     last = (done.stderr.strip().splitlines() or [""])[-1]
     out.append(Outcome("misspelt parameter crowd_levle", "the node stops, naming crowd_level",
                        f"exit {done.returncode}: {last[:90]}", done.returncode == 2 and "crowd_level" in last))
-    done = run_process([sys.executable, "-m", "crowd_sim_node.orchestrate", "--steps", "3", "--out-dir",
+    done = run_process([sys.executable, "-m", "crowd_tools.orchestrate", "--steps", "3", "--out-dir",
                         str(out_dir / "runs"), "--set", "estimator_node.crowd_levle=true"], env)
     last = (done.stdout + done.stderr).strip().splitlines()[-1] if (done.stdout + done.stderr).strip() else ""
     started = (out_dir / "runs").exists() and any((out_dir / "runs").iterdir())

@@ -2,7 +2,7 @@
 <package format="3">
   <name>crowd_sim_node</name>
   <version>0.1.0</version>
-  <description>Crowd simulator with ORCA ground-truth personalities, its ROS node, the bag recorder and the run orchestration.</description>
+  <description>Crowd simulator: ORCA humans with ground-truth personalities, the robot's motion, and its ROS node.</description>
   <maintainer email="dev@crowd-personality.org">Crowd Personality Team</maintainer>
   <license>Apache-2.0</license>
 

@@ -23,17 +23,13 @@ setup(
     maintainer="Crowd Personality Team",
     maintainer_email="dev@crowd-personality.org",
     description=(
-        "Crowd simulator with ORCA ground-truth personalities, its ROS node, the bag "
-        "recorder and the run orchestration."
+        "Crowd simulator: ORCA humans with ground-truth personalities, the robot's "
+        "motion, and its ROS node."
     ),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
             "sim_node = crowd_sim_node.sim_node:main",
-            "recorder_node = crowd_sim_node.recorder_node:main",
-            "crowd_run = crowd_sim_node.orchestrate:main",
-            "replay = crowd_sim_node.replay:main",
-            "import_tracks = crowd_sim_node.import_tracks:main",
         ],
     },
 )

@@ -8,6 +8,7 @@
 
   <!-- Python libraries (numpy, torch, ...) come from the workspace's requirements.txt. -->
   <exec_depend>crowd_wiring</exec_depend>
+  <exec_depend>crowd_bags</exec_depend>
   <exec_depend>crowd_msgs</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>

@@ -32,6 +32,7 @@ setup(
         "console_scripts": [
             "estimator_node = personality_estimator.estimator_node:main",
             "train = personality_estimator.train:main",
+            "replay = personality_estimator.replay:main",
         ],
     },
 )

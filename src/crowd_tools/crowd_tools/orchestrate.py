@@ -1,6 +1,6 @@
 """crowd_run: start one graph of the project, run it, stop it and collect the run.
 
-    python -m crowd_sim_node.orchestrate [--config config/default.yaml] [--steps N]
+    python -m crowd_tools.orchestrate [--config config/default.yaml] [--steps N]
         [--seed S] [--name NAME] [--scenario room] [--humans N] [--set node.param=value]...
 
 The config has a ``run:`` section and one ``<node>: ros__parameters:`` section per node
@@ -41,9 +41,10 @@ from typing import IO, Any
 
 import yaml
 
-from . import bag
+from crowd_bags import bag
+
 from .run_summary import estimation_summary
-from .errors import CrowdSimError
+from .errors import CrowdToolsError
 
 REPO_CONFIG = Path(__file__).resolve().parents[3] / 'config' / 'default.yaml'
 DOMAIN_IDS = range(1, 102)  # ids whose DDS ports are valid on Linux; 0 is left to the user
@@ -74,14 +75,14 @@ SHM_DIR = Path('/dev/shm')
 COMMAND_TOPIC, STAMPED_COMMAND = 'cmd_vel', 'geometry_msgs/msg/TwistStamped'
 PLANNER_DIAGNOSTICS = 'planner/diagnostics'
 LOCKSTEP_TIMEOUT_LINE = 'stepping with the last command'   # the sim's line for each lock-step timeout
-WORKSPACE_PACKAGES = ('crowd_sim_node', 'personality_estimator', 'active_planner', 'crowd_adapters')
+WORKSPACE_PACKAGES = ('crowd_sim_node', 'crowd_bags', 'personality_estimator', 'active_planner', 'crowd_adapters')
 ROS_PARAMETERS = {'use_sim_time': False, 'start_type_description_service': True}   # every rclpy node has them
 PARAMS_KEY = 'ros__parameters'
 SIM_START_SERVICE = 'sim/start'  # std_srvs/Trigger; relative, so /sim/start in our graph
 PR_SET_PDEATHSIG = 1  # prctl option (linux/prctl.h)
 
 
-class OrchestrationError(CrowdSimError):
+class OrchestrationError(CrowdToolsError):
     """A bad run config or a run that failed; the message names the key or the node."""
 
 
@@ -782,7 +783,7 @@ def finish_bag(bag_path: Path, recorder_stop: str | None, code: int,
     for hook in SUMMARIES:
         try:
             lines = hook(bag_path)
-        except (bag.BagError, CrowdSimError) as err:
+        except (bag.BagError, CrowdToolsError) as err:
             lines = [f'{getattr(hook, "__name__", "summary")}: {err}']
             code = code or EXIT_FAILED
         for line in lines:

@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 from scipy import stats
 
-from . import personality
-from .units import COLLISION_DISTANCE_M, INTERACTION_DISTANCE_M
+from personality_estimator import personality
+from personality_estimator.units import COLLISION_DISTANCE_M, INTERACTION_DISTANCE_M
 
 
 def prediction_error(expected_pen: np.ndarray, true_pen: np.ndarray) -> np.ndarray:

@@ -1,7 +1,7 @@
 """The paper's simulation experiments: run them through the orchestrator, evaluate the bags,
 write RESULTS.md and its plots.
 
-    python -m crowd_sim_node.experiments --preset quick|full [--jobs 2 | --scheduler tcp://HOST:8786]
+    python -m crowd_tools.experiments --preset quick|full [--jobs 2 | --scheduler tcp://HOST:8786]
         [--controller auto] [--out bags/experiments] [--results RESULTS.md] [--plots results] [--set NODE.PARAM=VALUE]...
 
 Experiments (each run: sim_node + estimator_node + one controller + recorder, its own
@@ -59,11 +59,13 @@ from typing import Any
 
 import numpy as np
 import yaml
-from personality_estimator import metrics, personality
+from personality_estimator import personality
 from tqdm import tqdm
 
-from . import bag, evaluate, orchestrate, plots, sweep
-from .errors import CrowdSimError
+from crowd_bags import bag
+
+from . import evaluate, metrics, orchestrate, plots, sweep
+from .errors import CrowdToolsError
 
 REPO = Path(__file__).resolve().parents[3]
 MODES = ('active', 'inactive')
@@ -84,7 +86,7 @@ RECORD = (
 )
 
 
-class ExperimentError(CrowdSimError):
+class ExperimentError(CrowdToolsError):
     """A bad preset, controller or option; the message names it."""
 
 
@@ -203,7 +205,7 @@ def run_config(spec: RunSpec, controller: Controller, preset: Preset, sets: Sequ
         'run': {
             'name': spec.name, 'steps': spec.steps, 'seed': spec.seed, 'scenario': spec.scenario,
             'humans': spec.humans, 'sim': SIM, 'recorder': RECORDER, 'timeout_s': preset.timeout_s,
-            'nodes': [{'name': RECORDER, 'module': 'crowd_sim_node.recorder_node'},
+            'nodes': [{'name': RECORDER, 'module': 'crowd_bags.recorder_node'},
                       {'name': SIM, 'module': 'crowd_sim_node.sim_node'},
                       {'name': ESTIMATOR, 'module': 'personality_estimator.estimator_node'},
                       {'name': controller.name, 'module': controller.module}],
@@ -293,7 +295,7 @@ def launch_orchestrator(config_path: Path, runs_dir: Path, log_path: Path) -> in
     orchestrator gets SIGTERM (and stops its nodes) if the process that launched it dies, so a
     killed worker leaves no run behind it."""
     with log_path.open('w') as log:
-        done = subprocess.run([sys.executable, '-m', 'crowd_sim_node.orchestrate', '--config', str(config_path),
+        done = subprocess.run([sys.executable, '-m', 'crowd_tools.orchestrate', '--config', str(config_path),
                                '--out-dir', str(runs_dir)], stdout=log, stderr=subprocess.STDOUT, check=False,
                               preexec_fn=orchestrate._die_with_parent)
     return done.returncode
@@ -888,7 +890,7 @@ def write_results(context: Context, specs: Sequence[RunSpec], evaluations: Mappi
         f'{sum(not o.launched for o in context.outcomes)} (complete already); it took {context.elapsed_s / 60:.1f} min. '
         f'Sum of the runs\' wall times: {total_run_s / 60:.1f} min '
         f'({total_run_s / max(len(specs), 1):.0f} s per run on average).',
-        '- Metrics (`crowd_sim_node.evaluate`, from the bags alone): PE = mean over P, E, N of the squared error '
+        '- Metrics (`crowd_tools.evaluate`, from the bags alone): PE = mean over P, E, N of the squared error '
         'of the expected PEN against the expressed true PEN; BE = belief entropy (nats); both at the last step, '
         'averaged over every human of the crowd, a human never observed counting with the uniform belief over the '
         'grid. #Itr = pair-steps closer than 0.3 d_H among the robot and the humans it tracks; collisions = '
@@ -959,7 +961,7 @@ def write_results(context: Context, specs: Sequence[RunSpec], evaluations: Mappi
 # ---- command line -------------------------------------------------------------------------
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='python -m crowd_sim_node.experiments', description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog='python -m crowd_tools.experiments', description=__doc__.splitlines()[0])
     parser.add_argument('--preset', choices=sorted(PRESETS), default='quick')
     parser.add_argument('--jobs', type=int, default=2,
                         help='runs at a time: workers of the local Dask cluster (default 2)')
@@ -1013,7 +1015,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ExperimentError as err:
         print(f'experiments: {err}', file=sys.stderr)
         return 2
-    command = 'python -m crowd_sim_node.experiments ' + ' '.join(sys.argv[1:] if argv is None else argv)
+    command = 'python -m crowd_tools.experiments ' + ' '.join(sys.argv[1:] if argv is None else argv)
     elapsed_s = time.monotonic() - start
     if all(o.launched and o.status is Status.COMPLETE for o in outcomes):
         space.wall.write_text(json.dumps({'elapsed_s': round(elapsed_s, 1), 'runs': len(outcomes)}) + '\n')

@@ -1,6 +1,6 @@
 """Evaluate recorded runs from their bags alone: the paper's simulation metrics, tables, plots.
 
-    python -m crowd_sim_node.evaluate BAG... --out DIR
+    python -m crowd_tools.evaluate BAG... --out DIR
 
 A BAG is a rosbag2 directory, or a run directory holding one as ``bag/``. Each gets
 ``DIR/<run>/`` with ``per_step.csv``, ``per_human.csv``, ``summary.json``, ``report.md`` and
@@ -54,10 +54,12 @@ from typing import Any
 
 import numpy as np
 import yaml
-from personality_estimator import metrics, personality
+from personality_estimator import personality
 
-from . import bag, plots
-from .errors import CrowdSimError
+from crowd_bags import bag
+
+from . import metrics, plots
+from .errors import CrowdToolsError
 
 GROUND_TRUTH = 'crowd/ground_truth'
 TRACKED = 'tracked_agents'
@@ -72,7 +74,7 @@ EARLY_FRACTION = 0.1  # the scatter's "early" step, as a fraction of the run
 CATEGORIES = personality.CATEGORY_NAMES
 
 
-class EvaluationError(CrowdSimError):
+class EvaluationError(CrowdToolsError):
     """A bag that cannot be evaluated; the message names the bag and what is missing."""
 
 
@@ -540,7 +542,7 @@ def write_evaluation(evaluation: Evaluation, out_dir: Path, with_plots: bool = T
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='python -m crowd_sim_node.evaluate', description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog='python -m crowd_tools.evaluate', description=__doc__.splitlines()[0])
     parser.add_argument('bags', nargs='+', type=Path, metavar='BAG', help='bag or run directory')
     parser.add_argument('--out', type=Path, required=True, help='output directory')
     args = parser.parse_args(argv)

@@ -43,7 +43,7 @@ from rosbags.rosbag2.storage_mcap import McapWriter
 from rosbags.typesys import Stores, TypesysError, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
-from .errors import CrowdSimError
+from .errors import CrowdBagsError
 
 ROSBAG2_VERSION = 9
 FLUSH_PERIOD_S = 1.0
@@ -56,7 +56,7 @@ SENSOR_PACKAGES = frozenset({'sensor_msgs'})
 _CDR_HEADER_SIZE = 4
 
 
-class BagError(CrowdSimError):
+class BagError(CrowdBagsError):
     """A bag that cannot be written, read or recovered; the message names the path."""
 
 
@@ -129,7 +129,7 @@ def msg_dirs() -> list[Path]:
         for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep)
         if prefix
     ]
-    # bag.py lives in src/crowd_sim_node/crowd_sim_node/ (symlinked there by colcon).
+    # bag.py lives in src/crowd_bags/crowd_bags/ (symlinked there by colcon).
     dirs.append(Path(__file__).resolve().parents[2] / MSG_PACKAGE / 'msg')
     return [d for d in dirs if d.is_dir()]
 
@@ -512,11 +512,11 @@ def recover_bag(path: Path | str) -> RecoveryReport:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """`python -m crowd_sim_node.bag recover BAG...`: close bags whose recorder died (and whose
+    """`python -m crowd_bags.bag recover BAG...`: close bags whose recorder died (and whose
     orchestrator could not recover them), keeping every message that reached the disk."""
     import argparse
 
-    parser = argparse.ArgumentParser(prog='python -m crowd_sim_node.bag', description=main.__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog='python -m crowd_bags.bag', description=main.__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest='command', required=True)
     recover = sub.add_parser('recover', help='make bags complete and indexed, rewrite metadata.yaml')
     recover.add_argument('bags', type=Path, nargs='+')

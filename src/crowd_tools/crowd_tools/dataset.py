@@ -1,6 +1,6 @@
 """Sample a behaviour-model training set from the ground-truth ORCA crowd.
 
-    python -m crowd_sim_node.dataset --out data/orca_train.npz [--episodes 120 --seed 0]
+    python -m crowd_tools.dataset --out data/orca_train.npz [--episodes 120 --seed 0]
 
 Each episode: a random scenario (room or ring), a random crowd size from 1 to 100 (log-
 uniform), random personalities from the prior, the robot present as an agent walking to
@@ -39,9 +39,9 @@ from personality_estimator.train import HEADING_ESTIMATED, HEADING_FROM_GOAL, Tr
 from personality_estimator.units import D_H_M, D_R_M, T_H
 from tqdm import tqdm
 
-from .errors import CrowdSimError
-from .orca import orca_velocities
-from .simulation import SimConfig, Simulation
+from .errors import CrowdToolsError
+from crowd_sim_node.orca import orca_velocities
+from crowd_sim_node.simulation import SimConfig, Simulation
 
 GENERATOR_VERSION = 2
 PROBE_MODES = ("head-on", "crossing", "standing")
@@ -63,13 +63,13 @@ class DatasetConfig:
 
     def validate(self) -> None:
         if self.episodes < 1 or self.steps_per_episode <= T_H or self.sample_every_steps < 1:
-            raise CrowdSimError("episodes must be >= 1, steps_per_episode > T_H and sample_every_steps >= 1")
+            raise CrowdToolsError("episodes must be >= 1, steps_per_episode > T_H and sample_every_steps >= 1")
         if not 1 <= self.min_humans <= self.max_humans:
-            raise CrowdSimError(f"min_humans/max_humans: need 1 <= {self.min_humans} <= {self.max_humans}")
+            raise CrowdToolsError(f"min_humans/max_humans: need 1 <= {self.min_humans} <= {self.max_humans}")
         if self.counterfactuals < 0:
-            raise CrowdSimError(f"counterfactuals: must be >= 0, got {self.counterfactuals}")
+            raise CrowdToolsError(f"counterfactuals: must be >= 0, got {self.counterfactuals}")
         if not 0.0 <= self.probing_share <= 1.0:
-            raise CrowdSimError(f"probing_share: must be in [0, 1], got {self.probing_share}")
+            raise CrowdToolsError(f"probing_share: must be in [0, 1], got {self.probing_share}")
 
 
 class RandomGoalRobot:
@@ -213,7 +213,7 @@ def generate(config: DatasetConfig, progress: bool = True) -> TrainingSet:
     parts = [p for e in tqdm(range(config.episodes), desc="episodes", disable=not progress)
              if (p := sample_episode(e, config, rng)) is not None]
     metadata = {
-        "generator": "crowd_sim_node.dataset", "generator_version": GENERATOR_VERSION,
+        "generator": "crowd_tools.dataset", "generator_version": GENERATOR_VERSION,
         "config": {k: list(v) if isinstance(v, tuple) else v for k, v in config.__dict__.items()},
         "motion_model": "orca", "samples": int(sum(len(p) for p in parts)),
         "generation_time_s": round(time.perf_counter() - start, 1),
@@ -224,7 +224,7 @@ def generate(config: DatasetConfig, progress: bool = True) -> TrainingSet:
 
 def main(argv: Sequence[str] | None = None) -> int:
     defaults = DatasetConfig()
-    parser = argparse.ArgumentParser(prog="python -m crowd_sim_node.dataset", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m crowd_tools.dataset", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, required=True, help="training set file to write (.npz)")
     parser.add_argument("--episodes", type=int, default=defaults.episodes)
     parser.add_argument("--steps-per-episode", type=int, default=defaults.steps_per_episode)
@@ -242,7 +242,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                            counterfactuals=args.counterfactuals)
     try:
         data = generate(config, progress=not args.no_progress)
-    except CrowdSimError as err:
+    except CrowdToolsError as err:
         print(f"dataset: {err}", file=sys.stderr)
         return 2
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -1,6 +1,6 @@
 """Pedestrian-track text files -> a rosbag2 MCAP bag of crowd_msgs/TrackedAgentArray (no robot).
 
-    python -m crowd_sim_node.import_tracks FILE --out BAG [--format auto|frames|obsmat|csv]
+    python -m crowd_bags.import_tracks FILE --out BAG [--format auto|frames|obsmat|csv]
         [--fps F | --frame-step-s S | --data-step-s S] [--step-s S] [--confirm-steps N]
         [--velocities causal|file] [--centre] [--frame-id map] [--start-s 0]
 
@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from .errors import CrowdSimError
+from .errors import CrowdBagsError
 
 TOPIC = "tracked_agents"
 MSGTYPE = "crowd_msgs/msg/TrackedAgentArray"
@@ -65,7 +65,7 @@ COLUMN_ALIASES = {
 }
 
 
-class TrackImportError(CrowdSimError):
+class TrackImportError(CrowdBagsError):
     """A track file that cannot be imported; the message names the file, line or column."""
 
 
@@ -525,7 +525,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                               progress=not args.no_progress)
         if args.id_map is not None and scene.id_table is not None:
             args.id_map.write_text("file_id,track_id\n" + "".join(f"{k},{v}\n" for k, v in scene.id_table.items()))
-    except (CrowdSimError, OSError) as err:
+    except (CrowdBagsError, OSError) as err:
         print(f"import_tracks: {err}", file=sys.stderr)
         return 2
     notes = [_describe_time(scene, options),

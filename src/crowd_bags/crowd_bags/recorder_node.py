@@ -27,7 +27,7 @@ from std_srvs.srv import Trigger
 
 from . import bag
 from .bag import BagWriter, TopicQos, TopicSpec
-from .errors import CrowdSimError
+from .errors import CrowdBagsError
 
 QOS_BY_CLASS = {
     TopicQos.RELIABLE: QoSProfile(depth=bag.RECORD_DEPTH),
@@ -45,7 +45,7 @@ def message_class(msgtype: str) -> type:
         return getattr(importlib.import_module(f'{package}.msg'), name)
     except (ImportError, AttributeError) as err:
         msg = f'topics: message type {msgtype!r} is not installed'
-        raise CrowdSimError(msg) from err
+        raise CrowdBagsError(msg) from err
 
 
 PARAMETERS = {'bag_path': '', 'topics': []}   # what the orchestrator checks a run against
@@ -65,10 +65,10 @@ class RecorderNode(Node):
         refuse_unknown_parameters(self)
         if not bag_path:
             msg = 'bag_path: must name the bag directory to create'
-            raise CrowdSimError(msg)
+            raise CrowdBagsError(msg)
         if not topics:
             msg = 'topics: must list at least one topic'
-            raise CrowdSimError(msg)
+            raise CrowdBagsError(msg)
         specs = [bag.parse_topic_spec(text) for text in topics]
         classes = [message_class(spec.msgtype) for spec in specs]
         self.writer = BagWriter(bag_path, specs)
@@ -110,7 +110,7 @@ class RecorderNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Run the recorder until SIGINT/SIGTERM, then close the bag cleanly."""
-    run_node(RecorderNode, 'recorder', fatal=(CrowdSimError, ValueError), on_exit=RecorderNode.close, args=args)
+    run_node(RecorderNode, 'recorder', fatal=(CrowdBagsError, ValueError), on_exit=RecorderNode.close, args=args)
 
 
 if __name__ == '__main__':

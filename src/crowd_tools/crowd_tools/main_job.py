@@ -1,6 +1,6 @@
 """The main job (`make run`): the whole loop, active and inactive back to back on one seed.
 
-    python -m crowd_sim_node.main_job [--steps 400 --humans 10 --scenario ring --seed 0 --modes active,inactive]
+    python -m crowd_tools.main_job [--steps 400 --humans 10 --scenario ring --seed 0 --modes active,inactive]
 
 Each mode is one orchestrated run of `config/default.yaml` (simulator with learned-model
 humans, estimator, planner, recorder) with `planner_node.mode` set; both use the same seed,
@@ -51,7 +51,7 @@ def comparison_table(summaries: dict[str, dict[str, Any]]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m crowd_sim_node.main_job", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m crowd_tools.main_job", description=__doc__.splitlines()[0])
     parser.add_argument("--config", type=Path, default=None, help="run config (default: config/default.yaml)")
     parser.add_argument("--steps", type=int)
     parser.add_argument("--humans", type=int)

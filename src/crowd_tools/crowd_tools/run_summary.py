@@ -5,7 +5,9 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from . import bag, evaluate
+from crowd_bags import bag
+
+from . import evaluate
 
 
 def estimation_summary(bag_path: Path) -> list[str]:

@@ -1,6 +1,6 @@
 """Calibrate the likelihood scales of a trained model on held-out data, and measure its errors.
 
-    python -m crowd_sim_node.calibrate --model models/behaviour.pt --data data/orca_heldout.npz
+    python -m crowd_tools.calibrate --model models/behaviour.pt --data data/orca_heldout.npz
 
 Per step, the Gaussian likelihood's scale is the per-axis RMS of the velocity error and the
 cosine likelihood's sharpness the maximum-likelihood rate of an exponential law on the
@@ -35,7 +35,7 @@ from personality_estimator.likelihood import cauchy_scale
 from personality_estimator.model import BehaviourModel, load_model, save_model
 from personality_estimator.train import HEADING_SOURCE_NAMES, TrainingSet
 
-from .simulation import SimConfig, Simulation
+from crowd_sim_node.simulation import SimConfig, Simulation
 
 CORRELATION_MAX_LAG_STEPS = 60
 
@@ -133,7 +133,7 @@ def calibrate(model: BehaviourModel, data: TrainingSet) -> dict[str, Any]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m crowd_sim_node.calibrate", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m crowd_tools.calibrate", description=__doc__.splitlines()[0])
     parser.add_argument("--model", type=Path, required=True, help="weights file (.pt), updated in place")
     parser.add_argument("--data", type=Path, required=True, help="held-out training set (.npz)")
     args = parser.parse_args(argv)

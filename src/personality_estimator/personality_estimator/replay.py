@@ -1,6 +1,6 @@
 """Replay a recorded bag's tracked agents through the personality estimator, offline.
 
-    python -m crowd_sim_node.replay BAG --out OUT [--topic tracked_agents:=/people/tracks]
+    python -m personality_estimator.replay BAG --out OUT [--topic tracked_agents:=/people/tracks]
         [--no-robot] [--frame-id map] [--set likelihood=cosine]
 
 Reads the tracks (`tracked_agents`) and the robot's odometry (`robot/odom`) from the bag,
@@ -29,17 +29,16 @@ from typing import Any, Sequence
 
 import yaml
 from builtin_interfaces.msg import Time
-from personality_estimator import conversions
+from crowd_bags import bag
 from crowd_wiring.config import replace_checked
-from personality_estimator.errors import EstimatorError
-from personality_estimator.estimator import EstimatorConfig, PersonalityEstimator, scored_proportions
-from personality_estimator.estimator_node import EstimatorNodeConfig
-from personality_estimator.pairing import OdometryPairing
 from rclpy.serialization import serialize_message
 from tqdm import tqdm
 
-from . import bag
-from .errors import CrowdSimError
+from . import conversions
+from .errors import ConfigError, EstimatorError
+from .estimator import EstimatorConfig, PersonalityEstimator, scored_proportions
+from .estimator_node import EstimatorNodeConfig
+from .pairing import OdometryPairing
 
 NODE_SECTION = "estimator_node"
 TRACKS, ODOMETRY = "tracked_agents", "robot/odom"
@@ -53,7 +52,7 @@ OUTPUT_TOPICS = {
 }
 
 
-class NoUsableTracks(CrowdSimError):
+class NoUsableTracks(EstimatorError):
     """The bag has no tracks the estimator could use (no topic, other frames, nothing scored)."""
 
 
@@ -76,12 +75,12 @@ def estimator_parameters(bag_path: Path, params_file: Path | None, overrides: Se
         try:
             section = (yaml.safe_load(path.read_text()) or {}).get(NODE_SECTION, {})
         except (OSError, yaml.YAMLError) as err:
-            raise CrowdSimError(f"--params-file: cannot read {path}: {err}") from err
+            raise ConfigError(f"--params-file: cannot read {path}: {err}") from err
         values.update((section or {}).get("ros__parameters", {}))
     for item in overrides:
         name, sep, text = item.partition("=")
         if not sep:
-            raise CrowdSimError(f"--set: expected NAME=VALUE, got {item!r}")
+            raise ConfigError(f"--set: expected NAME=VALUE, got {item!r}")
         values[name.strip()] = yaml.safe_load(text)
     return values
 
@@ -93,9 +92,9 @@ def parse_remaps(items: Sequence[str]) -> dict[str, str]:
         name, sep, target = item.partition(":=")
         name = name.strip().lstrip("/")
         if not sep or not target.strip():
-            raise CrowdSimError(f"--topic: expected NAME:=BAG_TOPIC, got {item!r}")
+            raise ConfigError(f"--topic: expected NAME:=BAG_TOPIC, got {item!r}")
         if name not in (TRACKS, ODOMETRY):
-            raise CrowdSimError(f"--topic: {name!r} is not an input; remap {TRACKS} or {ODOMETRY}")
+            raise ConfigError(f"--topic: {name!r} is not an input; remap {TRACKS} or {ODOMETRY}")
         remaps[name] = target.strip()
     return remaps
 
@@ -205,7 +204,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except NoUsableTracks as err:
         print(f"replay: {err}", file=sys.stderr)
         return NO_USABLE_TRACKS_EXIT
-    except (CrowdSimError, EstimatorError, ValueError) as err:
+    except (EstimatorError, ValueError) as err:
         print(f"replay: {err}", file=sys.stderr)
         return 2
     elapsed = time.perf_counter() - start
