@@ -58,7 +58,7 @@ from personality_estimator import personality
 
 from crowd_bags import bag
 
-from . import metrics, plots
+from . import metrics
 from .errors import CrowdToolsError
 
 GROUND_TRUTH = 'crowd/ground_truth'
@@ -460,6 +460,8 @@ def followed_human(data: RunData) -> int | None:
 
 def write_plots(evaluation: Evaluation, out_dir: Path) -> list[Path]:
     """The plots that apply to this run (see the module docstring); returns their paths."""
+    from . import plots  # matplotlib only here: the orchestrator's run summary reads the bag without it
+
     data, step = evaluation.data, evaluation.per_step
     written = []
     if data.has_beliefs:

@@ -9,7 +9,6 @@ proportions; planner-time percentiles; active/inactive reductions with t-interva
 from __future__ import annotations
 
 import numpy as np
-from scipy import stats
 
 from personality_estimator import personality
 from personality_estimator.units import COLLISION_DISTANCE_M, INTERACTION_DISTANCE_M
@@ -132,5 +131,7 @@ def mean_ci(values: np.ndarray, confidence: float = 0.95) -> tuple[float, float,
     mean = float(values.mean())
     if n < 2:
         return mean, float("nan"), float("nan"), n
+    from scipy import stats  # here, so that the orchestrator's run summary starts without scipy
+
     half = float(stats.t.ppf(0.5 + confidence / 2, n - 1) * values.std(ddof=1) / np.sqrt(n))
     return mean, mean - half, mean + half, n

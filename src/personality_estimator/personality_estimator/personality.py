@@ -20,7 +20,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.cluster.vq import kmeans2
 
 from .units import BODY_RADIUS_M
 
@@ -123,6 +122,8 @@ def representative_grid(num_personalities: int, seed: int = 0, num_samples: int 
         raise PersonalityError(f"num_personalities must be >= 1, got {num_personalities}")
     rng = np.random.default_rng(seed)
     samples = sample_prior_pen(num_samples, rng)
+    from scipy.cluster.vq import kmeans2  # here: the PEN table is imported by tooling that never clusters
+
     centres, _ = kmeans2(samples, num_personalities, minit="++", seed=rng, iter=50)
     order = np.lexsort(centres.T[::-1])
     return centres[order]
