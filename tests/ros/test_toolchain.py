@@ -11,7 +11,7 @@ from typing import Any
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MSG_DIR = ROOT / "src" / "crowd_msgs" / "msg"
 INSTALL = ROOT / "install"
 PYTHON_PACKAGES = ("crowd_wiring", "crowd_bags", "personality_estimator", "crowd_sim_node", "active_planner",

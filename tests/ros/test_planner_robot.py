@@ -25,7 +25,7 @@ from ros_helpers import LiveRobot, latency_summary, spin_until  # noqa: E402
 from std_msgs.msg import Bool, Header  # noqa: E402
 
 pytestmark = pytest.mark.ros
-REPO = FilePath(__file__).resolve().parents[1]
+REPO = FilePath(__file__).resolve().parents[2]
 ROBOT = np.array([10.8, -10.8])          # the room's first waypoint
 BUDGET_S = 0.25
 

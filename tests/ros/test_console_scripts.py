@@ -11,7 +11,7 @@ import pytest
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 # Per node: the ROS arguments of a bad start and the word its one-line error must name.
 NODE_FAULTS = {
     "patrol_node": (["-p", "scenario:=maze"], "scenario"),

@@ -21,7 +21,7 @@ from crowd_bags import bag
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 STEPS = 300
 HUMANS = 10
 # The sim publishes steps 0..STEPS (STEPS + 1 states) and the patrol answers each odom with one

@@ -20,7 +20,7 @@ pytest.importorskip('distributed')
 from crowd_tools import evaluate, experiments  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 # 4 runs (grid: ring and room x active and inactive) of 30 steps with 2 humans
 SMALL = ['--preset', 'quick', '--only', 'grid', '--steps', '30', '--humans', '2', '--no-progress']
 
