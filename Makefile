@@ -1,6 +1,6 @@
 # Every target sets the workspace up first (tools/setup.sh: a no-op when nothing changed),
 # then runs inside tools/env.sh: the venv, the built workspace and the ROS variables.
-#   make test [PYTEST_ARGS="-m 'not slow'"]
+#   make lint                          make test [PYTEST_ARGS="-m 'not slow'"]
 #   make run [ARGS="--steps 500"]      make train [ARGS="..."]      make bench
 #   make experiments [PRESET=quick|full] [ARGS="--jobs 2"] [ARGS="--scheduler tcp://HOST:8786"]
 SHELL := /bin/bash
@@ -11,10 +11,16 @@ ARGS ?=
 PYTEST_ARGS ?=
 IN_ENV := source tools/env.sh &&
 
-.PHONY: setup test run bench train experiments faults clean distclean
+.PHONY: setup lint test run bench train experiments faults clean distclean
 
 setup:
 	@bash tools/setup.sh
+
+# ruff over src/ tests/ benchmarks/ tools/ (ruff.toml), mypy --strict (mypy.ini) over the packages
+# that pass it; CI (.ci/run) runs it before the tests.
+MYPY_PACKAGES := crowd_wiring crowd_bags
+lint: setup
+	@$(IN_ENV) ruff check && mypy $(addprefix -p ,$(MYPY_PACKAGES))
 
 # pytest exits 5 when it ran no test (none collected, or all deselected by -m): not a failure.
 test: setup

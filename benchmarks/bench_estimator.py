@@ -4,7 +4,8 @@
 
 Humans walk with ORCA in the room; every human is tracked, the robot stands still. The
 time of one `PersonalityEstimator.update` is measured after warm-up (wall and CPU time: on a
-shared machine the CPU time is the steadier figure), with its two main parts (the model inputs — heading estimates, rays, neighbour histories — and the network).
+shared machine the CPU time is the steadier figure), with its two main parts (the model
+inputs — heading estimates, rays, neighbour histories — and the network).
 Target: at most 10 ms at 100 humans with the default M.
 """
 
@@ -50,7 +51,7 @@ def main() -> None:
         inputs_s: list[float] = []
         est_module.observed_features = timed(original_features, inputs_s)
         totals, cpu = [], []
-        for step in range(args.updates + 10):
+        for _ in range(args.updates + 10):
             sim.step(np.zeros(2), 0.0)
             obs = Observation(sim.time_s, np.arange(n), sim.positions[:-1].copy(), sim.velocities[:-1].copy(),
                               sim.robot_position.copy(), sim.velocities[-1].copy())

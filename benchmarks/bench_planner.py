@@ -61,7 +61,8 @@ def shipped(path: str | None = None) -> tuple[BehaviourModel, dict[str, Any], st
         return model, metadata, f"{path or 'shipped'} ({metadata.get('date_utc', '?')})"
     except ModelLoadError:
         torch.manual_seed(0)
-        return BehaviourModel().eval(), {"calibration": {"sigma_mps": 0.2, "sigma_speed_mps": 0.2, "alpha": 50.0}}, "fresh (no loadable shipped model)"
+        calibration = {"calibration": {"sigma_mps": 0.2, "sigma_speed_mps": 0.2, "alpha": 50.0}}
+        return BehaviourModel().eval(), calibration, "fresh (no loadable shipped model)"
 
 
 class Loop:

@@ -51,7 +51,8 @@ def test_beliefs_are_normalised_and_entropy_starts_at_log_m(tiny_estimator):
 @pytest.mark.parametrize("corrupt,match", [
     (lambda o: Observation(o.stamp_s, o.ids, o.positions * np.nan, o.velocities, o.robot_position, o.robot_velocity), "NaN"),
     (lambda o: Observation(o.stamp_s, o.ids, o.positions, o.velocities * np.inf, o.robot_position, o.robot_velocity), "NaN or inf"),
-    (lambda o: Observation(o.stamp_s, np.array([0, 0, 1]), o.positions[:3], o.velocities[:3], o.robot_position, o.robot_velocity), "duplicate"),
+    (lambda o: Observation(o.stamp_s, np.array([0, 0, 1]), o.positions[:3], o.velocities[:3], o.robot_position,
+                           o.robot_velocity), "duplicate"),
     (lambda o: Observation(o.stamp_s - 1.0, o.ids, o.positions, o.velocities, o.robot_position, o.robot_velocity), "not after"),
     (lambda o: Observation(o.stamp_s, o.ids, o.positions[:, :1], o.velocities, o.robot_position, o.robot_velocity), "shape"),
 ])

@@ -80,3 +80,16 @@ def test_the_launcher_starts_without_plotting_or_statistics():
                             env={"PYTHONPATH": ":".join(paths + sys.path), "PATH": "/usr/bin:/bin"})
     assert result.returncode == 0, result.stderr[-2000:]
     assert result.stdout.strip() == "[]"
+
+
+def test_every_package_lists_its_modules_in_all():
+    stale = {}
+    for package in PYTHON_PACKAGES:
+        init = REPO / "src" / package / package / "__init__.py"
+        assignments = [node.value for node in ast.parse(init.read_text()).body
+                       if isinstance(node, ast.Assign) and [t.id for t in node.targets if isinstance(t, ast.Name)] == ["__all__"]]
+        listed = ast.literal_eval(assignments[0]) if assignments else None
+        modules = sorted(p.stem for p in init.parent.glob("*.py") if p.stem != "__init__")
+        if listed != modules:
+            stale[package] = (listed, modules)
+    assert not stale, f"__all__ (listed, modules) differ: {stale}"

@@ -15,7 +15,10 @@ setup(
     zip_safe=False,
     maintainer="Crowd Personality Team",
     maintainer_email="dev@crowd-personality.org",
-    description="Bags: the pure rosbag2 MCAP library (write, read, recover), the recorder node and the importer of pedestrian track files.",
+    description=(
+        "Bags: the pure rosbag2 MCAP library (write, read, recover), the recorder node "
+        "and the importer of pedestrian track files."
+    ),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

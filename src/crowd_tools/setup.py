@@ -15,7 +15,11 @@ setup(
     zip_safe=False,
     maintainer="Crowd Personality Team",
     maintainer_email="dev@crowd-personality.org",
-    description="Tooling above the graph: the run orchestrator, evaluation from bags, the paper's experiments, their metrics and figures, and the learning pipeline's training set and calibration.",
+    description=(
+        "Tooling above the graph: the run orchestrator, evaluation from bags, the paper's "
+        "experiments, their metrics and figures, and the learning pipeline's training set "
+        "and calibration."
+    ),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

@@ -15,6 +15,9 @@ setup(
     zip_safe=False,
     maintainer="Crowd Personality Team",
     maintainer_email="dev@crowd-personality.org",
-    description="The wiring every node shares: configs as described frozen dataclasses, their ROS parameters, and the one main() of every node.",
+    description=(
+        "The wiring every node shares: configs as described frozen dataclasses, their ROS "
+        "parameters, and the one main() of every node."
+    ),
     license="Apache-2.0",
 )

@@ -28,7 +28,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
-from typing import NamedTuple
+from typing import Final, NamedTuple, cast
 
 import yaml
 from mcap.exceptions import McapError
@@ -45,7 +45,7 @@ from rosbags.typesys.store import Typestore
 
 from .errors import CrowdBagsError
 
-ROSBAG2_VERSION = 9
+ROSBAG2_VERSION: Final = 9
 FLUSH_PERIOD_S = 1.0
 RECORD_DEPTH = 100
 MSG_PACKAGE = 'crowd_msgs'
@@ -164,7 +164,8 @@ def stamp_kind(typestore: Typestore, msgtype: str) -> StampKind:
         return StampKind.LEADING
     first = _first_field(typestore, msgtype)
     if first is not None and first[0] == Nodetype.SEQUENCE:
-        (element_node, element_type), _ = first[1]
+        # A sequence field's definition: ((element node type, element type name), bound).
+        (element_node, element_type), _ = cast(tuple[tuple[Nodetype, str], int], first[1])
         if element_node == Nodetype.NAME and _starts_with_stamp(typestore, element_type):
             return StampKind.FIRST_ELEMENT
     return StampKind.NONE
@@ -240,7 +241,7 @@ def _metadata_text(
         'custom_data': None,
         'ros_distro': 'rosbags',
     }
-    return yaml.safe_dump({'rosbag2_bagfile_information': info}, sort_keys=False)
+    return str(yaml.safe_dump({'rosbag2_bagfile_information': info}, sort_keys=False))
 
 
 def _replace_text(path: Path, text: str) -> None:
@@ -516,7 +517,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     orchestrator could not recover them), keeping every message that reached the disk."""
     import argparse
 
-    parser = argparse.ArgumentParser(prog='python -m crowd_bags.bag', description=main.__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog='python -m crowd_bags.bag', description=(main.__doc__ or '').split('\n')[0])
     sub = parser.add_subparsers(dest='command', required=True)
     recover = sub.add_parser('recover', help='make bags complete and indexed, rewrite metadata.yaml')
     recover.add_argument('bags', type=Path, nargs='+')

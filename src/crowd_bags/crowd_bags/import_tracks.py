@@ -22,9 +22,10 @@ annotated; with --step-s, one per tick of that step instead, each track's positi
 interpolated linearly between its annotations (so a tick sees up to one annotation ahead, as
 any resampling between annotations does). Velocities are causal: the backward difference of
 the track's positions (0 at a track's first sample), or with --velocities file the file's own
-columns (the ETH obsmat's are central differences, which look one annotation ahead). A track is published from its --confirm-steps-th sample on, as a tracker confirms a
-new person; annotations of a track more than 1.5 data steps apart split it, and the part after
-the gap is confirmed anew. Ids that are integers in the uint32 range are kept; other ids (or
+columns (the ETH obsmat's are central differences, which look one annotation ahead). A track
+is published from its --confirm-steps-th sample on, as a tracker confirms a new person;
+annotations of a track more than 1.5 data steps apart split it, and the part after the gap is
+confirmed anew. Ids that are integers in the uint32 range are kept; other ids (or
 all, with --renumber-ids) are numbered 0, 1, ... in order of first appearance.
 Exit codes: 0 written, 2 bad arguments or input (one line naming the line, column or file).
 """
@@ -386,7 +387,7 @@ def convert(rows: TrackRows, options: ImportOptions = ImportOptions()) -> Scene:
     for part in np.split(order, starts[1:]):
         knots = units[part]
         positions = rows.positions[part]
-        given = rows.velocities[part] if options.file_velocities else None
+        given = rows.velocities[part] if options.file_velocities and rows.velocities is not None else None
         if resample_units is None:
             at, times_s = knots, knots * per_unit
         else:

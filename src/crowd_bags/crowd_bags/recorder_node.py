@@ -20,7 +20,8 @@ from crowd_wiring.node_main import run_node
 from crowd_wiring.ros_params import refuse_unknown_parameters
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.clock import Clock, ClockType
+from rclpy.clock import Clock
+from rclpy.clock_type import ClockType
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
@@ -42,10 +43,11 @@ def message_class(msgtype: str) -> type:
     """Return the rclpy message class of ``pkg/msg/Type``."""
     package, _, name = msgtype.split('/')
     try:
-        return getattr(importlib.import_module(f'{package}.msg'), name)
+        cls: type = getattr(importlib.import_module(f'{package}.msg'), name)
     except (ImportError, AttributeError) as err:
         msg = f'topics: message type {msgtype!r} is not installed'
         raise CrowdBagsError(msg) from err
+    return cls
 
 
 PARAMETERS = {'bag_path': '', 'topics': []}   # what the orchestrator checks a run against

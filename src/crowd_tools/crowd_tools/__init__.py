@@ -1,0 +1,11 @@
+"""The tooling above the graph: it starts runs, evaluates their bags, runs the paper's experiments,
+and makes the model's training set and calibration.
+
+The modules are imported one by one (`from crowd_tools import calibrate`); importing the package
+loads none of them.
+"""
+
+__all__ = [
+    "calibrate", "dataset", "errors", "evaluate", "experiments", "main_job", "metrics",
+    "orchestrate", "plots", "run_summary", "sweep"
+]

@@ -15,9 +15,9 @@ other personalities from the prior: the velocity ORCA would give the same person
 state, with that personality's parameters. In the plain samples a person's own track already
 tells their speed, so a model can predict from the track and learn little of phi; at a fixed
 state only phi changes the label, which is how the estimator uses the model (one step, the
-track given, M personalities scored). At every sampled step, each subject's model inputs are built exactly as the estimator builds them, with the
-intended heading either from the goal or estimated from the track (half each), and the
-label is the velocity ORCA gives it in the next step, in its ego frame.
+track given, M personalities scored). At every sampled step, each subject's model inputs are
+built exactly as the estimator builds them, with the intended heading either from the goal or
+estimated from the track (half each), and the label is the velocity ORCA gives it in the next step, in its ego frame.
 """
 
 from __future__ import annotations

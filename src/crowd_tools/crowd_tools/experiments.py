@@ -644,7 +644,7 @@ def category_table(result: evaluate.Evaluation) -> list[str]:
     seen = human['num_updates'] > 0
     lines = ['| category | believed | mean estimated PEN | true PEN | RMS spread | classified as itself |',
              '|---|---|---|---|---|---|']
-    for c, name in enumerate(personality.CATEGORY_NAMES):
+    for name in personality.CATEGORY_NAMES:
         rows = seen & (human['true_category'] == name)
         if not rows.any():
             continue
@@ -885,7 +885,7 @@ def write_results(context: Context, specs: Sequence[RunSpec], evaluations: Mappi
         f'33/33/34 crowd (categories, privacy) with N = {preset.crowd_humans}.',
         f'- Controller `{context.controller.module}`' + (' with parameter `mode`' if context.controller.takes_mode else '')
         + '; estimator `personality_estimator.estimator_node` with its defaults; humans driven by the learned '
-        f'model with heading noise sigma = pi/6 unless stated.',
+        'model with heading noise sigma = pi/6 unless stated.',
         f'- Runs: {len(specs)}; this invocation ran {sum(o.launched for o in context.outcomes)} and skipped '
         f'{sum(not o.launched for o in context.outcomes)} (complete already); it took {context.elapsed_s / 60:.1f} min. '
         f'Sum of the runs\' wall times: {total_run_s / 60:.1f} min '

@@ -8,6 +8,7 @@ from typing import Callable, NoReturn, TypeVar
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.utilities import try_shutdown
 
 N = TypeVar("N", bound=Node)
 CONFIG_ERROR_EXIT = 2
@@ -38,5 +39,5 @@ def run_node(make_node: Callable[[], N], name: str, *, fatal: tuple[type[BaseExc
             if on_exit is not None:
                 on_exit(node)
             node.destroy_node()
-        rclpy.try_shutdown()
+        try_shutdown()
     sys.exit(code)

@@ -22,7 +22,7 @@ import torch
 from . import belief, personality
 from .belief import BeliefConfig
 from crowd_wiring.config import param
-from .errors import ConfigError, EstimatorError
+from .errors import ConfigError
 from .features import Features, build_features, estimate_heading, facing_yaw, to_world
 from .geometry import Walls, cast_rays, nearest_rows
 from .likelihood import LIKELIHOOD_SCALES, named_log_likelihood

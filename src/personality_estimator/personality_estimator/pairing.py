@@ -11,27 +11,27 @@ from __future__ import annotations
 from collections import OrderedDict, deque
 from typing import Any, Generic, TypeVar
 
-T = TypeVar("T")
-O = TypeVar("O")
+T = TypeVar("T")  # the tracks message type
+D = TypeVar("D")  # the odometry message type
 
 
-class OdometryPairing(Generic[T, O]):
+class OdometryPairing(Generic[T, D]):
     def __init__(self, keep: int = 200) -> None:
         self.keep = keep
-        self._odometry: OrderedDict[float, O] = OrderedDict()
+        self._odometry: OrderedDict[float, D] = OrderedDict()
         self._pending: deque[tuple[float, T]] = deque()
 
-    def add_odometry(self, stamp_s: float, odometry: O) -> list[tuple[T, O | None]]:
+    def add_odometry(self, stamp_s: float, odometry: D) -> list[tuple[T, D | None]]:
         self._odometry[stamp_s] = odometry
         while len(self._odometry) > self.keep:
             self._odometry.popitem(last=False)
         return self._release(final=False)
 
-    def add_tracks(self, stamp_s: float, tracks: T) -> list[tuple[T, O | None]]:
+    def add_tracks(self, stamp_s: float, tracks: T) -> list[tuple[T, D | None]]:
         self._pending.append((stamp_s, tracks))
         return self._release(final=False)
 
-    def drain(self) -> list[tuple[T, O | None]]:
+    def drain(self) -> list[tuple[T, D | None]]:
         """Release every pending tracks message with the best odometry there is."""
         return self._release(final=True)
 
@@ -39,8 +39,8 @@ class OdometryPairing(Generic[T, O]):
     def num_pending(self) -> int:
         return len(self._pending)
 
-    def _release(self, final: bool) -> list[tuple[T, O | None]]:
-        out: list[tuple[T, O | None]] = []
+    def _release(self, final: bool) -> list[tuple[T, D | None]]:
+        out: list[tuple[T, D | None]] = []
         while self._pending:
             stamp, tracks = self._pending[0]
             later = len(self._pending) > 1 or any(s > stamp for s in self._odometry)
