@@ -90,7 +90,7 @@ def test_rclpy_is_jazzy() -> None:
     assert importlib.metadata.version("ros-rclpy").startswith("7.1.")
     import rclpy
 
-    assert Path(rclpy.__file__).resolve().is_relative_to(ROOT / ".venv")
+    assert Path(rclpy.__file__).resolve().is_relative_to((ROOT / ".venv").resolve())  # .venv may be a link
 
 
 def test_rmw_is_fastrtps() -> None:
