@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from _common import print_table, write_result
+from _common import print_table, write_sections
 from active_planner.rollout import INFORMATION_BOUNDS, CrowdWorld, RolloutConfig, make_learned_crowd
 from bench_planner import shipped
 from personality_estimator import belief
@@ -313,14 +313,14 @@ def main() -> None:
     model, metadata, model_label = shipped(args.model)
     grid, _ = make_grid(EstimatorConfig())
     builders = {"approach": approach_rows, "orca": orca_rows, "spread": spread_rows, "stranger": stranger_rows}
-    rows: list[dict[str, Any]] = []
+    results: dict[str, tuple[list[dict[str, Any]], dict[str, Any]]] = {}
     for section in args.sections.split(","):
-        section_rows = [{"section": section, **row} for row in builders[section](model, metadata, grid)]
+        section_rows = builders[section](model, metadata, grid)
         print(f"\n== {section}")
-        print_table(section_rows)
-        rows += section_rows
-    path = write_result("information", rows, dict(model=model_label, rollout=RolloutConfig().__dict__,
-                                                 grid_size=len(grid), human_speed_mps=HUMAN_SPEED_MPS))
+        print_table([{"section": section, **row} for row in section_rows])
+        results[section] = (section_rows, {})
+    path = write_sections("information", results, dict(model=model_label, rollout=RolloutConfig().__dict__,
+                                                      grid_size=len(grid), human_speed_mps=HUMAN_SPEED_MPS))
     print(f"\nwrote {path}")
 
 

@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import datetime
-import json
 import math
 import os
 import time
@@ -23,7 +21,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from _common import RESULTS_DIR, print_table, write_result
+from _common import print_table, write_sections
 from active_planner.comfort import ComfortConfig
 from active_planner.coverage import CoverageConfig
 from active_planner.planner import ActivePlanner, CostConfig, PlannerConfig, PlannerObservation, body_command
@@ -277,31 +275,21 @@ def main() -> None:
     load_before = os.getloadavg()
     started = time.perf_counter()
     print(f"model: {model_label}; one torch thread; load average {load_before[0]:.2f}")
-    rows: list[dict[str, Any]] = []
+    results: dict[str, tuple[list[dict[str, Any]], dict[str, Any]]] = {}
     builders = {"latency": lambda: latency_rows(model, metadata, args.quick),
                 "candidates": lambda: candidate_rows(model, metadata, args.quick),
                 "accuracy": lambda: accuracy_rows(model, metadata, args.quick),
                 "quality": lambda: quality_rows(model, metadata, args.quick, args.seeds)}
-    section_meta = {}
     for section in sections:
-        section_rows = [{"section": section, **row} for row in builders[section]()]
+        section_rows = builders[section]()
         print(f"\n== {section}")
-        print_table(section_rows)
-        rows += section_rows
-        section_meta[section] = dict(date_utc=datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-                                     model=model_label, quick=args.quick, load_average_before=load_before,
-                                     load_average_after=os.getloadavg(), duration_s=time.perf_counter() - started)
-    # Sections not run this time keep their rows from the previous result file.
-    previous = RESULTS_DIR / "planner.json"
-    if previous.is_file():
-        old = json.loads(previous.read_text())
-        old_meta = old.get("meta", {}).get("sections", {})
-        kept = {k: v for k, v in old_meta.items() if k not in sections} if isinstance(old_meta, dict) else {}
-        rows += [row for row in old.get("rows", []) if row.get("section") in kept]
-        section_meta = {**kept, **section_meta}
+        print_table([{"section": section, **row} for row in section_rows])
+        results[section] = (section_rows, dict(model=model_label, quick=args.quick, load_average_before=load_before,
+                                                load_average_after=os.getloadavg(),
+                                                duration_s=time.perf_counter() - started))
     meta = dict(torch_threads=1, horizon_steps=PlannerConfig().horizon_steps, default_K=PlannerConfig().num_samples,
-                rollout_defaults=RolloutConfig().__dict__, sections=section_meta)
-    path = write_result("planner", rows, meta)
+                rollout_defaults=RolloutConfig().__dict__)
+    path = write_sections("planner", results, meta)
     print(f"\nwrote {path}")
 
 

@@ -13,8 +13,8 @@ import pytest
 import yaml
 
 from crowd_bags import bag
-from crowd_tools import experiments, orchestrate, sweep
 from crowd_bags.bag import BagWriter, TopicSpec
+from crowd_tools import experiments, orchestrate, sweep
 from crowd_tools.experiments import RunSpec, Status
 
 TS = bag.make_typestore()
@@ -297,3 +297,17 @@ def test_results_markdown_has_the_paper_tables_and_small_plots(tmp_path: Path) -
             'results/belief_true.png', 'results/pe_be_noise.png'} <= set(images)
     for image in images:
         assert (tmp_path / image).is_file() and (tmp_path / image).stat().st_size < 300_000
+
+
+def test_the_report_is_refused_from_a_dirty_tree(monkeypatch, tmp_path: Path, capsys) -> None:
+    monkeypatch.setattr(orchestrate, 'git_commit', lambda where: '0123abc+dirty')
+    started = []
+    monkeypatch.setattr(experiments, 'execute', lambda *args, **kwargs: started.append(args))
+    results = tmp_path / 'RESULTS.md'
+    assert experiments.main(['--preset', 'quick', '--out', str(tmp_path / 'runs'), '--results', str(results)]) == 2
+    err = capsys.readouterr().err
+    assert 'uncommitted changes' in err and '--allow-dirty' in err
+    assert not started and not results.exists()
+    experiments.refuse_dirty_tree(allow_dirty=True)  # the development override
+    monkeypatch.setattr(orchestrate, 'git_commit', lambda where: '0123abc')
+    experiments.refuse_dirty_tree(allow_dirty=False)

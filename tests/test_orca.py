@@ -341,8 +341,8 @@ def _worst_violation(velocity: np.ndarray, lines: list) -> float:  # type: ignor
 
 
 def test_matches_rvo2_reference_on_random_snapshots() -> None:
-    """Against the C++ RVO2 (float32) through the pyrvo bindings, where installed."""
-    module = pytest.importorskip("pyrvo")
+    """Against the C++ RVO2 (float32) through the pyrvo bindings (a test dependency: never skipped)."""
+    import pyrvo as module
     rng = np.random.default_rng(5)
     polygons = _WORLD
     obstacles = Obstacles.from_polygons(polygons)

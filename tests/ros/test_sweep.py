@@ -78,7 +78,8 @@ def cluster(tmp_path: Path) -> Iterator[tuple[str, dict[str, subprocess.Popen[by
 
 def _sweep(address: str, out: Path, seeds: str) -> list[str]:
     return [sys.executable, '-m', 'crowd_tools.experiments', *SMALL, '--seeds', seeds, '--scheduler', address,
-            '--out', str(out), '--results', str(out / 'RESULTS.md'), '--plots', str(out / 'plots')]
+            '--out', str(out), '--results', str(out / 'RESULTS.md'), '--plots', str(out / 'plots'),
+            '--allow-dirty']  # the sweep is under test, not the report's provenance
 
 
 def _complete_runs(out: Path, seed: int) -> list[Path]:

@@ -798,6 +798,16 @@ def presets_table(throughput: Throughput | None, measured: Preset, runs: int, jo
 
 # ---- RESULTS.md ---------------------------------------------------------------------------
 
+def refuse_dirty_tree(allow_dirty: bool) -> None:
+    """Raise ExperimentError when the checkout has uncommitted changes: the report names the
+    commit its numbers come from, and a dirty tree's numbers come from no commit."""
+    commit = orchestrate.git_commit(REPO)
+    if commit.endswith('+dirty') and not allow_dirty:
+        raise ExperimentError(f'the checkout at {REPO} has uncommitted changes (git status), so the report '
+                              f'could not name the code its numbers come from; commit or stash them, '
+                              f'or pass --allow-dirty for a development report marked +dirty')
+
+
 @dataclass(frozen=True)
 class Context:
     """What the report says about how it was made."""
@@ -980,9 +990,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--humans', type=int, default=None,
                         help="override every N of the preset (grid, side runs, crowd; smoke tests)")
     parser.add_argument('--no-progress', action='store_true')
+    parser.add_argument('--allow-dirty', action='store_true',
+                        help='write the report from a tree with uncommitted changes (development; it says +dirty)')
     args = parser.parse_args(argv)
     start = time.monotonic()
     try:
+        refuse_dirty_tree(args.allow_dirty)
         preset = PRESETS[args.preset]
         if args.steps is not None:
             if args.steps < 1:
