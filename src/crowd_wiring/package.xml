@@ -2,7 +2,7 @@
 <package format="3">
   <name>crowd_wiring</name>
   <version>0.1.0</version>
-  <description>The wiring every node shares: configs as described frozen dataclasses, their ROS parameters, and the one main() of every node.</description>
+  <description>The wiring every node shares: the graph's topic names and QoS profiles, configs as described frozen dataclasses, their ROS parameters, and the one main() of every node.</description>
   <maintainer email="dev@crowd-personality.org">Crowd Personality Team</maintainer>
   <license>Apache-2.0</license>
 

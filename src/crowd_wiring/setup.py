@@ -16,8 +16,9 @@ setup(
     maintainer="Crowd Personality Team",
     maintainer_email="dev@crowd-personality.org",
     description=(
-        "The wiring every node shares: configs as described frozen dataclasses, their ROS "
-        "parameters, and the one main() of every node."
+        "The wiring every node shares: the graph's topic names and QoS profiles, configs "
+        "as described frozen dataclasses, their ROS parameters, and the one main() of "
+        "every node."
     ),
     license="Apache-2.0",
 )

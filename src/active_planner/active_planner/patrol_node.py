@@ -10,6 +10,7 @@ import numpy as np
 from crowd_msgs.msg import PlannerDiagnostics
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
+from crowd_wiring import topics
 from crowd_wiring.config import param
 from personality_estimator.conversions import robot_from_odometry
 from crowd_wiring.node_main import run_node
@@ -17,11 +18,10 @@ from crowd_wiring.config import parameter_defaults
 from crowd_wiring.ros_params import declare_config, refuse_unknown_parameters
 from personality_estimator.scenarios import make_scenario
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
 
 from .patrol import PatrolConfig, WaypointLoop, go_to
 
-STATE_QOS = QoSProfile(depth=10)
+STATE_QOS = topics.profile(topics.Qos.STATE)
 
 
 @dataclass(frozen=True)
@@ -40,9 +40,9 @@ class PatrolNode(Node):
         refuse_unknown_parameters(self)
         self.loop = WaypointLoop(scenario.waypoints, self.config.waypoint_tolerance_m)
         # Subscribe first: the simulator starts once cmd_vel has a publisher, so by then robot/odom is heard.
-        self.create_subscription(Odometry, "robot/odom", self.on_odom, STATE_QOS)
-        self.cmd_pub = self.create_publisher(Twist, "cmd_vel", STATE_QOS)
-        self.diag_pub = self.create_publisher(PlannerDiagnostics, "planner/diagnostics", STATE_QOS)
+        self.create_subscription(Odometry, topics.ODOMETRY, self.on_odom, STATE_QOS)
+        self.cmd_pub = self.create_publisher(Twist, topics.CMD_VEL, STATE_QOS)
+        self.diag_pub = self.create_publisher(PlannerDiagnostics, topics.DIAGNOSTICS, STATE_QOS)
         self.get_logger().info(f"patrolling {len(scenario.waypoints)} waypoints of {scenario.name}")
 
     def on_odom(self, msg: Odometry) -> None:

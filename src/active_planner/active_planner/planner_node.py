@@ -37,6 +37,7 @@ import torch
 from crowd_msgs.msg import PersonalityBeliefArray, PersonalityGrid, PlannerDiagnostics, TrackedAgentArray
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped, Twist, TwistStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
+from crowd_wiring import topics
 from crowd_wiring.config import param, parameter_defaults
 from personality_estimator.errors import EstimatorError
 from personality_estimator.estimator import SHIPPED_MODEL
@@ -50,7 +51,6 @@ from personality_estimator.units import DT_S
 from rclpy.executors import ExternalShutdownException
 from rclpy.impl.rcutils_logger import RcutilsLogger
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Bool, Header
 from visualization_msgs.msg import MarkerArray
@@ -67,13 +67,13 @@ from .rollout import ConstantVelocityCrowd, RolloutConfig, make_learned_crowd
 SYNCS = ("lockstep", "latest")
 COMMAND_TYPES = ("twist", "twist_stamped")
 ROBOT_POSE_SOURCES = ("odometry", "pose")
-LOCKSTEP_QOS = QoSProfile(depth=1000)   # deep: a slow plan must not drop the inputs of a later step
+LOCKSTEP_QOS = topics.profile(topics.Qos.LOCKSTEP)
 # latest: room for the odometries of one plan (20 Hz and more), so the node itself drops and counts the older ones
-LATEST_ODOMETRY_QOS = QoSProfile(depth=10)
-LATEST_QOS = QoSProfile(depth=1)        # latest: only the newest tracks, beliefs, goal and robot pose matter
-OUTPUT_QOS = QoSProfile(depth=10)
-MARKER_QOS = QoSProfile(depth=1)
-LATCHED_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LATEST_ODOMETRY_QOS = topics.profile(topics.Qos.LATEST, depth=10)
+LATEST_QOS = topics.profile(topics.Qos.LATEST)  # latest: only the newest tracks, beliefs, goal and robot pose matter
+OUTPUT_QOS = topics.profile(topics.Qos.STATE)
+MARKER_QOS = topics.profile(topics.Qos.LATEST)
+LATCHED_QOS = topics.profile(topics.Qos.LATCHED)
 KEPT_STAMPS = 200
 TIMER_PERIOD_S = 0.01
 LIVE_TIMER_PERIOD_S = 0.005   # latest: an odometry is planned about one tick after the queue is drained
@@ -182,24 +182,24 @@ class PlannerNode(Node):
         self._input_loggers: dict[str, RcutilsLogger] = {}
         odometry_qos, input_qos = (LATEST_ODOMETRY_QOS, LATEST_QOS) if self.live else (LOCKSTEP_QOS, LOCKSTEP_QOS)
         # Subscribe first: the simulator starts once cmd_vel has a publisher, so by then its inputs are heard.
-        self.create_subscription(Odometry, "robot/odom", self.on_odometry, odometry_qos)
-        self.create_subscription(TrackedAgentArray, "tracked_agents", self.on_tracks, input_qos)
-        self.create_subscription(PersonalityBeliefArray, "personality/beliefs", self.on_beliefs, input_qos)
-        self.create_subscription(PersonalityGrid, "personality/grid", self.on_grid, LATCHED_QOS)
+        self.create_subscription(Odometry, topics.ODOMETRY, self.on_odometry, odometry_qos)
+        self.create_subscription(TrackedAgentArray, topics.TRACKS, self.on_tracks, input_qos)
+        self.create_subscription(PersonalityBeliefArray, topics.BELIEFS, self.on_beliefs, input_qos)
+        self.create_subscription(PersonalityGrid, topics.GRID, self.on_grid, LATCHED_QOS)
         if self.settings.map_topic:
             self.create_subscription(OccupancyGrid, self.settings.map_topic, self.on_map, LATCHED_QOS)
-        self.create_subscription(Bool, "planner/stop", self.on_stop, LATEST_QOS)
+        self.create_subscription(Bool, topics.STOP, self.on_stop, LATEST_QOS)
         if self.goal_config.goal_source == "pose":
-            self.create_subscription(PoseStamped, "goal_pose", self.on_goal_pose, LATEST_QOS)
+            self.create_subscription(PoseStamped, topics.GOAL_POSE, self.on_goal_pose, LATEST_QOS)
         elif self.goal_config.goal_source == "path":
-            self.create_subscription(Path, "goal_path", self.on_goal_path, LATEST_QOS)
+            self.create_subscription(Path, topics.GOAL_PATH, self.on_goal_path, LATEST_QOS)
         if self.settings.robot_pose_source == "pose":
-            self.create_subscription(PoseWithCovarianceStamped, "amcl_pose", self.on_robot_pose, LATEST_QOS)
+            self.create_subscription(PoseWithCovarianceStamped, topics.ROBOT_POSE, self.on_robot_pose, LATEST_QOS)
         stamped = self.settings.command_type == "twist_stamped"
-        self.cmd_pub = self.create_publisher(TwistStamped if stamped else Twist, "cmd_vel", OUTPUT_QOS)
-        self.diag_pub = self.create_publisher(PlannerDiagnostics, "planner/diagnostics", OUTPUT_QOS)
-        self.marker_pub = self.create_publisher(MarkerArray, "visualization/plan", MARKER_QOS)
-        self.arrived_pub = self.create_publisher(Bool, "planner/arrived", LATCHED_QOS)
+        self.cmd_pub = self.create_publisher(TwistStamped if stamped else Twist, topics.CMD_VEL, OUTPUT_QOS)
+        self.diag_pub = self.create_publisher(PlannerDiagnostics, topics.DIAGNOSTICS, OUTPUT_QOS)
+        self.marker_pub = self.create_publisher(MarkerArray, topics.PLAN_MARKERS, MARKER_QOS)
+        self.arrived_pub = self.create_publisher(Bool, topics.ARRIVED, LATCHED_QOS)
         self.create_timer(LIVE_TIMER_PERIOD_S if self.live else TIMER_PERIOD_S, self.on_timer)
         if self.live:
             self.create_timer(DROP_LOG_PERIOD_S, self.log_drops)

@@ -12,9 +12,9 @@ from __future__ import annotations
 from typing import Any, Generic, TypeVar
 
 from crowd_msgs.msg import TrackedAgentArray
+from crowd_wiring import topics
 from crowd_wiring.ros_params import declare_config, refuse_unknown_parameters
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
 
 from . import conversions
 from .core import Converted
@@ -22,8 +22,8 @@ from .core import Converted
 C = TypeVar("C")
 
 # Reliable, like every tracker these adapters read publishes; a deeper backlog would only be stale.
-INPUT_QOS = QoSProfile(depth=10)
-OUTPUT_QOS = QoSProfile(depth=10)
+INPUT_QOS = topics.profile(topics.Qos.STATE)
+OUTPUT_QOS = topics.profile(topics.Qos.STATE)
 LOG_THROTTLE_S = 5.0
 
 

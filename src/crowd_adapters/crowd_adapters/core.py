@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from typing import Hashable, Iterable, Sequence
 
 import numpy as np
+from crowd_wiring import topics
 from crowd_wiring.config import param
 from personality_estimator.errors import ConfigError
 from personality_estimator.units import BODY_RADIUS_M
@@ -188,7 +189,7 @@ def _check_forget(forget_ids_after_s: float) -> None:
 @dataclass(frozen=True)
 class SpencerAdapterConfig:
     input_topic: str = param("/spencer/perception/tracked_persons", "spencer_tracking_msgs/TrackedPersons to read")
-    output_topic: str = param("tracked_agents", "crowd_msgs/TrackedAgentArray to publish")
+    output_topic: str = param(topics.TRACKS, "crowd_msgs/TrackedAgentArray to publish")
     keep_occluded: bool = param(False, "publish tracks the tracker marks occluded (predicted, not seen); false drops them")
     radius_m: float = param(BODY_RADIUS_M, "body radius given to every person (m)")
     forget_ids_after_s: float = param(60.0, "a SPENCER track id unseen this long is forgotten; if it comes back it gets a new track id (s)")
@@ -201,7 +202,7 @@ class SpencerAdapterConfig:
 @dataclass(frozen=True)
 class HunavAdapterConfig:
     input_topic: str = param("/human_states", "hunav_msgs/Agents to read")
-    output_topic: str = param("tracked_agents", "crowd_msgs/TrackedAgentArray to publish")
+    output_topic: str = param(topics.TRACKS, "crowd_msgs/TrackedAgentArray to publish")
     radius_m: float = param(BODY_RADIUS_M, "body radius of an agent whose own radius is not positive (m)")
 
     def validate(self) -> None:
@@ -211,7 +212,7 @@ class HunavAdapterConfig:
 @dataclass(frozen=True)
 class LegTrackerAdapterConfig:
     input_topic: str = param("/people_tracked", "leg_tracker/PersonArray to read")
-    output_topic: str = param("tracked_agents", "crowd_msgs/TrackedAgentArray to publish")
+    output_topic: str = param(topics.TRACKS, "crowd_msgs/TrackedAgentArray to publish")
     radius_m: float = param(BODY_RADIUS_M, "body radius given to every person (m)")
     filter_alpha: float = param(0.5, "alpha-beta velocity filter: position gain (0, 1]")
     filter_beta: float = param(0.167, "alpha-beta velocity filter: velocity gain, 0 < beta < 4 - 2 alpha (default: Benedict-Bordner for alpha 0.5)")
@@ -229,7 +230,7 @@ class LegTrackerAdapterConfig:
 @dataclass(frozen=True)
 class PeopleAdapterConfig:
     input_topic: str = param("/people", "people_msgs/People to read")
-    output_topic: str = param("tracked_agents", "crowd_msgs/TrackedAgentArray to publish")
+    output_topic: str = param(topics.TRACKS, "crowd_msgs/TrackedAgentArray to publish")
     min_reliability: float = param(0.0, "drop people whose reliability is below this")
     radius_m: float = param(BODY_RADIUS_M, "body radius given to every person (m)")
     forget_ids_after_s: float = param(60.0, "a name unseen this long is forgotten; if it comes back it gets a new track id (s)")

@@ -42,11 +42,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from crowd_wiring import topics
 from tqdm import tqdm
 
 from .errors import CrowdBagsError
 
-TOPIC = "tracked_agents"
+TOPIC = topics.TRACKS
 MSGTYPE = "crowd_msgs/msg/TrackedAgentArray"
 FORMATS = ("auto", "frames", "obsmat", "csv")
 FORMAT_COLUMNS = {"frames": ("frame", "id", "x", "y"), "obsmat": ("frame", "id", "x", "z", "y", "vx", "vz", "vy")}

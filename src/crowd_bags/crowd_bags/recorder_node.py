@@ -16,6 +16,7 @@ from __future__ import annotations
 import functools
 import importlib
 
+from crowd_wiring import topics
 from crowd_wiring.node_main import run_node
 from crowd_wiring.ros_params import refuse_unknown_parameters
 from rcl_interfaces.msg import ParameterDescriptor
@@ -23,7 +24,6 @@ from rclpy.node import Node
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
 from . import bag
@@ -31,10 +31,9 @@ from .bag import BagWriter, TopicQos, TopicSpec
 from .errors import CrowdBagsError
 
 QOS_BY_CLASS = {
-    TopicQos.RELIABLE: QoSProfile(depth=bag.RECORD_DEPTH),
-    TopicQos.SENSOR: QoSProfile(depth=bag.RECORD_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT),
-    TopicQos.LATCHED: QoSProfile(depth=bag.RECORD_DEPTH,
-                                 durability=DurabilityPolicy.TRANSIENT_LOCAL),
+    TopicQos.RELIABLE: topics.profile(topics.Qos.STATE, depth=bag.RECORD_DEPTH),
+    TopicQos.SENSOR: topics.profile(topics.Qos.SENSOR, depth=bag.RECORD_DEPTH),
+    TopicQos.LATCHED: topics.profile(topics.Qos.LATCHED, depth=bag.RECORD_DEPTH),
 }
 READY_SERVICE = '~/ready'
 

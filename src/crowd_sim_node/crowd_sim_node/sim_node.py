@@ -10,6 +10,7 @@ import rclpy
 from crowd_msgs.msg import CrowdCategoryProportions, CrowdGroundTruth, TrackedAgentArray
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
+from crowd_wiring import topics
 from crowd_wiring.config import param, parameter_defaults
 from personality_estimator.conversions import stamp_from_seconds
 from personality_estimator.errors import EstimatorError
@@ -17,7 +18,7 @@ from crowd_wiring.node_main import run_node
 from crowd_wiring.ros_params import declare_config, refuse_unknown_parameters
 from rclpy.node import Node
 from rclpy.duration import Duration
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import LaserScan
 from std_srvs.srv import Trigger
@@ -29,8 +30,8 @@ from .motion import make_motion_model
 from .realtime import RealtimeStats
 from .simulation import SimConfig, Simulation
 
-STATE_QOS = QoSProfile(depth=10)
-MARKER_QOS = QoSProfile(depth=1)
+STATE_QOS = topics.profile(topics.Qos.STATE)
+MARKER_QOS = topics.profile(topics.Qos.LATEST)
 CLOCK_MODES = ("lockstep", "realtime")
 COMMAND_TYPES = ("twist", "twist_stamped")
 LOG_THROTTLE_S = 5.0
@@ -75,21 +76,21 @@ class SimNode(Node):
         config = declare_config(self, SimConfig())
         refuse_unknown_parameters(self)
         self.sim = Simulation(config, make_motion_model(config, self.settings.model_path))
-        self.clock_pub = self.create_publisher(Clock, "/clock", STATE_QOS)
-        self.odom_pub = self.create_publisher(Odometry, "robot/odom", STATE_QOS)
-        self.scan_pub = self.create_publisher(LaserScan, "robot/scan", qos_profile_sensor_data)
-        self.tracks_pub = self.create_publisher(TrackedAgentArray, "tracked_agents", STATE_QOS)
-        self.truth_pub = self.create_publisher(CrowdGroundTruth, "crowd/ground_truth", STATE_QOS)
-        self.marker_pub = self.create_publisher(MarkerArray, "visualization/crowd", MARKER_QOS)
+        self.clock_pub = self.create_publisher(Clock, topics.CLOCK, STATE_QOS)
+        self.odom_pub = self.create_publisher(Odometry, topics.ODOMETRY, STATE_QOS)
+        self.scan_pub = self.create_publisher(LaserScan, topics.SCAN, topics.profile(topics.Qos.SENSOR))
+        self.tracks_pub = self.create_publisher(TrackedAgentArray, topics.TRACKS, STATE_QOS)
+        self.truth_pub = self.create_publisher(CrowdGroundTruth, topics.GROUND_TRUTH, STATE_QOS)
+        self.marker_pub = self.create_publisher(MarkerArray, topics.CROWD_MARKERS, MARKER_QOS)
         self.state_publishers = (self.clock_pub, self.odom_pub, self.scan_pub, self.tracks_pub, self.truth_pub,
                                  self.marker_pub)
         if self.settings.command_type == "twist_stamped":
-            self.create_subscription(TwistStamped, "cmd_vel", self.on_cmd_vel_stamped, STATE_QOS)
+            self.create_subscription(TwistStamped, topics.CMD_VEL, self.on_cmd_vel_stamped, STATE_QOS)
         else:
-            self.create_subscription(Twist, "cmd_vel", self.on_cmd_vel, STATE_QOS)
-        self.create_service(Trigger, "sim/start", self.on_start)
+            self.create_subscription(Twist, topics.CMD_VEL, self.on_cmd_vel, STATE_QOS)
+        self.create_service(Trigger, topics.SIM_START, self.on_start)
         if self.settings.lockstep_wait_for_estimator:
-            self.create_subscription(CrowdCategoryProportions, "personality/crowd_proportions", self.on_estimate,
+            self.create_subscription(CrowdCategoryProportions, topics.PROPORTIONS, self.on_estimate,
                                      STATE_QOS)
         self.command: tuple[np.ndarray, float] = (np.zeros(2), 0.0)
         self.running = False
@@ -127,8 +128,8 @@ class SimNode(Node):
         waiting += [s.topic_name for s in self.subscriptions if s.get_publisher_count() < self.count_publishers(s.topic_name)]
         if self.settings.clock_mode == "lockstep":
             # The controller and the estimator create these publishers after their subscriptions.
-            waited_for = [s for s in self.subscriptions if s.topic_name.endswith("cmd_vel") or
-                          s.topic_name.endswith("personality/crowd_proportions")]
+            waited_for = [s for s in self.subscriptions if s.topic_name.endswith(topics.CMD_VEL) or
+                          s.topic_name.endswith(topics.PROPORTIONS)]
             waiting += [f"{s.topic_name} (no publisher yet)" for s in waited_for if s.get_publisher_count() == 0]
         return waiting
 

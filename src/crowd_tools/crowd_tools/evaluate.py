@@ -57,18 +57,14 @@ import yaml
 from personality_estimator import personality
 
 from crowd_bags import bag
+from crowd_wiring import topics
 
 from . import metrics
 from .errors import CrowdToolsError
 
-GROUND_TRUTH = 'crowd/ground_truth'
-TRACKED = 'tracked_agents'
-ODOM = 'robot/odom'
-BELIEFS = 'personality/beliefs'
-PROPORTIONS = 'personality/crowd_proportions'
-GRID = 'personality/grid'
-DIAGNOSTICS = 'planner/diagnostics'
-COMMANDS = 'cmd_vel'  # counted only: a Twist has no stamp to place it at a step
+GROUND_TRUTH, TRACKED, ODOM = topics.GROUND_TRUTH, topics.TRACKS, topics.ODOMETRY
+BELIEFS, PROPORTIONS, GRID, DIAGNOSTICS = topics.BELIEFS, topics.PROPORTIONS, topics.GRID, topics.DIAGNOSTICS
+COMMANDS = topics.CMD_VEL  # counted only: a Twist has no stamp to place it at a step
 TOPICS = (GROUND_TRUTH, TRACKED, ODOM, BELIEFS, PROPORTIONS, GRID, DIAGNOSTICS, COMMANDS)
 EARLY_FRACTION = 0.1  # the scatter's "early" step, as a fraction of the run
 CATEGORIES = personality.CATEGORY_NAMES

@@ -63,6 +63,7 @@ from personality_estimator import personality
 from tqdm import tqdm
 
 from crowd_bags import bag
+from crowd_wiring import topics
 
 from . import evaluate, metrics, orchestrate, plots, sweep
 from .errors import CrowdToolsError
@@ -74,15 +75,15 @@ PAPER_NOISE_RAD = math.pi / 6
 THREE_CATEGORIES = 'aggressive=0.33,normal=0.33,shy=0.34'
 RECORDER, SIM, ESTIMATOR = 'recorder', 'sim_node', 'estimator_node'
 RECORD = (
-    '/clock:rosgraph_msgs/msg/Clock',
-    'robot/odom:nav_msgs/msg/Odometry',
-    'tracked_agents:crowd_msgs/msg/TrackedAgentArray',
-    'crowd/ground_truth:crowd_msgs/msg/CrowdGroundTruth',
-    'cmd_vel:geometry_msgs/msg/Twist',
-    'planner/diagnostics:crowd_msgs/msg/PlannerDiagnostics',
-    'personality/beliefs:crowd_msgs/msg/PersonalityBeliefArray',
-    'personality/crowd_proportions:crowd_msgs/msg/CrowdCategoryProportions',
-    'personality/grid:crowd_msgs/msg/PersonalityGrid',
+    f'{topics.CLOCK}:rosgraph_msgs/msg/Clock',
+    f'{topics.ODOMETRY}:nav_msgs/msg/Odometry',
+    f'{topics.TRACKS}:crowd_msgs/msg/TrackedAgentArray',
+    f'{topics.GROUND_TRUTH}:crowd_msgs/msg/CrowdGroundTruth',
+    f'{topics.CMD_VEL}:geometry_msgs/msg/Twist',
+    f'{topics.DIAGNOSTICS}:crowd_msgs/msg/PlannerDiagnostics',
+    f'{topics.BELIEFS}:crowd_msgs/msg/PersonalityBeliefArray',
+    f'{topics.PROPORTIONS}:crowd_msgs/msg/CrowdCategoryProportions',
+    f'{topics.GRID}:crowd_msgs/msg/PersonalityGrid',
 )
 
 
@@ -193,7 +194,7 @@ def plan_runs(preset: Preset) -> list[RunSpec]:
 
 def run_config(spec: RunSpec, controller: Controller, preset: Preset, sets: Sequence[str] = ()) -> dict[str, Any]:
     """The orchestrator config of one run (``sets``: NODE.PARAM=VALUE overrides)."""
-    record = [t for t in RECORD if not (spec.crowd_level and t.startswith('personality/beliefs:'))]
+    record = [t for t in RECORD if not (spec.crowd_level and t.startswith(f'{topics.BELIEFS}:'))]
     # The estimator runs on sim time: it stamps its grid with its clock, and the recorder logs
     # unstamped messages at the latest stamp seen, so a wall-clock stamp would skew the bag. The
     # controller stays on wall time: its input-wait timer must tick while lock-step holds the

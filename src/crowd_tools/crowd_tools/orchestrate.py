@@ -42,6 +42,7 @@ from typing import IO, Any
 import yaml
 
 from crowd_bags import bag
+from crowd_wiring import topics
 
 from .run_summary import estimation_summary
 from .errors import CrowdToolsError
@@ -70,15 +71,15 @@ RUN_DEFAULTS: dict[str, Any] = {
     'stop_grace_s': 5.0,
 }
 RUN_KEYS = frozenset(RUN_DEFAULTS) | {'nodes', 'record'}
-PER_PERSON_TOPIC = 'personality/beliefs'
+PER_PERSON_TOPIC = topics.BELIEFS
 SHM_DIR = Path('/dev/shm')
-COMMAND_TOPIC, STAMPED_COMMAND = 'cmd_vel', 'geometry_msgs/msg/TwistStamped'
-PLANNER_DIAGNOSTICS = 'planner/diagnostics'
+COMMAND_TOPIC, STAMPED_COMMAND = topics.CMD_VEL, 'geometry_msgs/msg/TwistStamped'
+PLANNER_DIAGNOSTICS = topics.DIAGNOSTICS
 LOCKSTEP_TIMEOUT_LINE = 'stepping with the last command'   # the sim's line for each lock-step timeout
 WORKSPACE_PACKAGES = ('crowd_sim_node', 'crowd_bags', 'personality_estimator', 'active_planner', 'crowd_adapters')
 ROS_PARAMETERS = {'use_sim_time': False, 'start_type_description_service': True}   # every rclpy node has them
 PARAMS_KEY = 'ros__parameters'
-SIM_START_SERVICE = 'sim/start'  # std_srvs/Trigger; relative, so /sim/start in our graph
+SIM_START_SERVICE = topics.SIM_START  # relative, so /sim/start in our graph
 PR_SET_PDEATHSIG = 1  # prctl option (linux/prctl.h)
 
 
@@ -528,8 +529,8 @@ def bag_summary(bag_path: Path) -> list[str]:
     """Steps, simulated duration and messages per topic of a run's bag."""
     counts = bag.message_counts(bag_path)
     lines = []
-    if '/clock' in counts:
-        stamps = [t for _, t, _ in bag.read_messages(bag_path, ['/clock'])]
+    if topics.CLOCK in counts:
+        stamps = [t for _, t, _ in bag.read_messages(bag_path, [topics.CLOCK])]
         if stamps:
             lines.append(f'steps: {len(stamps) - 1}   simulated: '
                          f'{(stamps[-1] - stamps[0]) * 1e-9:.2f} s')

@@ -16,10 +16,10 @@ import torch
 from crowd_msgs.msg import CrowdCategoryProportions, PersonalityBeliefArray, PersonalityGrid, TrackedAgentArray
 from nav_msgs.msg import OccupancyGrid, Odometry
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile
 from std_msgs.msg import Header
 
 from . import conversions
+from crowd_wiring import topics
 from crowd_wiring.config import param, parameter_defaults
 from .errors import ConfigError, EstimatorError
 from .estimator import EstimatorConfig, PersonalityEstimator, scored_proportions
@@ -30,9 +30,9 @@ from crowd_wiring.ros_params import declare_config, refuse_unknown_parameters
 
 # Lock-step simulation sends one message per step and waits; a live tracker's backlog beyond
 # a few messages is stale, and the model steps interpolate across a dropped one.
-INPUT_QOS = QoSProfile(depth=10)
-OUTPUT_QOS = QoSProfile(depth=10)
-LATCHED_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+INPUT_QOS = topics.profile(topics.Qos.STATE)
+OUTPUT_QOS = topics.profile(topics.Qos.STATE)
+LATCHED_QOS = topics.profile(topics.Qos.LATCHED)
 PAIRING_WAIT_S = 0.5  # release a tracks message whose odometry never came after this wall time
 LOG_THROTTLE_S = 5.0
 
@@ -75,12 +75,12 @@ class EstimatorNode(Node):
         self.dropped_agents = 0
         self.min_crowd_size = self.settings.min_crowd_size if self.settings.crowd_level else 0
         # Subscribe first: the simulator starts once this node's output has a publisher.
-        self.create_subscription(Odometry, "robot/odom", self.on_odometry, INPUT_QOS)
-        self.create_subscription(TrackedAgentArray, "tracked_agents", self.on_tracks, INPUT_QOS)
+        self.create_subscription(Odometry, topics.ODOMETRY, self.on_odometry, INPUT_QOS)
+        self.create_subscription(TrackedAgentArray, topics.TRACKS, self.on_tracks, INPUT_QOS)
         self.beliefs_pub = None if self.settings.crowd_level else self.create_publisher(
-            PersonalityBeliefArray, "personality/beliefs", OUTPUT_QOS)
-        self.proportions_pub = self.create_publisher(CrowdCategoryProportions, "personality/crowd_proportions", OUTPUT_QOS)
-        grid_pub = self.create_publisher(PersonalityGrid, "personality/grid", LATCHED_QOS)
+            PersonalityBeliefArray, topics.BELIEFS, OUTPUT_QOS)
+        self.proportions_pub = self.create_publisher(CrowdCategoryProportions, topics.PROPORTIONS, OUTPUT_QOS)
+        grid_pub = self.create_publisher(PersonalityGrid, topics.GRID, LATCHED_QOS)
         description = (f"{config.grid} grid, M={self.estimator.num_personalities}, seed {config.grid_seed}; "
                        f"likelihood {config.likelihood} at " +
                        ", ".join(f"{k} {v:.4g}" for k, v in self.estimator.scales.items()))

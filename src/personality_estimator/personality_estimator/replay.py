@@ -30,6 +30,7 @@ from typing import Any, Sequence
 import yaml
 from builtin_interfaces.msg import Time
 from crowd_bags import bag
+from crowd_wiring import topics
 from crowd_wiring.config import replace_checked
 from rclpy.serialization import serialize_message
 from tqdm import tqdm
@@ -41,14 +42,14 @@ from .estimator_node import EstimatorNodeConfig
 from .pairing import OdometryPairing
 
 NODE_SECTION = "estimator_node"
-TRACKS, ODOMETRY = "tracked_agents", "robot/odom"
+TRACKS, ODOMETRY = topics.TRACKS, topics.ODOMETRY
 NODE_ONLY = ("torch_threads", "use_sim_time", "max_clock_skew_s", "map_topic")
 DEFAULT_FRAME = "map"
 NO_USABLE_TRACKS_EXIT = 3
 OUTPUT_TOPICS = {
-    "personality/beliefs": "crowd_msgs/msg/PersonalityBeliefArray",
-    "personality/crowd_proportions": "crowd_msgs/msg/CrowdCategoryProportions",
-    "personality/grid": "crowd_msgs/msg/PersonalityGrid",
+    topics.BELIEFS: "crowd_msgs/msg/PersonalityBeliefArray",
+    topics.PROPORTIONS: "crowd_msgs/msg/CrowdCategoryProportions",
+    topics.GRID: "crowd_msgs/msg/PersonalityGrid",
 }
 
 
@@ -131,13 +132,13 @@ def replay(bag_path: Path, out_path: Path, parameters: dict[str, Any], remaps: d
     odometry_topic = resolve_topic(list(counts), remaps.get(ODOMETRY, ODOMETRY)) if use_robot else None
     estimator = PersonalityEstimator(config)
     topics = [bag.TopicSpec(name, msgtype, bag.default_qos(msgtype)) for name, msgtype in OUTPUT_TOPICS.items()
-              if not (crowd_level and name == "personality/beliefs")]
+              if not (crowd_level and name == topics.BELIEFS)]
     pairing: OdometryPairing[Any, Any] = OdometryPairing()
     stats = ReplayStats(written={}, with_robot=odometry_topic is not None)
     scored_ids: set[int] = set()
     with bag.BagWriter(out_path, topics) as writer, \
             tqdm(total=counts[tracks_topic], desc="replay", disable=not progress) as bar:
-        writer.write("personality/grid", 0, serialize_message(
+        writer.write(topics.GRID, 0, serialize_message(
             conversions.grid_to_msg(estimator.grid, estimator.labels, f"replay of {bag_path}", Time())))
 
         def process(ready: list[tuple[Any, Any]]) -> None:
@@ -155,9 +156,9 @@ def replay(bag_path: Path, out_path: Path, parameters: dict[str, Any], remaps: d
                     log_ns = round(report.stamp_s * 1e9)
                     scored_ids.update(int(i) for i in report.ids[report.num_updates > 0])
                     if not crowd_level:
-                        writer.write("personality/beliefs", log_ns,
+                        writer.write(topics.BELIEFS, log_ns,
                                      serialize_message(conversions.beliefs_to_msg(report, stamp)))
-                    writer.write("personality/crowd_proportions", log_ns, serialize_message(
+                    writer.write(topics.PROPORTIONS, log_ns, serialize_message(
                         conversions.proportions_to_msg(*scored_proportions(report, estimator.grid, min_crowd_size),
                                                        stamp)))
 
