@@ -11,11 +11,10 @@ from crowd_msgs.msg import PlannerDiagnostics
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from crowd_wiring import topics
-from crowd_wiring.config import param
-from personality_estimator.conversions import robot_from_odometry
+from crowd_wiring.config import param, parameter_defaults
 from crowd_wiring.node_main import run_node
-from crowd_wiring.config import parameter_defaults
 from crowd_wiring.ros_params import declare_config, refuse_unknown_parameters
+from personality_estimator.conversions import robot_from_odometry
 from personality_estimator.scenarios import make_scenario
 from rclpy.node import Node
 

@@ -14,19 +14,19 @@ from dataclasses import dataclass
 
 import torch
 from crowd_msgs.msg import CrowdCategoryProportions, PersonalityBeliefArray, PersonalityGrid, TrackedAgentArray
+from crowd_wiring import topics
+from crowd_wiring.config import param, parameter_defaults
+from crowd_wiring.node_main import run_node
+from crowd_wiring.ros_params import declare_config, refuse_unknown_parameters
 from nav_msgs.msg import OccupancyGrid, Odometry
 from rclpy.node import Node
 from std_msgs.msg import Header
 
 from . import conversions
-from crowd_wiring import topics
-from crowd_wiring.config import param, parameter_defaults
 from .errors import ConfigError, EstimatorError
 from .estimator import EstimatorConfig, PersonalityEstimator, scored_proportions
-from crowd_wiring.node_main import run_node
 from .pairing import OdometryPairing
 from .scenarios import open_world
-from crowd_wiring.ros_params import declare_config, refuse_unknown_parameters
 
 # Lock-step simulation sends one message per step and waits; a live tracker's backlog beyond
 # a few messages is stale, and the model steps interpolate across a dropped one.
