@@ -60,17 +60,17 @@ class RecorderNode(Node):
         super().__init__('recorder', enable_rosout=False)
         bag_path = self.declare_parameter('bag_path', '', ParameterDescriptor(
             description='rosbag2 directory to create (must not exist)', read_only=True)).value
-        topics = self.declare_parameter('topics', Parameter.Type.STRING_ARRAY,
+        topic_texts = self.declare_parameter('topics', Parameter.Type.STRING_ARRAY,
                                         ParameterDescriptor(
             description="topics to record, each 'name:pkg/msg/Type'", read_only=True)).value
         refuse_unknown_parameters(self)
         if not bag_path:
             msg = 'bag_path: must name the bag directory to create'
             raise CrowdBagsError(msg)
-        if not topics:
+        if not topic_texts:
             msg = 'topics: must list at least one topic'
             raise CrowdBagsError(msg)
-        specs = [bag.parse_topic_spec(text) for text in topics]
+        specs = [bag.parse_topic_spec(text) for text in topic_texts]
         classes = [message_class(spec.msgtype) for spec in specs]
         self.writer = BagWriter(bag_path, specs)
         self.writer.open()

@@ -131,12 +131,12 @@ def replay(bag_path: Path, out_path: Path, parameters: dict[str, Any], remaps: d
                              f"{', '.join(sorted(counts)) or 'none'}); remap with --topic {TRACKS}:=NAME")
     odometry_topic = resolve_topic(list(counts), remaps.get(ODOMETRY, ODOMETRY)) if use_robot else None
     estimator = PersonalityEstimator(config)
-    topics = [bag.TopicSpec(name, msgtype, bag.default_qos(msgtype)) for name, msgtype in OUTPUT_TOPICS.items()
-              if not (crowd_level and name == topics.BELIEFS)]
+    outputs = [bag.TopicSpec(name, msgtype, bag.default_qos(msgtype)) for name, msgtype in OUTPUT_TOPICS.items()
+               if not (crowd_level and name == topics.BELIEFS)]
     pairing: OdometryPairing[Any, Any] = OdometryPairing()
     stats = ReplayStats(written={}, with_robot=odometry_topic is not None)
     scored_ids: set[int] = set()
-    with bag.BagWriter(out_path, topics) as writer, \
+    with bag.BagWriter(out_path, outputs) as writer, \
             tqdm(total=counts[tracks_topic], desc="replay", disable=not progress) as bar:
         writer.write(topics.GRID, 0, serialize_message(
             conversions.grid_to_msg(estimator.grid, estimator.labels, f"replay of {bag_path}", Time())))
