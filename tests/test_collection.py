@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import os
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -16,11 +15,11 @@ pytestmark = pytest.mark.slow
 
 
 def test_pure_tests_collect_without_the_workspace():
-    # Only what a fresh shell has: no ROS variables, no install/ on any path.
-    env = {key: value for key, value in os.environ.items()
-           if not key.startswith(("AMENT_", "COLCON_", "ROS_", "CMAKE_")) and key not in ("PYTHONPATH", "LD_LIBRARY_PATH")}
-    result = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q", "-m", "not ros", "-p",
-                             "no:cacheprovider"], cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+    # A fresh shell that enters only the venv (tools/env.sh --no-workspace): no install/ anywhere.
+    env = {"HOME": os.environ.get("HOME", "/tmp"), "PATH": os.defpath, "LANG": "C.UTF-8",
+           "ROS_DOMAIN_ID": os.environ.get("ROS_DOMAIN_ID", "0")}
+    command = 'source tools/env.sh --no-workspace && python -m pytest --collect-only -q -m "not ros" -p no:cacheprovider'
+    result = subprocess.run(["bash", "-c", command], cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-2000:]
     assert "error" not in result.stdout.lower().split("short test summary info")[-1], result.stdout[-3000:]
     collected = [line for line in result.stdout.splitlines() if "::" in line]
