@@ -39,14 +39,15 @@ faults: setup
 # (L1: the median velocity, which free walkers keep to), a second fine-tuning on a set with a
 # probing robot and counterfactual labels (ORCA's velocity for the same person in the same
 # state with two other personalities: what makes the model's predictions depend on phi at a
-# given state), then the likelihood calibration on the held-out set. About 20 minutes on 2 cores.
+# given state; in half of its episodes the humans walk with the simulator's heading noise, so
+# that a wavering track does not read as a slow person), then the likelihood calibration on the held-out set. About 20 minutes on 2 cores.
 MODEL ?= src/personality_estimator/personality_estimator/models/behaviour.pt
 DATA_DIR ?= data
 train: setup
 	@$(IN_ENV) python -m crowd_sim_node.dataset --out $(DATA_DIR)/orca_train.npz --episodes 160 --seed 0 && \
 	  python -m crowd_sim_node.dataset --out $(DATA_DIR)/orca_heldout.npz --episodes 30 --seed 1 && \
 	  python -m crowd_sim_node.dataset --out $(DATA_DIR)/orca_counterfactual.npz --episodes 160 --seed 3 \
-	    --probing-share 0.5 --near-robot-first --counterfactuals 2 && \
+	    --probing-share 0.5 --near-robot-first --counterfactuals 2 --heading-noise-share 0.5 && \
 	  python -m personality_estimator.train --data $(DATA_DIR)/orca_train.npz --out $(DATA_DIR)/behaviour_l2.pt \
 	    --max-epochs 60 --patience-epochs 8 --batch-size 1024 --learning-rate 2e-3 $(ARGS) && \
 	  python -m personality_estimator.train --data $(DATA_DIR)/orca_train.npz --out $(DATA_DIR)/behaviour_l1.pt \

@@ -1,9 +1,12 @@
 """The training-set generator: counterfactual labels are ORCA's own answer, the probing robot
 goes to people, and the options keep the plain set as it was."""
 
+import dataclasses
+
 import numpy as np
 import pytest
-from crowd_sim_node.dataset import (DatasetConfig, ProbingRobot, choose_subjects, counterfactual_velocities, generate)
+from crowd_sim_node.dataset import (DatasetConfig, NoisyOrcaMotion, ProbingRobot, choose_subjects,
+                                    counterfactual_velocities, generate)
 from crowd_sim_node.errors import CrowdSimError
 from crowd_sim_node.simulation import SimConfig, Simulation
 from personality_estimator import personality
@@ -71,3 +74,25 @@ def test_counterfactuals_add_labels_for_the_same_inputs() -> None:
         assert len(np.unique(augmented.phi[rows], axis=0)) == 3
     with pytest.raises(CrowdSimError, match="counterfactuals"):
         DatasetConfig(counterfactuals=-1).validate()
+
+
+def test_noisy_episodes_walk_a_noisy_heading_and_keep_the_intended_label() -> None:
+    rng = np.random.default_rng(3)
+    motion = NoisyOrcaMotion(np.pi / 6, rng)
+    sim = Simulation(SimConfig(scenario="room", num_humans=8, seed=6, pref_velocity_jitter_mps=0.0), motion)
+    turned, kept = [], []
+    for _ in range(40):
+        sim.step(np.zeros(2), 0.0)
+        walked, intended = sim.velocities[:8], motion.intended
+        moving = np.linalg.norm(intended, axis=1) > 0.2
+        cos = (walked * intended).sum(1) / np.maximum(np.linalg.norm(walked, axis=1) * np.linalg.norm(intended, axis=1), 1e-9)
+        turned += np.degrees(np.arccos(np.clip(cos[moving], -1, 1))).tolist()
+        kept += (np.linalg.norm(walked, axis=1) - np.linalg.norm(intended, axis=1))[moving].tolist()
+    assert 15 < np.median(turned) < 30                 # median |N(0, 30 deg)| is 20 deg
+    np.testing.assert_allclose(kept, 0.0, atol=1e-9)   # a rotation: the chosen speed is walked
+    config = DatasetConfig(episodes=1, steps_per_episode=20, max_humans=4, seed=7, heading_noise_share=1.0)
+    noisy = generate(config, progress=False)
+    plain = generate(dataclasses.replace(config, heading_noise_share=0.0), progress=False)
+    assert len(noisy) == len(plain) and not np.allclose(noisy.state, plain.state)
+    with pytest.raises(CrowdSimError, match="heading_noise_share"):
+        DatasetConfig(heading_noise_share=1.5).validate()

@@ -15,7 +15,12 @@ other personalities from the prior: the velocity ORCA would give the same person
 state, with that personality's parameters. In the plain samples a person's own track already
 tells their speed, so a model can predict from the track and learn little of phi; at a fixed
 state only phi changes the label, which is how the estimator uses the model (one step, the
-track given, M personalities scored). At every sampled step, each subject's model inputs are built exactly as the estimator builds them, with the
+track given, M personalities scored). With `heading_noise_share` s > 0, the humans of that share
+of the episodes walk ORCA's velocity rotated by N(0, sigma^2) (`heading_noise_rad`), as the
+simulator's learned-model humans walk NN_F's output rotated by it; their label stays the
+velocity ORCA chose. Without such samples the model reads a wavering track as a slow person:
+learned-model humans under the paper's sigma = pi/6 slowed from 1.1 to 0.3 m/s within a minute,
+and their personality no longer showed in how they walked. At every sampled step, each subject's model inputs are built exactly as the estimator builds them, with the
 intended heading either from the goal or estimated from the track (half each), and the
 label is the velocity ORCA gives it in the next step, in its ego frame.
 """
@@ -34,16 +39,16 @@ import dataclasses
 
 import numpy as np
 from personality_estimator import personality
-from personality_estimator.features import build_features, estimate_heading, facing_yaw, to_ego
+from personality_estimator.features import build_features, estimate_heading, facing_yaw, to_ego, to_world
 from personality_estimator.train import HEADING_ESTIMATED, HEADING_FROM_GOAL, TrainingSet
 from personality_estimator.units import D_H_M, D_R_M, T_H
 from tqdm import tqdm
 
 from .errors import CrowdSimError
 from .orca import orca_velocities
-from .simulation import SimConfig, Simulation
+from .simulation import OrcaMotion, SimConfig, Simulation
 
-GENERATOR_VERSION = 2
+GENERATOR_VERSION = 3
 PROBE_MODES = ("head-on", "crossing", "standing")
 
 
@@ -60,6 +65,8 @@ class DatasetConfig:
     probing_share: float = 0.0         # share of episodes whose robot probes people (the rest: random goals)
     near_robot_first: bool = False     # subjects within d_H of the robot are sampled first
     counterfactuals: int = 0           # extra labels per subject: ORCA's velocity with another personality
+    heading_noise_share: float = 0.0   # share of episodes whose humans walk ORCA's velocity with heading noise
+    heading_noise_rad: float = np.pi / 6   # its sigma (the paper's simulator noise)
 
     def validate(self) -> None:
         if self.episodes < 1 or self.steps_per_episode <= T_H or self.sample_every_steps < 1:
@@ -70,6 +77,23 @@ class DatasetConfig:
             raise CrowdSimError(f"counterfactuals: must be >= 0, got {self.counterfactuals}")
         if not 0.0 <= self.probing_share <= 1.0:
             raise CrowdSimError(f"probing_share: must be in [0, 1], got {self.probing_share}")
+        if not 0.0 <= self.heading_noise_share <= 1.0 or not self.heading_noise_rad >= 0.0:
+            raise CrowdSimError(f"heading_noise_share must be in [0, 1] and heading_noise_rad >= 0, got "
+                                f"{self.heading_noise_share}, {self.heading_noise_rad}")
+
+
+class NoisyOrcaMotion(OrcaMotion):
+    """ORCA's velocity rotated by Gaussian heading noise: what the person intended stays in `intended`."""
+
+    name = "orca-noisy"
+
+    def __init__(self, heading_noise_rad: float, rng: np.random.Generator) -> None:
+        self.heading_noise_rad, self.rng = heading_noise_rad, rng
+        self.intended = np.zeros((0, 2))
+
+    def human_velocities(self, sim: Simulation, pref_velocities: np.ndarray) -> np.ndarray:
+        self.intended = super().human_velocities(sim, pref_velocities)
+        return to_world(self.intended, self.rng.normal(0.0, self.heading_noise_rad, len(self.intended)))
 
 
 class RandomGoalRobot:
@@ -173,7 +197,9 @@ def sample_episode(episode: int, config: DatasetConfig, rng: np.random.Generator
     num_humans = int(np.clip(np.round(np.exp(rng.uniform(np.log(config.min_humans), np.log(config.max_humans + 0.5)))),
                              config.min_humans, config.max_humans))
     scenario = str(rng.choice(config.scenarios))
-    sim = Simulation(SimConfig(scenario=scenario, num_humans=num_humans, seed=int(rng.integers(2**31))))
+    noisy = rng.uniform() < config.heading_noise_share if config.heading_noise_share > 0 else False
+    motion = NoisyOrcaMotion(config.heading_noise_rad, rng) if noisy else None
+    sim = Simulation(SimConfig(scenario=scenario, num_humans=num_humans, seed=int(rng.integers(2**31))), motion)
     probing = rng.uniform() < config.probing_share if config.probing_share > 0 else False
     robot = ProbingRobot(sim, rng) if probing else RandomGoalRobot(sim, rng)
     phi_all = np.array([h.expression.pen_expressed for h in sim.humans])
@@ -200,7 +226,8 @@ def sample_episode(episode: int, config: DatasetConfig, rng: np.random.Generator
                     to_ego(velocity, features.facing_yaw.astype(float)), np.full(count, episode), sources))
         sim.step(robot.command(), 0.0)
         if sample:
-            target = to_ego(sim.velocities[subjects], features.facing_yaw.astype(float))
+            chosen = motion.intended if motion is not None else sim.velocities[:num_humans]
+            target = to_ego(chosen[subjects], features.facing_yaw.astype(float))
             parts.append(TrainingSet.from_features(features, phi_all[subjects], target, np.full(count, episode), sources))
     return TrainingSet.concatenate(parts, {}) if parts else None
 
@@ -235,11 +262,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="sample the people within d_H of the robot first at every step")
     parser.add_argument("--counterfactuals", type=int, default=defaults.counterfactuals,
                         help="extra labels per subject: ORCA's velocity in the same state with another personality")
+    parser.add_argument("--heading-noise-share", type=float, default=defaults.heading_noise_share,
+                        help="share of episodes whose humans walk ORCA's velocity with Gaussian heading noise")
+    parser.add_argument("--heading-noise-rad", type=float, default=defaults.heading_noise_rad,
+                        help="sigma of that noise (rad)")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     config = DatasetConfig(episodes=args.episodes, steps_per_episode=args.steps_per_episode, seed=args.seed,
                            probing_share=args.probing_share, near_robot_first=args.near_robot_first,
-                           counterfactuals=args.counterfactuals)
+                           counterfactuals=args.counterfactuals, heading_noise_share=args.heading_noise_share,
+                           heading_noise_rad=args.heading_noise_rad)
     try:
         data = generate(config, progress=not args.no_progress)
     except CrowdSimError as err:
