@@ -8,7 +8,8 @@ personalities, the same noise, so the difference active - inactive of a seed is 
 sample. Everything runs in-process (simulator, estimator, planner on one torch thread each;
 `--jobs` runs at a time), with the metrics of `crowd_sim_node.evaluate`: PE and BE at the
 last step over every human of the crowd (a human never observed counts with the uniform
-belief), #Itr = pair-steps closer than 0.3 d_H among the robot and the humans it tracks,
+belief) and their means over every 10th step (PE_mean, BE_mean: how fast the beliefs
+converge, the paper's curves), #Itr = pair-steps closer than 0.3 d_H among the robot and the humans it tracks,
 collisions = robot-human contact onsets. Rows: one per run, one per cell (mean paired
 difference with its 95 % t-interval, reductions as in RESULTS.md), and the mean over cells.
 Results do not depend on compute speed (no deadline: the planner always finishes).
@@ -36,6 +37,7 @@ from personality_estimator.metrics import (mean_ci, observed_interactions, onset
                                            prediction_error, in_contact)
 from tqdm import tqdm
 
+CURVE_EVERY_STEPS = 10    # PE_mean / BE_mean: the mean over these steps, how fast the beliefs converge
 CONFIGS = {"planner": PlannerConfig, "costs": CostConfig, "rollout": RolloutConfig, "coverage": CoverageConfig}
 
 
@@ -52,24 +54,8 @@ def parse_overrides(pairs: list[str]) -> dict[str, dict[str, Any]]:
     return overrides
 
 
-def run_one(job: tuple[str, int, str, int, str, int, dict[str, dict[str, Any]], str | None]) -> dict[str, Any]:
-    scenario, n, humans, seed, mode, steps, overrides, model_path = job
-    torch.set_num_threads(1)
-    model, metadata, _ = shipped(model_path)
-    planner_config = PlannerConfig(mode=mode, seed=seed, **overrides["planner"])
-    loop = Loop(scenario, n, model, metadata, planner_config, RolloutConfig(**overrides["rollout"]), seed=seed,
-                learned_humans=humans == "learned", costs=CostConfig(**overrides["costs"]),
-                coverage=CoverageConfig(**overrides["coverage"]))
-    interactions, contacts, walls = 0, [], []
-    started = time.perf_counter()
-    for _ in range(steps):
-        result, wall, _ = loop.step()
-        walls.append(wall)
-        sim = loop.sim
-        visible = np.zeros(n, dtype=bool)
-        visible[sim.visible_humans()] = True
-        interactions += observed_interactions(sim.robot_position, sim.positions[:n], visible)
-        contacts.append(in_contact(sim.robot_position, sim.positions[:n]))
+def crowd_metrics(loop: Loop, n: int) -> tuple[float, float, float]:
+    """PE and BE over every human of the crowd (never scored: the uniform belief), and the share scored."""
     snapshot = loop.estimator.tracks.snapshot()
     grid = loop.estimator.grid
     log_b = belief.uniform(n, len(grid)).numpy()
@@ -81,9 +67,34 @@ def run_one(job: tuple[str, int, str, int, str, int, dict[str, dict[str, Any]], 
     log_b_t = torch.as_tensor(log_b)
     expected = belief.expected_personality(log_b_t, grid).numpy()
     truth = np.array([h.expression.pen_expressed for h in loop.sim.humans])
+    return (float(prediction_error(expected, truth).mean()), float(belief.entropy(log_b_t).mean()),
+            float(seen.mean()))
+
+
+def run_one(job: tuple[str, int, str, int, str, int, dict[str, dict[str, Any]], str | None]) -> dict[str, Any]:
+    scenario, n, humans, seed, mode, steps, overrides, model_path = job
+    torch.set_num_threads(1)
+    model, metadata, _ = shipped(model_path)
+    planner_config = PlannerConfig(mode=mode, seed=seed, **overrides["planner"])
+    loop = Loop(scenario, n, model, metadata, planner_config, RolloutConfig(**overrides["rollout"]), seed=seed,
+                learned_humans=humans == "learned", costs=CostConfig(**overrides["costs"]),
+                coverage=CoverageConfig(**overrides["coverage"]))
+    interactions, contacts, walls, curve = 0, [], [], []
+    started = time.perf_counter()
+    for step in range(steps):
+        result, wall, _ = loop.step()
+        walls.append(wall)
+        sim = loop.sim
+        visible = np.zeros(n, dtype=bool)
+        visible[sim.visible_humans()] = True
+        interactions += observed_interactions(sim.robot_position, sim.positions[:n], visible)
+        contacts.append(in_contact(sim.robot_position, sim.positions[:n]))
+        if (step + 1) % CURVE_EVERY_STEPS == 0:
+            curve.append(crowd_metrics(loop, n))
+    pe, be, seen = crowd_metrics(loop, n)
     return dict(scenario=scenario, N=n, humans=humans, seed=seed, mode=mode, steps=steps,
-                PE=float(prediction_error(expected, truth).mean()), BE=float(belief.entropy(log_b_t).mean()),
-                itr=interactions, collisions=int(onsets(np.array(contacts)).sum()), seen=float(seen.mean()),
+                PE=pe, BE=be, PE_mean=float(np.mean([c[0] for c in curve])), BE_mean=float(np.mean([c[1] for c in curve])),
+                itr=interactions, collisions=int(onsets(np.array(contacts)).sum()), seen=seen,
                 planner_p50_ms=float(np.median(walls) * 1e3), wall_s=time.perf_counter() - started)
 
 
@@ -96,13 +107,13 @@ def cell_rows(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
                           (scenario, n, humans, mode)} for mode in ("active", "inactive")}
         seeds = sorted(set(by_mode["active"]) & set(by_mode["inactive"]))
         row: dict[str, Any] = dict(scenario=scenario, N=n, humans=humans, pairs=len(seeds))
-        for metric in ("PE", "BE", "itr", "seen"):
+        for metric in ("PE", "BE", "PE_mean", "BE_mean", "itr", "seen"):
             active = np.array([by_mode["active"][s][metric] for s in seeds], dtype=float)
             inactive = np.array([by_mode["inactive"][s][metric] for s in seeds], dtype=float)
             mean, low, high, _ = mean_ci(active - inactive)
             row[f"d{metric}"] = mean
             row[f"d{metric}_ci"] = f"[{low:.3f}, {high:.3f}]"
-            if metric in ("PE", "BE"):
+            if metric in ("PE", "BE", "PE_mean", "BE_mean"):
                 reduction, r_low, r_high, _ = paired_reduction(active, inactive)
                 row[f"{metric}_reduction_pct"] = 100 * reduction
                 row[f"{metric}_reduction_ci"] = f"[{100 * r_low:.1f}, {100 * r_high:.1f}]"
@@ -120,12 +131,15 @@ def summary_rows(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:
     for humans in sorted({c["humans"] for c in cells}):
         mine = [c for c in cells if c["humans"] == humans]
         row: dict[str, Any] = dict(humans=humans, cells=len(mine))
-        for key in ("dPE", "dBE", "PE_reduction_pct", "BE_reduction_pct", "ditr", "dseen"):
+        for key in ("dPE", "dBE", "PE_reduction_pct", "BE_reduction_pct", "PE_mean_reduction_pct",
+                    "BE_mean_reduction_pct", "ditr", "dseen"):
             mean, low, high, _ = mean_ci(np.array([c[key] for c in mine]))
             row[key] = mean
             row[f"{key}_ci"] = f"[{low:.3f}, {high:.3f}]"
         row["cells_PE_lower_excl0"] = sum(1 for c in mine if _upper(c["dPE_ci"]) < 0)
         row["cells_BE_lower_excl0"] = sum(1 for c in mine if _upper(c["dBE_ci"]) < 0)
+        row["cells_PE_mean_lower_excl0"] = sum(1 for c in mine if _upper(c["dPE_mean_ci"]) < 0)
+        row["cells_BE_mean_lower_excl0"] = sum(1 for c in mine if _upper(c["dBE_mean_ci"]) < 0)
         row["cells_itr_higher"] = sum(1 for c in mine if c["itr_active"] > c["itr_inactive"])
         row["collisions"] = sum(c["collisions"] for c in mine)
         rows.append(row)

@@ -40,10 +40,13 @@ from personality_estimator.model import load_model  # noqa: E402
 TARGET_ACCURACY = 0.9
 
 
-def identify(model, metadata, likelihood: str, grid: str, seed: int, steps: int, humans: str = "orca") -> dict:
+def identify(model, metadata, likelihood: str, grid: str, seed: int, steps: int, humans: str = "orca",
+             motion_model_path: str = "", heading_noise_rad: float = SimConfig.heading_noise_rad) -> dict:
+    """Category accuracy and PE / BE curves of the estimator on 30 humans (learned ones driven by
+    `motion_model_path`, default the shipped model, with this heading noise)."""
     config = SimConfig(scenario="room", num_humans=30, crowd="aggressive=1,normal=1,shy=1", seed=seed,
-                       motion_model=humans)
-    sim = Simulation(config, make_motion_model(config))
+                       motion_model=humans, heading_noise_rad=heading_noise_rad)
+    sim = Simulation(config, make_motion_model(config, motion_model_path))
     estimator = PersonalityEstimator(EstimatorConfig(likelihood=likelihood, grid=grid), model=model, metadata=metadata)
     truth = np.array([personality.CATEGORY_NAMES.index(h.category) for h in sim.humans])
     true_pen = np.array([h.expression.pen_expressed for h in sim.humans])
