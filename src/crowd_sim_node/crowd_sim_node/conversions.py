@@ -26,6 +26,8 @@ CATEGORY_COLOURS = {  # RGBA
     "random": (0.6, 0.6, 0.6, 1.0),
 }
 ROBOT_COLOUR = (1.0, 0.55, 0.0, 1.0)
+PLAYER_COLOUR = (0.9, 0.0, 0.9, 1.0)
+PLAYER_FRAME = "player"
 
 
 def yaw_to_quaternion(yaw: float) -> Quaternion:
@@ -54,6 +56,21 @@ def odometry_to_msg(sim: Simulation, stamp: Time) -> Odometry:
     return msg
 
 
+def player_odometry_to_msg(sim: Simulation, stamp: Time) -> Odometry:
+    """The player's true pose in map (facing: its direction of motion) and twist in its own frame."""
+    i = sim.player_index
+    assert i is not None
+    msg = Odometry(header=_header(stamp), child_frame_id=PLAYER_FRAME)
+    x, y = sim.positions[i]
+    yaw = float(sim.facing_yaw[i])
+    msg.pose.pose.position = Point(x=float(x), y=float(y), z=0.0)
+    msg.pose.pose.orientation = yaw_to_quaternion(yaw)
+    vx, vy = sim.velocities[i]
+    cos, sin = math.cos(yaw), math.sin(yaw)
+    msg.twist.twist.linear = Vector3(x=float(cos * vx + sin * vy), y=float(-sin * vx + cos * vy), z=0.0)
+    return msg
+
+
 def scan_to_msg(sim: Simulation, stamp: Time) -> LaserScan:
     ranges = sim.robot_scan()
     return LaserScan(
@@ -70,7 +87,7 @@ def tracked_agents_to_msg(sim: Simulation, stamp: Time) -> TrackedAgentArray:
     """The humans within the robot's range, as a perfect people tracker would report them."""
     agents = []
     for i in sim.visible_humans():
-        agent = TrackedAgent(track_id=int(sim.humans[i].track_id), radius_m=BODY_RADIUS_M)
+        agent = TrackedAgent(track_id=sim.track_id(int(i)), radius_m=BODY_RADIUS_M)
         x, y = sim.positions[i]
         vx, vy = sim.velocities[i]
         agent.pose.pose.position = Point(x=float(x), y=float(y), z=0.0)
@@ -122,6 +139,9 @@ def markers_to_msg(sim: Simulation, stamp: Time, include_walls: bool) -> MarkerA
     markers = [_disc(int(h.track_id), "humans", sim.positions[i], BODY_RADIUS_M, CATEGORY_COLOURS[h.category], stamp)
                for i, h in enumerate(sim.humans)]
     markers.append(_disc(0, "robot", sim.robot_position, sim.config.robot_radius_m, ROBOT_COLOUR, stamp))
+    if sim.player_index is not None:
+        markers.append(_disc(sim.player_index, "player", sim.positions[sim.player_index], BODY_RADIUS_M, PLAYER_COLOUR,
+                             stamp))
     if include_walls:
         walls = Marker(header=_header(stamp), ns="walls", id=0, type=Marker.LINE_LIST, action=Marker.ADD)
         walls.pose.orientation.w = 1.0

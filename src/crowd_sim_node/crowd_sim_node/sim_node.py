@@ -48,6 +48,7 @@ class SimNodeConfig:
     max_steps: int = param(0, "exit after this many steps (0 = run until stopped)")
     autostart: bool = param(True, "start stepping at once; false waits for the sim/start service")
     lockstep_wait_for_estimator: bool = param(False, "lockstep: also wait for the estimator's output of the current step (personality/crowd_proportions), so no belief lags behind the world")
+    lockstep_wait_for_player: bool = param(False, "lockstep, with player: also wait for the player's command stamped with the current step (a bot); otherwise the player's latest command is used")
     wall_marker_period_steps: int = param(40, "republish the wall markers every this many steps")
     model_path: str = param("", "behaviour-model weights for motion_model 'learned' (empty: the shipped model)")
 
@@ -91,11 +92,19 @@ class SimNode(Node):
         if self.settings.lockstep_wait_for_estimator:
             self.create_subscription(CrowdCategoryProportions, "personality/crowd_proportions", self.on_estimate,
                                      STATE_QOS)
+        self.player_velocity = np.zeros(2)
+        self.wait_for_player = config.player and self.settings.lockstep_wait_for_player \
+            and self.settings.clock_mode == "lockstep"
+        if config.player:
+            self.player_pub = self.create_publisher(Odometry, "player/odom", STATE_QOS)
+            self.state_publishers += (self.player_pub,)
+            self.create_subscription(TwistStamped, "player/cmd_vel", self.on_player_cmd_vel, STATE_QOS)
         self.command: tuple[np.ndarray, float] = (np.zeros(2), 0.0)
         self.running = False
         self.waiting_since: float | None = None  # wall time the current step was published (lock-step)
         self.have_command = False                # lock-step: the command of the current step arrived
         self.have_estimate = not self.settings.lockstep_wait_for_estimator
+        self.have_player = not self.wait_for_player
         self.done = False
         self.realtime: RealtimeStats | None = None
         if self.settings.clock_mode == "lockstep":
@@ -121,13 +130,30 @@ class SimNode(Node):
         self.start()
         return response
 
+    def on_player_cmd_vel(self, msg: TwistStamped) -> None:
+        """The player's velocity in map (a key state turned into m/s); refused with one line when malformed."""
+        velocity = np.array([msg.twist.linear.x, msg.twist.linear.y])
+        if msg.header.frame_id != conversions.MAP_FRAME or not np.all(np.isfinite(velocity)):
+            self.get_logger().warning(f"player/cmd_vel refused: needs a finite velocity in frame "
+                                      f"{conversions.MAP_FRAME!r}, got {velocity.tolist()} in "
+                                      f"{msg.header.frame_id!r}", throttle_duration_sec=LOG_THROTTLE_S)
+            return
+        key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if self.wait_for_player and key != self.current_stamp():
+            return   # a bot's answer to another step
+        self.player_velocity = velocity
+        if self.wait_for_player:
+            self.have_player = True
+            self.advance_when_ready()
+
     def unmatched_topics(self) -> list[str]:
         """Topics where some peer the graph shows is not matched to this node yet, or a peer lock-step waits for is missing."""
         waiting = [p.topic_name for p in self.state_publishers if p.get_subscription_count() < self.count_subscribers(p.topic_name)]
         waiting += [s.topic_name for s in self.subscriptions if s.get_publisher_count() < self.count_publishers(s.topic_name)]
         if self.settings.clock_mode == "lockstep":
             # The controller and the estimator create these publishers after their subscriptions.
-            waited_for = [s for s in self.subscriptions if s.topic_name.endswith("cmd_vel") or
+            waited_for = [s for s in self.subscriptions if s.topic_name.endswith("/cmd_vel") and
+                          (self.wait_for_player or not s.topic_name.endswith("player/cmd_vel")) or
                           s.topic_name.endswith("personality/crowd_proportions")]
             waiting += [f"{s.topic_name} (no publisher yet)" for s in waited_for if s.get_publisher_count() == 0]
         return waiting
@@ -172,7 +198,8 @@ class SimNode(Node):
         return stamp.sec, stamp.nanosec
 
     def advance_when_ready(self) -> None:
-        if self.running and self.waiting_since is not None and self.have_command and self.have_estimate:
+        if self.running and self.waiting_since is not None and self.have_command and self.have_estimate \
+                and self.have_player:
             self.advance()
 
     def check_timeout(self) -> None:
@@ -181,7 +208,8 @@ class SimNode(Node):
             timeout = self.settings.lockstep_first_timeout_s if self.sim.step_index == 0 else self.settings.lockstep_timeout_s
             if waited > timeout:
                 missing = " and ".join(name for name, have in (("cmd_vel", self.have_command),
-                                                                ("estimator output", self.have_estimate)) if not have)
+                                                                ("estimator output", self.have_estimate),
+                                                                ("player/cmd_vel", self.have_player)) if not have)
                 self.get_logger().warning(
                     f"no {missing} for step {self.sim.step_index} within {timeout:.2f} s; "
                     "stepping with the last command")   # orchestrate.LOCKSTEP_TIMEOUT_LINE counts these
@@ -205,7 +233,7 @@ class SimNode(Node):
             if self.realtime is not None:
                 self.get_logger().info(self.realtime.line())
             return
-        self.sim.step(*self.command)
+        self.sim.step(*self.command, self.player_velocity if self.sim.player_index is not None else None)
         self.publish_state()
 
     def publish_state(self) -> None:
@@ -216,6 +244,8 @@ class SimNode(Node):
         self.scan_pub.publish(conversions.scan_to_msg(sim, stamp))
         self.tracks_pub.publish(conversions.tracked_agents_to_msg(sim, stamp))
         self.truth_pub.publish(conversions.ground_truth_to_msg(sim, stamp))
+        if sim.player_index is not None:
+            self.player_pub.publish(conversions.player_odometry_to_msg(sim, stamp))
         walls = sim.step_index % self.settings.wall_marker_period_steps == 0
         self.marker_pub.publish(conversions.markers_to_msg(sim, stamp, include_walls=walls))
         if self.realtime is not None:
@@ -223,6 +253,7 @@ class SimNode(Node):
         if self.settings.clock_mode == "lockstep":
             self.have_command = False
             self.have_estimate = not self.settings.lockstep_wait_for_estimator
+            self.have_player = not self.wait_for_player
             self.waiting_since = time.monotonic()
 
 

@@ -4,6 +4,10 @@ One step: every human's preferred velocity points at its goal at its preferred s
 motion model (ORCA ground truth, or the learned model) turns the shared snapshot into new
 velocities; the robot takes its commanded velocity; everyone moves by v * dt (explicit
 Euler, as RVO2 does). Seeded and deterministic.
+
+With `player` one more person walks among them: the row after the crowd (before the robot),
+moved by the velocity the step is given for it (a person's key presses), seen by ORCA and by
+the tracker like the others, with no goal, no ground truth and no personality of its own.
 """
 
 from __future__ import annotations
@@ -46,6 +50,8 @@ class SimConfig:
     robot_range_m: float = param(D_R_M, "d_R: humans within this distance of the robot are tracked (m)")
     human_range_m: float = param(D_H_M, "d_H: range of the humans' own rays (m)")
     scan_rays: int = param(181, "robot LaserScan rays over its front 180 degrees")
+    player: bool = param(False, "one more person, track id num_humans, moved by the player's velocity command (keys), not by the motion model")
+    player_max_speed_mps: float = param(2.5, "the player's speed limit; faster commands are scaled down (m/s)")
 
     def validate(self) -> None:
         """Raise CrowdSimError naming the first bad parameter."""
@@ -61,7 +67,7 @@ class SimConfig:
             value = getattr(self, f.name)
             if isinstance(value, float) and not np.isfinite(value):
                 raise CrowdSimError(f"{f.name}: must be finite, got {value}")
-        positive = ("dt_s", "robot_radius_m", "robot_max_speed_mps", "robot_max_yaw_rate_rps", "goal_tolerance_m",
+        positive = ("dt_s", "robot_radius_m", "player_max_speed_mps", "robot_max_speed_mps", "robot_max_yaw_rate_rps", "goal_tolerance_m",
                     "time_horizon_obst_s", "robot_range_m", "human_range_m")
         for name in positive:
             if getattr(self, name) <= 0:
@@ -123,13 +129,14 @@ class OrcaMotion:
     name = "orca"
 
     def human_velocities(self, sim: "Simulation", pref_velocities: np.ndarray) -> np.ndarray:
-        pref = np.concatenate([pref_velocities, sim.velocities[-1:]])
+        n = sim.num_humans
+        pref = np.concatenate([pref_velocities, sim.velocities[n:]])   # the player and the robot keep theirs
         new = orca_velocities(sim.positions, sim.velocities, pref, sim.orca_agents, sim.obstacles, sim.config.dt_s)
-        return new[:-1]
+        return new[:n]
 
 
 class Simulation:
-    """The world state and its step. Agent index N (the last row) is the robot."""
+    """The world state and its step. Rows 0..N-1 are the crowd, row N the player (if any), the last row the robot."""
 
     def __init__(self, config: SimConfig, motion_model: MotionModel | None = None) -> None:
         config.validate()
@@ -142,13 +149,16 @@ class Simulation:
         self.humans = self._make_humans()
         self.orca_agents = self._make_agent_arrays()
         n = config.num_humans
-        self.positions = np.zeros((n + 1, 2))
-        self.velocities = np.zeros((n + 1, 2))
-        self.positions[n] = self.scenario.waypoints[0]
-        self.positions[:n] = self._spawn_humans()
+        people = n + int(config.player)
+        self.positions = np.zeros((people + 1, 2))
+        self.velocities = np.zeros((people + 1, 2))
+        self.positions[-1] = self.scenario.waypoints[0]
+        self.positions[:people] = self._spawn_humans()
         self.lane_radius_m = np.linalg.norm(self.positions[:n], axis=1)
         self.goals = self._initial_goals()
         self.facing_yaw = np.arctan2(*(self.goals - self.positions[:n]).T[::-1]) if n else np.zeros(0)
+        if config.player:   # facing the room's centre until it moves
+            self.facing_yaw = np.append(self.facing_yaw, np.arctan2(*-self.positions[n][::-1]))
         self.robot_yaw = 0.0
         self.robot_yaw_rate = 0.0
         self.step_index = 0
@@ -169,15 +179,18 @@ class Simulation:
     def _make_agent_arrays(self) -> AgentArrays:
         c = self.config
         params = np.array([h.expression.parameters for h in self.humans]).reshape(-1, 5)
-        pref_speed = np.append(params[:, 4], c.robot_max_speed_mps)
+        # The player and the robot are seen by ORCA (their bodies, their velocities), not steered by it.
+        others = [(BODY_RADIUS_M, c.player_max_speed_mps)] * int(c.player) + [(c.robot_radius_m, c.robot_max_speed_mps)]
+        radius, max_speed = (np.array(column) for column in zip(*others))
+        count = len(self.humans) + len(others)
         return AgentArrays(
-            radius_m=np.append(params[:, 3], c.robot_radius_m),
-            max_speed_mps=np.append(params[:, 4] * c.max_speed_ratio, c.robot_max_speed_mps),
-            neighbor_dist_m=np.append(params[:, 0], 0.0),
-            max_neighbors=np.array([h.expression.max_neighbors for h in self.humans] + [0], dtype=np.int64),
-            time_horizon_s=np.append(params[:, 2], 1.0),
-            time_horizon_obst_s=np.full(len(pref_speed), c.time_horizon_obst_s),
-            active=np.append(np.ones(len(self.humans), dtype=bool), False),
+            radius_m=np.concatenate([params[:, 3], radius]),
+            max_speed_mps=np.concatenate([params[:, 4] * c.max_speed_ratio, max_speed]),
+            neighbor_dist_m=np.concatenate([params[:, 0], np.zeros(len(others))]),
+            max_neighbors=np.array([h.expression.max_neighbors for h in self.humans] + [0] * len(others), dtype=np.int64),
+            time_horizon_s=np.concatenate([params[:, 2], np.ones(len(others))]),
+            time_horizon_obst_s=np.full(count, c.time_horizon_obst_s),
+            active=np.append(np.ones(len(self.humans), dtype=bool), np.zeros(len(others), dtype=bool)),
         )
 
     def _spawn_humans(self) -> np.ndarray:
@@ -186,12 +199,12 @@ class Simulation:
         In dense crowds the personal-space discs cannot all fit; the body discs always do,
         and ORCA then spreads everyone out from there.
         """
-        n = self.config.num_humans
+        n = self.config.num_humans + int(self.config.player)   # the player is placed last, like one more
         radii = self.orca_agents.radius_m
         placed = np.zeros((n + 1, 2))
-        placed[0] = self.positions[n]
+        placed[0] = self.positions[-1]
         placed_radii = np.zeros(n + 1)
-        placed_radii[0] = radii[n] + 1.0  # keep clear of the robot's start
+        placed_radii[0] = radii[-1] + 1.0  # keep clear of the robot's start
         for i in range(n):
             candidates = self.scenario.sample_free(256, self.rng, margin_m=radii[i] + 0.1)
             gaps = np.linalg.norm(candidates[:, None] - placed[None, : i + 1], axis=-1) - placed_radii[: i + 1]
@@ -226,6 +239,15 @@ class Simulation:
     def robot_position(self) -> np.ndarray:
         return self.positions[-1]
 
+    @property
+    def player_index(self) -> int | None:
+        """Row of the player in positions and velocities (its track id too), or None without one."""
+        return self.config.num_humans if self.config.player else None
+
+    def track_id(self, index: int) -> int:
+        """Track id of the person in row `index` (the player's is its row)."""
+        return index if index == self.player_index else int(self.humans[index].track_id)
+
     def preferred_velocities(self, max_speed_mps: np.ndarray | None = None, jitter: bool = True) -> np.ndarray:
         """(N, 2): toward the goal at the preferred speed, slowing to arrive, plus RVO2's jitter.
 
@@ -244,38 +266,55 @@ class Simulation:
         jitter_mps = self.rng.uniform(0, self.config.pref_velocity_jitter_mps, n)
         return pref + jitter_mps[:, None] * np.stack([np.cos(angle), np.sin(angle)], axis=1)
 
-    def step(self, robot_linear_body: np.ndarray, robot_yaw_rate_rps: float) -> None:
-        """Advance one step with the robot's body-frame velocity command (m/s, rad/s).
+    def step(self, robot_linear_body: np.ndarray, robot_yaw_rate_rps: float,
+             player_velocity: np.ndarray | None = None) -> None:
+        """Advance one step with the robot's body-frame velocity command (m/s, rad/s) and, with a
+        player, the player's map-frame velocity (m/s; None stands still).
 
         Raises CrowdSimError (the world is untouched) on a non-finite command.
         """
         cmd = np.asarray(robot_linear_body, dtype=float).reshape(2)
         if not (np.all(np.isfinite(cmd)) and np.isfinite(robot_yaw_rate_rps)):
             raise CrowdSimError(f"cmd_vel: non-finite command linear={cmd.tolist()} angular={robot_yaw_rate_rps}")
+        player_v = np.zeros(2) if player_velocity is None else np.asarray(player_velocity, dtype=float).reshape(2)
+        if not np.all(np.isfinite(player_v)):
+            raise CrowdSimError(f"player/cmd_vel: non-finite velocity {player_v.tolist()}")
         c = self.config
         n = self.num_humans
         pref = self.preferred_velocities()
         human_v = self.motion_model.human_velocities(self, pref) if n else np.zeros((0, 2))
 
         cos, sin = np.cos(self.robot_yaw), np.sin(self.robot_yaw)
-        robot_v = np.array([cos * cmd[0] - sin * cmd[1], sin * cmd[0] + cos * cmd[1]])
-        largest = float(np.max(np.abs(robot_v)))
-        speed = largest * float(np.linalg.norm(robot_v / largest)) if largest > 0 else 0.0   # no overflow at 1e308
-        if speed > c.robot_max_speed_mps:
-            robot_v = (robot_v / largest) * (c.robot_max_speed_mps / (speed / largest))
+        robot_v = _limited(np.array([cos * cmd[0] - sin * cmd[1], sin * cmd[0] + cos * cmd[1]]), c.robot_max_speed_mps)
         self.robot_yaw_rate = float(np.clip(robot_yaw_rate_rps, -c.robot_max_yaw_rate_rps, c.robot_max_yaw_rate_rps))
 
         self.velocities[:n] = human_v
-        self.velocities[n] = robot_v
+        self.velocities[-1] = robot_v
+        if self.player_index is not None:
+            self._move_player(_limited(player_v, c.player_max_speed_mps))
         self.positions += self.velocities * c.dt_s
         self._separate_bodies()
         self.robot_yaw = float(np.arctan2(np.sin(self.robot_yaw + self.robot_yaw_rate * c.dt_s),
                                           np.cos(self.robot_yaw + self.robot_yaw_rate * c.dt_s)))
-        moving = np.linalg.norm(human_v, axis=1) > STANDING_SPEED_MPS
-        self.facing_yaw = np.where(moving, np.arctan2(human_v[:, 1], human_v[:, 0]), self.facing_yaw)
+        people_v = self.velocities[:-1]
+        moving = np.linalg.norm(people_v, axis=1) > STANDING_SPEED_MPS
+        self.facing_yaw = np.where(moving, np.arctan2(people_v[:, 1], people_v[:, 0]), self.facing_yaw)
         self._update_goals()
         self.history = np.concatenate([self.history[1:], self.positions[None]])
         self.step_index += 1
+
+    def _move_player(self, velocity: np.ndarray) -> None:
+        """The player's velocity, stopped along each axis that would take its body into a wall."""
+        i, velocity = self.player_index, velocity.copy()
+        margin = BODY_RADIUS_M
+        for axis in (0, 1):
+            trial = self.positions[i].copy()
+            trial[axis] += velocity[axis] * self.config.dt_s
+            if not self.scenario.contains(trial[None], margin)[0]:
+                velocity[axis] = 0.0
+        if not self.scenario.contains((self.positions[i] + velocity * self.config.dt_s)[None], margin)[0]:
+            velocity[:] = 0.0
+        self.velocities[i] = velocity
 
     def _separate_bodies(self) -> None:
         """Bodies cannot interpenetrate: push apart humans that ORCA let touch.
@@ -319,7 +358,7 @@ class Simulation:
 
     # ---- sensing ------------------------------------------------------------------
     def visible_humans(self) -> np.ndarray:
-        """Indices of the humans within the robot's range d_R (the tracked agents)."""
+        """Indices of the people (the player too) within the robot's range d_R (the tracked agents)."""
         d = np.linalg.norm(self.positions[:-1] - self.robot_position, axis=1)
         return np.flatnonzero(d <= self.config.robot_range_m)
 
@@ -337,13 +376,15 @@ class Simulation:
 
     def goal_headings(self) -> np.ndarray:
         """(A, 2) unit vectors toward each human's goal; the robot's row is its facing."""
-        to_goal = self.goals - self.positions[:-1]
+        to_goal = self.goals - self.positions[: self.num_humans]
         unit = to_goal / np.maximum(np.linalg.norm(to_goal, axis=1, keepdims=True), 1e-9)
-        return np.concatenate([unit, [[np.cos(self.robot_yaw), np.sin(self.robot_yaw)]]])
+        player = self.facing_yaw[self.num_humans:]   # no goal: its facing
+        facing = np.stack([np.cos(np.append(player, self.robot_yaw)), np.sin(np.append(player, self.robot_yaw))], axis=1)
+        return np.concatenate([unit, facing])
 
     def robot_scan(self) -> np.ndarray:
         """(scan_rays,) robot ranges over its front 180 degrees, up to d_R: walls and human bodies."""
-        radii = np.full(self.num_humans, BODY_RADIUS_M)
+        radii = np.full(len(self.positions) - 1, BODY_RADIUS_M)
         return cast_rays(self.robot_position[None], np.array([self.robot_yaw]), self.walls, self.positions[:-1], radii,
                          self.config.robot_range_m, self.config.scan_rays)[0]
 
@@ -355,3 +396,10 @@ class Simulation:
         d = np.linalg.norm(p[:, None] - p[None], axis=-1)
         d[np.diag_indices(len(p))] = np.inf
         return float(d.min())
+
+
+def _limited(velocity: np.ndarray, max_speed_mps: float) -> np.ndarray:
+    """`velocity` scaled down to `max_speed_mps` (no overflow at 1e308)."""
+    largest = float(np.max(np.abs(velocity)))
+    speed = largest * float(np.linalg.norm(velocity / largest)) if largest > 0 else 0.0
+    return (velocity / largest) * (max_speed_mps / (speed / largest)) if speed > max_speed_mps else velocity
