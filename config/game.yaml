@@ -44,6 +44,7 @@ sim_node:
     lockstep_wait_for_estimator: false
     motion_model: orca
     player: true
+    robot_range_m: 51.0   # the whole room (its diagonal): the game's robot sees everyone, the player included
 
 estimator_node:
   ros__parameters:
