@@ -3,6 +3,7 @@
 #   make test [PYTEST_ARGS="-m 'not slow'"]
 #   make run [ARGS="--steps 500"]      make train [ARGS="..."]      make bench
 #   make experiments [PRESET=quick|full] [ARGS="--jobs 2"] [ARGS="--scheduler tcp://HOST:8786"]
+#   make game [ARGS="--robot comfort --port 8080"]      make bots [ARGS="--count 12 --part1-s 160"]
 SHELL := /bin/bash
 .SHELLFLAGS := -eo pipefail -c
 .DEFAULT_GOAL := test
@@ -11,13 +12,14 @@ ARGS ?=
 PYTEST_ARGS ?=
 IN_ENV := source tools/env.sh &&
 
-.PHONY: setup test run bench train experiments faults clean distclean
+.PHONY: setup test run bench train experiments faults game bots clean distclean
 
 setup:
 	@bash tools/setup.sh
 
 # pytest exits 5 when it ran no test (none collected, or all deselected by -m): not a failure.
 test: setup
+	@bash tools/browser.sh
 	@$(IN_ENV) { python -m pytest $(PYTEST_ARGS) || rc=$$?; \
 	  if [ "$${rc:-0}" = 5 ]; then echo "make test: pytest ran no test"; exit 0; fi; \
 	  exit "$${rc:-0}"; }
@@ -29,6 +31,15 @@ bench: setup
 	@$(IN_ENV) shopt -s nullglob; benches=(benchmarks/bench_*.py); \
 	  if [ $${#benches[@]} = 0 ]; then echo "make bench: no benchmarks/bench_*.py"; fi; \
 	  for bench in "$${benches[@]}"; do echo "== $$bench"; python "$$bench"; done
+
+# The user study's game: serves the start page on http://127.0.0.1:8080/, then one session
+# (trial, part I, part II) into sessions/<participant>-<time>/ (bag/ + session.yaml).
+game: setup
+	@$(IN_ENV) python -m crowd_study.play $(ARGS)
+
+# Synthetic participants play part I into sessions/bots/, then `study` prints and saves the tables.
+bots: setup
+	@$(IN_ENV) python -m crowd_study.bots $(ARGS)
 
 # Injects faults into a live estimator + planner graph and prints case | expected | observed | ok.
 faults: setup
