@@ -23,6 +23,7 @@ NODE_FAULTS = {
     "hunav_adapter": (["-p", "input_topic:=''"], "input_topic"),
     "leg_tracker_adapter": (["-p", "input_topic:=''"], "input_topic"),
     "people_adapter": (["-p", "input_topic:=''"], "input_topic"),
+    "game_node": (["-p", "player:=robot"], "player"),
 }
 
 

@@ -26,9 +26,12 @@ def node_configs():
     from crowd_sim_node.simulation import SimConfig
     from personality_estimator.estimator import EstimatorConfig
     from personality_estimator.estimator_node import EstimatorNodeConfig
+    from crowd_study.game import GameConfig
+    from crowd_study.game_node import GameNodeConfig
     return [SimNodeConfig, SimConfig, EstimatorNodeConfig, EstimatorConfig, PatrolNodeConfig, PatrolConfig,
             PlannerNodeConfig, PlannerConfig, CostConfig, RolloutConfig, ComfortConfig, CoverageConfig, GoalConfig,
-            DriveConfig, SpencerAdapterConfig, HunavAdapterConfig, LegTrackerAdapterConfig, PeopleAdapterConfig]
+            DriveConfig, SpencerAdapterConfig, HunavAdapterConfig, LegTrackerAdapterConfig, PeopleAdapterConfig,
+            GameNodeConfig, GameConfig]
 
 
 @pytest.mark.ros

@@ -245,3 +245,44 @@ def test_icc_of_ratings_and_its_one_line_errors(tmp_path) -> None:
         study.find_sessions(tmp_path / "nowhere")
     with pytest.raises(study.StudyError, match="no session"):
         study.find_sessions(tmp_path)
+
+
+# ---- the web server (with the start page's lobby) -------------------------------------------
+
+def test_the_lobby_serves_the_start_page_and_answers_bad_requests_with_one_line() -> None:
+    import json
+    import urllib.error
+    import urllib.request
+
+    from crowd_study.play import Lobby
+    from crowd_study.web import WebServer
+
+    lobby = Lobby()
+    server = WebServer(lobby, 0)
+
+    def post(path: str, body: bytes) -> tuple[int, dict]:
+        request = urllib.request.Request(server.url + path.lstrip("/"), data=body, method="POST",
+                                         headers={"Content-Type": "application/json"})
+        try:
+            with urllib.request.urlopen(request, timeout=5) as reply:
+                return reply.status, json.loads(reply.read())
+        except urllib.error.HTTPError as err:
+            return err.code, json.loads(err.read())
+
+    try:
+        assert server.url.startswith("http://127.0.0.1:")
+        with urllib.request.urlopen(server.url, timeout=5) as reply:
+            assert b'id="participant_id"' in reply.read()
+        with urllib.request.urlopen(server.url + "state", timeout=5) as reply:
+            assert json.loads(reply.read()) == {"phase": "lobby"}
+        assert post("/start", b"{not json")[0] == 400
+        status, body = post("/start", json.dumps({"participant_id": "P1", "p": 0, "e": "x", "n": 0}).encode())
+        assert status == 400 and body["error"].startswith("e: ") and "\n" not in body["error"]
+        assert post("/keys", b'{"up": true}') == (400, {"error": "keys: no session is running yet"})
+        assert post("/keys", b'{"up": 1}')[1]["error"] == "key message: up must be true or false, got 1"
+        assert not lobby.entered.is_set()
+        assert post("/start", json.dumps({"participant_id": "P1", "group": "A", "p": 0.1, "e": 0, "n": 0}).encode())[0] == 200
+        assert lobby.entered.is_set() and lobby.participant.participant_id == "P1"
+        assert post("/start", json.dumps({"participant_id": "P2", "p": 0, "e": 0, "n": 0}).encode())[0] == 400
+    finally:
+        server.close()

@@ -170,6 +170,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (SessionError, orchestrate.OrchestrationError, yaml.YAMLError) as err:
         print(f"game: {err}", file=sys.stderr)
         return orchestrate.EXIT_CONFIG
+    except OSError as err:   # the port is taken, or the output folder cannot be written
+        print(f"game: {err}", file=sys.stderr)
+        return orchestrate.EXIT_CONFIG
     except KeyboardInterrupt:
         return orchestrate.EXIT_INTERRUPTED
 

@@ -91,7 +91,10 @@ class WebServer:
 
     def __init__(self, backend: Backend, port: int) -> None:
         handler = type("Handler", (_Handler,), {"backend": backend})
-        self.httpd = ThreadingHTTPServer((HOST, port), handler)
+        try:
+            self.httpd = ThreadingHTTPServer((HOST, port), handler)
+        except OSError as err:
+            raise OSError(f"cannot serve on {HOST}:{port}: {err.strerror or err}") from None
         self.httpd.daemon_threads = True
         self.thread = threading.Thread(target=self.httpd.serve_forever, name="game-web", daemon=True)
         self.thread.start()
