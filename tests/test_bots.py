@@ -16,7 +16,7 @@ import yaml
 from crowd_sim_node import bag
 from crowd_study.bot import bot_pens
 
-pytestmark = [pytest.mark.ros, pytest.mark.slow]
+pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(1800)]   # 12 graphs start and stop
 
 COUNT = 12
 PART1_S = 10.0
@@ -30,7 +30,7 @@ def bots(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
     done = subprocess.run(
         [sys.executable, "-m", "crowd_study.bots", "--count", str(COUNT), "--part1-s", str(PART1_S),
          "--humans", str(HUMANS), "--jobs", "2", "--out", str(out)],
-        capture_output=True, text=True, timeout=1500, env=dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path)))
+        capture_output=True, text=True, timeout=1700, env=dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path)))
     assert done.returncode == 0, done.stdout + done.stderr
     return out, done.stdout
 

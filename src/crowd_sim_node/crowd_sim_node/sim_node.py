@@ -152,7 +152,7 @@ class SimNode(Node):
         waiting += [s.topic_name for s in self.subscriptions if s.get_publisher_count() < self.count_publishers(s.topic_name)]
         if self.settings.clock_mode == "lockstep":
             # The controller and the estimator create these publishers after their subscriptions.
-            waited_for = [s for s in self.subscriptions if s.topic_name.endswith("/cmd_vel") and
+            waited_for = [s for s in self.subscriptions if s.topic_name.endswith("cmd_vel") and
                           (self.wait_for_player or not s.topic_name.endswith("player/cmd_vel")) or
                           s.topic_name.endswith("personality/crowd_proportions")]
             waiting += [f"{s.topic_name} (no publisher yet)" for s in waited_for if s.get_publisher_count() == 0]
