@@ -16,7 +16,6 @@ import numpy as np
 from crowd_sim_node.orca import AgentArrays, Obstacles, orca_velocities
 from personality_estimator import personality
 from personality_estimator.scenarios import Scenario
-from personality_estimator.units import BODY_RADIUS_M
 
 from .keys import KeyQuantiser, KeyState
 
@@ -85,6 +84,3 @@ class Bot:
 def bot_pens(count: int, seed: int) -> np.ndarray:
     """`count` personalities (count, 3) drawn from the prior: the synthetic participants' self-reports."""
     return personality.sample_prior_pen(count, np.random.default_rng([seed, 0xB07]))
-
-
-OTHER_RADIUS_M = BODY_RADIUS_M   # the bot sees bodies, not the others' personal space

@@ -42,7 +42,7 @@ STATE_QOS = QoSProfile(depth=10)
 LATCHED_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 PLAYERS = ("keys", "bot")
 MAP_FRAME = "map"
-ROBOT_RADIUS_M = 0.3   # the simulator's default robot body, for the bot's ORCA
+ROBOT_RADIUS_M = BODY_RADIUS_M   # the simulator's default robot body, for the bot's ORCA (bodies, not personal space)
 
 
 @dataclass(frozen=True)

@@ -35,6 +35,8 @@ from typing import Any, Sequence
 
 import numpy as np
 from crowd_sim_node import bag, plots
+from scipy.stats import mannwhitneyu, spearmanr
+from sklearn.metrics import accuracy_score, confusion_matrix, f1_score
 from crowd_sim_node.evaluate import BELIEFS, write_csv
 from personality_estimator import personality
 from personality_estimator.units import DT_S
@@ -137,18 +139,16 @@ def find_sessions(root: Path) -> list[Path]:
 
 def correlations(results: Sequence[SessionResult]) -> dict[str, dict[str, float]]:
     """Spearman rho and one-sided p (H1: positive) of estimate vs self-report per factor and overall."""
-    from scipy.stats import spearmanr
-
     estimated = np.array([r.estimate for r in results]).reshape(-1, 3)
     reported = np.array([r.self_report for r in results]).reshape(-1, 3)
     out = {}
     for i, name in enumerate(("P", "E", "N")):
-        out[name] = _spearman(spearmanr, estimated[:, i], reported[:, i])
-    out["overall"] = _spearman(spearmanr, estimated.ravel(), reported.ravel())   # the paper's: all 3n pairs
+        out[name] = _spearman(estimated[:, i], reported[:, i])
+    out["overall"] = _spearman(estimated.ravel(), reported.ravel())   # the paper's: all 3n pairs
     return out
 
 
-def _spearman(spearmanr: Any, x: np.ndarray, y: np.ndarray) -> dict[str, float]:
+def _spearman(x: np.ndarray, y: np.ndarray) -> dict[str, float]:
     if len(x) < 3 or np.ptp(x) == 0 or np.ptp(y) == 0:
         return {"rho": float("nan"), "p_one_sided": float("nan"), "n": int(len(x))}
     result = spearmanr(x, y, alternative="greater")
@@ -158,8 +158,6 @@ def _spearman(spearmanr: Any, x: np.ndarray, y: np.ndarray) -> dict[str, float]:
 def classification(results: Sequence[SessionResult], labels: Sequence[str],
                    classify: Any) -> dict[str, Any]:
     """Accuracy, weighted F1 and the confusion matrix (rows: self-reported, columns: estimated)."""
-    from sklearn.metrics import accuracy_score, confusion_matrix, f1_score
-
     truth = classify(np.array([r.self_report for r in results]))
     predicted = classify(np.array([r.estimate for r in results]))
     return {"labels": list(labels), "n": len(results),
@@ -171,8 +169,6 @@ def classification(results: Sequence[SessionResult], labels: Sequence[str],
 def group_test(results: Sequence[SessionResult], groups: Sequence[str] | None, figure: str,
                alternative: str) -> dict[str, Any] | None:
     """Mann-Whitney U of a per-participant figure between two groups (None with fewer than two groups)."""
-    from scipy.stats import mannwhitneyu
-
     present = sorted({r.group for r in results})
     if groups is None:
         if len(present) != 2:
@@ -190,7 +186,7 @@ def group_test(results: Sequence[SessionResult], groups: Sequence[str] | None, f
 
 def icc(frame: Any, targets: str, raters: str, ratings: str) -> list[dict[str, Any]]:
     """pingouin's six ICC forms of a long table (one row per target and rater)."""
-    import pingouin
+    import pingouin   # here: its import takes seconds and only the ICC needs it
 
     table = pingouin.intraclass_corr(data=frame, targets=targets, raters=raters, ratings=ratings, nan_policy="omit")
     return [{"type": str(row["Type"]), "ICC": float(row["ICC"]), "F": float(row["F"]), "p": float(row["pval"]),
