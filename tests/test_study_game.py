@@ -286,3 +286,13 @@ def test_the_lobby_serves_the_start_page_and_answers_bad_requests_with_one_line(
         assert post("/start", json.dumps({"participant_id": "P2", "p": 0, "e": 0, "n": 0}).encode())[0] == 400
     finally:
         server.close()
+
+
+def test_comfort_mode_makes_the_player_the_planner_s_user(tmp_path) -> None:
+    from crowd_study.play import session_sets
+
+    participant = parse_participant({"participant_id": "007", "group": "", "p": 0, "e": 0, "n": 0})
+    comfort = session_sets(participant, "comfort", 10, tmp_path / "session.yaml", 8080)
+    assert "planner_node.mode=comfort" in comfort and "planner_node.user_track_id=10" in comfort
+    assert "game_node.participant_id='007'" in comfort   # quoted: read as YAML, the id stays a string
+    assert not any("user_track_id" in s for s in session_sets(participant, "active", 10, tmp_path / "s.yaml", 8080))
