@@ -3,11 +3,12 @@ still recognises them: the shipped model against a baseline model in the same ru
 
     python benchmarks/bench_learned_crowd.py [--baseline data/behaviour_old.pt] [--seeds 2 --steps 300]
 
-For each model and sigma in {0, pi/6}: 30 learned-model humans in the room (a third each
-aggressive / normal / shy), the robot standing; the mean walking speed and the mean speed
-toward the goal over the second half of the run, and the share of humans whose expected PEN
-is nearest to their true category after `--steps` steps, with the estimator using the same
-model (every human observed, headings estimated from the tracks as on a robot). A model that
+For each model: 30 humans in the room (a third each aggressive / normal / shy), the robot
+standing, driven by the model with heading noise sigma in {0, pi/6} or by ORCA; the mean
+walking speed and the mean speed toward the goal over the second half of the run, and the
+share of humans whose expected PEN is nearest to their true category after `--steps` steps
+(on the 3 categories, and on the M = 27 prior grid for ORCA humans), with the estimator using
+the same model (every human observed, headings estimated from the tracks as on a robot). A model that
 reads a wavering track as a slow person lets the noisy crowd slow down until personality no
 longer shows in how it walks.
 """
@@ -31,9 +32,9 @@ from personality_estimator.model import load_model
 CROWD = "aggressive=1,normal=1,shy=1"
 
 
-def walking(model_path: Path, sigma: float, seed: int, steps: int) -> tuple[float, float]:
+def walking(model_path: Path, humans: str, sigma: float, seed: int, steps: int) -> tuple[float, float]:
     """Mean speed and mean speed toward the goal (m/s) of the humans over the second half."""
-    config = SimConfig(scenario="room", num_humans=30, crowd=CROWD, seed=seed, motion_model="learned",
+    config = SimConfig(scenario="room", num_humans=30, crowd=CROWD, seed=seed, motion_model=humans,
                        heading_noise_rad=sigma)
     sim = Simulation(config, make_motion_model(config, str(model_path)))
     speeds, progress = [], []
@@ -58,16 +59,17 @@ def main() -> None:
     rows = []
     for name, path in models.items():
         model, metadata = load_model(path)
-        for sigma in (0.0, math.pi / 6):
-            walks = [walking(path, sigma, seed, args.steps) for seed in range(args.seeds)]
-            accuracy = []
-            for seed in range(args.seeds):
-                accuracy.append(identify(model, metadata, "robust", "categories", seed, args.steps, "learned",
-                                         motion_model_path=str(path), heading_noise_rad=sigma)["accuracy"])
-            rows.append({"model": name, "sigma_deg": round(math.degrees(sigma)),
-                         "speed_mps": round(float(np.mean([w[0] for w in walks])), 3),
-                         "toward_goal_mps": round(float(np.mean([w[1] for w in walks])), 3),
-                         "accuracy": round(float(np.mean(accuracy)), 3)})
+        for humans, sigma in (("learned", 0.0), ("learned", math.pi / 6), ("orca", 0.0)):
+            walks = [walking(path, humans, sigma, seed, args.steps) for seed in range(args.seeds)]
+            row = {"model": name, "humans": humans, "sigma_deg": round(math.degrees(sigma)),
+                   "speed_mps": round(float(np.mean([w[0] for w in walks])), 3),
+                   "toward_goal_mps": round(float(np.mean([w[1] for w in walks])), 3)}
+            for grid in ("categories", "prior") if humans == "orca" else ("categories",):
+                accuracy = [identify(model, metadata, "robust", grid, seed, args.steps, humans,
+                                     motion_model_path=str(path), heading_noise_rad=sigma)["accuracy"]
+                            for seed in range(args.seeds)]
+                row[f"accuracy_{grid}"] = round(float(np.mean(accuracy)), 3)
+            rows.append(row)
     _common.print_table(rows)
     _common.write_result("learned_crowd", rows, {
         "models": {k: str(v) for k, v in models.items()}, "seeds": args.seeds, "steps": args.steps, "humans": 30,

@@ -156,8 +156,8 @@ def test_learned_model_humans_are_mostly_recognised_despite_heading_noise():
     report = walk(sim, est, 300)
     truth = np.array([personality.CATEGORY_NAMES.index(h.category) for h in sim.humans])
     accuracy = np.mean(report.probabilities.argmax(axis=1) == truth)
-    # measured 0.67 here (0.53-0.80 at N = 15; the history-driven model before: 0.73-0.97). Probably
-    # (not yet measured) because the counterfactual-trained model reacts to its heading input as ORCA
-    # does, and the simulator gives its humans the goal heading, the estimator one from the noisy track
+    # 0.67 with the model trained without heading noise, under which these humans slowed to 0.35 m/s
+    # (they read their own wavering track as a slow person's); with the goal heading the estimator got
+    # 1.00, so what remains is the heading the estimator has to guess from the track
     assert accuracy >= 0.6, f"category accuracy {accuracy:.2f}"
     assert report.entropy_nats.mean() < 0.6 * math.log(3)  # well below the uniform belief
