@@ -3,6 +3,7 @@
 #   make lint                          make test [PYTEST_ARGS="-m 'not slow'"]
 #   make run [ARGS="--steps 500"]      make train [ARGS="..."]      make bench
 #   make experiments [PRESET=quick|full] [ARGS="--jobs 2"] [ARGS="--scheduler tcp://HOST:8786"]
+#   make game [ARGS="--robot comfort --port 8080"]      make bots [ARGS="--count 12 --part1-s 160"]
 SHELL := /bin/bash
 .SHELLFLAGS := -eo pipefail -c
 .DEFAULT_GOAL := test
@@ -11,7 +12,7 @@ ARGS ?=
 PYTEST_ARGS ?=
 IN_ENV := source tools/env.sh &&
 
-.PHONY: setup lint test run bench train experiments faults clean distclean
+.PHONY: setup lint test run bench train experiments faults game bots clean distclean
 
 setup:
 	@bash tools/setup.sh
@@ -24,6 +25,7 @@ lint: setup
 
 # pytest exits 5 when it ran no test (none collected, or all deselected by -m): not a failure.
 test: setup
+	@bash tools/browser.sh
 	@$(IN_ENV) { python -m pytest $(PYTEST_ARGS) || rc=$$?; \
 	  if [ "$${rc:-0}" = 5 ]; then echo "make test: pytest ran no test"; exit 0; fi; \
 	  exit "$${rc:-0}"; }
@@ -36,6 +38,15 @@ bench: setup
 	  if [ $${#benches[@]} = 0 ]; then echo "make bench: no benchmarks/bench_*.py"; fi; \
 	  for bench in "$${benches[@]}"; do echo "== $$bench"; python "$$bench"; done
 
+# The user study's game: serves the start page on http://127.0.0.1:8080/, then one session
+# (trial, part I, part II) into sessions/<participant>-<time>/ (bag/ + session.yaml).
+game: setup
+	@$(IN_ENV) python -m crowd_study.play $(ARGS)
+
+# Synthetic participants play part I into sessions/bots/, then `study` prints and saves the tables.
+bots: setup
+	@$(IN_ENV) python -m crowd_study.bots $(ARGS)
+
 # Injects faults into a live estimator + planner graph and prints case | expected | observed | ok.
 faults: setup
 	@$(IN_ENV) python tools/fault_injection.py $(ARGS)
@@ -45,14 +56,15 @@ faults: setup
 # (L1: the median velocity, which free walkers keep to), a second fine-tuning on a set with a
 # probing robot and counterfactual labels (ORCA's velocity for the same person in the same
 # state with two other personalities: what makes the model's predictions depend on phi at a
-# given state), then the likelihood calibration on the held-out set. About 20 minutes on 2 cores.
+# given state; in half of its episodes the humans walk with the simulator's heading noise, so
+# that a wavering track does not read as a slow person), then the likelihood calibration on the held-out set. About 20 minutes on 2 cores.
 MODEL ?= src/personality_estimator/personality_estimator/models/behaviour.pt
 DATA_DIR ?= data
 train: setup
 	@$(IN_ENV) python -m crowd_tools.dataset --out $(DATA_DIR)/orca_train.npz --episodes 160 --seed 0 && \
 	  python -m crowd_tools.dataset --out $(DATA_DIR)/orca_heldout.npz --episodes 30 --seed 1 && \
 	  python -m crowd_tools.dataset --out $(DATA_DIR)/orca_counterfactual.npz --episodes 160 --seed 3 \
-	    --probing-share 0.5 --near-robot-first --counterfactuals 2 && \
+	    --probing-share 0.5 --near-robot-first --counterfactuals 2 --heading-noise-share 0.5 && \
 	  python -m personality_estimator.train --data $(DATA_DIR)/orca_train.npz --out $(DATA_DIR)/behaviour_l2.pt \
 	    --max-epochs 60 --patience-epochs 8 --batch-size 1024 --learning-rate 2e-3 $(ARGS) && \
 	  python -m personality_estimator.train --data $(DATA_DIR)/orca_train.npz --out $(DATA_DIR)/behaviour_l1.pt \

@@ -76,7 +76,8 @@ SHM_DIR = Path('/dev/shm')
 COMMAND_TOPIC, STAMPED_COMMAND = topics.CMD_VEL, 'geometry_msgs/msg/TwistStamped'
 PLANNER_DIAGNOSTICS = topics.DIAGNOSTICS
 LOCKSTEP_TIMEOUT_LINE = 'stepping with the last command'   # the sim's line for each lock-step timeout
-WORKSPACE_PACKAGES = ('crowd_sim_node', 'crowd_bags', 'personality_estimator', 'active_planner', 'crowd_adapters')
+WORKSPACE_PACKAGES = ('crowd_sim_node', 'crowd_bags', 'personality_estimator', 'active_planner', 'crowd_adapters',
+                      'crowd_study')
 ROS_PARAMETERS = {'use_sim_time': False, 'start_type_description_service': True}   # every rclpy node has them
 PARAMS_KEY = 'ros__parameters'
 SIM_START_SERVICE = topics.SIM_START  # relative, so /sim/start in our graph

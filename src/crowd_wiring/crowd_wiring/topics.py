@@ -41,6 +41,8 @@ ARRIVED = "planner/arrived"
 GOAL_POSE = "goal_pose"
 GOAL_PATH = "goal_path"
 ROBOT_POSE = "amcl_pose"
+PLAYER_CMD_VEL = "player/cmd_vel"  # the user study's key-driven player: its velocity in the map frame
+PLAYER_ODOM = "player/odom"
 SIM_START = "sim/start"  # std_srvs/Trigger: the orchestrator starts the lock-step run with it
 
 
