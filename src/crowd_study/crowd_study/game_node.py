@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import rclpy
 from crowd_msgs.msg import CrowdGroundTruth, PersonalityBeliefArray, PersonalityGrid
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry

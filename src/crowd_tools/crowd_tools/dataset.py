@@ -20,9 +20,10 @@ of the episodes walk ORCA's velocity rotated by N(0, sigma^2) (`heading_noise_ra
 simulator's learned-model humans walk NN_F's output rotated by it; their label stays the
 velocity ORCA chose. Without such samples the model reads a wavering track as a slow person:
 learned-model humans under the paper's sigma = pi/6 slowed from 1.1 to 0.3 m/s within a minute,
-and their personality no longer showed in how they walked. At every sampled step, each subject's model inputs are built exactly as the estimator builds them, with the
-intended heading either from the goal or estimated from the track (half each), and the
-label is the velocity ORCA gives it in the next step, in its ego frame.
+and their personality no longer showed in how they walked. At every sampled step, each
+subject's model inputs are built exactly as the estimator builds them, with the intended
+heading either from the goal or estimated from the track (half each), and the label is the
+velocity ORCA gives it in the next step, in its ego frame.
 """
 
 from __future__ import annotations
