@@ -19,7 +19,9 @@ pytest.importorskip('distributed')
 
 from crowd_sim_node import evaluate, experiments  # noqa: E402
 
-pytestmark = [pytest.mark.ros, pytest.mark.slow]
+# Two sweeps over real processes take about 4.5 minutes on two idle cores: the hang guard must be
+# well above that (it also times the cluster's teardown).
+pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(900)]
 REPO = Path(__file__).resolve().parents[1]
 # 4 runs (grid: ring and room x active and inactive) of 30 steps with 2 humans
 SMALL = ['--preset', 'quick', '--only', 'grid', '--steps', '30', '--humans', '2', '--no-progress']
