@@ -22,6 +22,7 @@ def node_configs():
     from active_planner.planner import CostConfig, PlannerConfig
     from active_planner.planner_node import PlannerNodeConfig
     from active_planner.rollout import RolloutConfig
+    from active_planner.seek import SeekConfig
     from crowd_sim_node.sim_node import SimNodeConfig
     from crowd_sim_node.simulation import SimConfig
     from personality_estimator.estimator import EstimatorConfig
@@ -30,7 +31,7 @@ def node_configs():
     from crowd_study.game_node import GameNodeConfig
     return [SimNodeConfig, SimConfig, EstimatorNodeConfig, EstimatorConfig, PatrolNodeConfig, PatrolConfig,
             PlannerNodeConfig, PlannerConfig, CostConfig, RolloutConfig, ComfortConfig, CoverageConfig, GoalConfig,
-            DriveConfig, SpencerAdapterConfig, HunavAdapterConfig, LegTrackerAdapterConfig, PeopleAdapterConfig,
+            DriveConfig, SeekConfig, SpencerAdapterConfig, HunavAdapterConfig, LegTrackerAdapterConfig, PeopleAdapterConfig,
             GameNodeConfig, GameConfig]
 
 

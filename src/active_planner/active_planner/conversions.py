@@ -102,7 +102,7 @@ def diagnostics_to_msg(result: PlanResult | None, header: Header, mode: str, num
     """PlannerDiagnostics of one step (result None: no plan, the robot was stopped)."""
     msg = PlannerDiagnostics(header=header, mode=mode, num_candidates=num_candidates,
                              compute_time_s=float(compute_time_s), over_budget=bool(over_budget),
-                             inputs_late=bool(inputs_late))
+                             inputs_late=bool(inputs_late), sought_id=-1)
     if result is not None:
         msg.cost_total = float(result.total_cost)
         msg.cost_goal = float(result.costs.get("goal", 0.0))
@@ -110,6 +110,7 @@ def diagnostics_to_msg(result: PlanResult | None, header: Header, mode: str, num
         msg.cost_active = float(result.costs.get("active", 0.0))
         msg.w_active = float(result.w_active)
         msg.num_humans_considered = int(result.num_humans)
+        msg.sought_id = int(result.sought_id)
     return msg
 
 

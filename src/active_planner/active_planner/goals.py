@@ -61,7 +61,7 @@ def _walk(points: np.ndarray, index: int, target: np.ndarray, distance_m: float,
     return target
 
 
-def _bounded(position: np.ndarray, target: np.ndarray, lookahead_m: float) -> np.ndarray:
+def bounded(position: np.ndarray, target: np.ndarray, lookahead_m: float) -> np.ndarray:
     """`target`, pulled in to at most the look-ahead from `position`."""
     offset = target - position
     distance = float(np.linalg.norm(offset))
@@ -85,7 +85,7 @@ class LoopCarrot:
             loop.index = (loop.index + 1) % len(points)
         start, end = points[loop.index - 1], points[loop.index]
         target = start + float(np.clip(_along(position, start, end), 0.0, 1.0)) * (end - start)
-        return _bounded(position, _walk(points, loop.index, target, self.lookahead_m, closed=True), self.lookahead_m)
+        return bounded(position, _walk(points, loop.index, target, self.lookahead_m, closed=True), self.lookahead_m)
 
     def arrived(self, position: np.ndarray) -> bool:
         return False
@@ -132,7 +132,7 @@ class PathCarrot:
         else:
             start, end = points[self.index - 1], points[self.index]
             target = start + float(np.clip(_along(position, start, end), 0.0, 1.0)) * (end - start)
-        return _bounded(position, _walk(points, self.index, target, self.lookahead_m, closed=False), self.lookahead_m)
+        return bounded(position, _walk(points, self.index, target, self.lookahead_m, closed=False), self.lookahead_m)
 
     def arrived(self, position: np.ndarray) -> bool:
         """Whether the robot has reached the last pose (stays True for this path)."""

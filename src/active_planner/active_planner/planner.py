@@ -40,8 +40,9 @@ from .costs import (CollisionCost, CostInputs, CostTerm, CoverageCost, GoalCost,
 from .coverage import CoverageConfig, CoverageMap
 from .drive import CommandLimits, DriveConfig, unicycle_paths
 from .errors import PlannerError
-from .goals import Carrot, LoopCarrot, PathCarrot
+from .goals import Carrot, LoopCarrot, PathCarrot, bounded
 from .rollout import CrowdModel, CrowdPrediction, CrowdWorld
+from .seek import Seeker, SeekConfig
 
 MODES = ("active", "inactive", "comfort")
 FIXED_ROWS = (WARM_START_ROW, STRAIGHT_ROW, BRAKE_ROW)   # always finalists
@@ -155,6 +156,7 @@ class PlanResult:
     steps_done: int                    # rollout steps (T unless over budget)
     over_budget: bool
     timings_s: dict[str, float] = field(default_factory=dict)
+    sought_id: int = -1                # the track the carrot was moved to (`seek`), -1 for the goal's own
 
 
 def nearest_people(obs: PlannerObservation, max_agents: int) -> tuple[PlannerObservation, int]:
@@ -183,7 +185,7 @@ class ActivePlanner:
 
     def __init__(self, config: PlannerConfig, costs: CostConfig, comfort: ComfortConfig, scenario: Scenario,
                  crowd: CrowdModel, coverage: CoverageConfig = CoverageConfig(),
-                 drive: DriveConfig = DriveConfig()) -> None:
+                 drive: DriveConfig = DriveConfig(), seek: SeekConfig = SeekConfig()) -> None:
         config.validate()
         drive.validate()
         self.drive = drive
@@ -197,6 +199,7 @@ class ActivePlanner:
         self.sampler = BezierSampler(config.num_samples, config.horizon_steps, DT_S, config.bezier_degree,
                                      config.max_speed_mps, config.sample_spread)
         self.comfort = ComfortSchedule(comfort)
+        self.seeker = Seeker(seek, config.max_speed_mps)
         self.generator = torch.Generator().manual_seed(config.seed)
         # A map or the open world has no patrol loop: the goal then comes from `follow`.
         self.carrots: Carrot | None = (LoopCarrot(scenario.waypoints, config.carrot_lookahead_m,
@@ -217,6 +220,7 @@ class ActivePlanner:
         self.previous, self._stamp = None, -math.inf
         self.histories = SampledHistories(self.config.max_gap_s)
         self.comfort.reset()
+        self.seeker.reset()
         self.coverage.reset()
 
     def follow(self, points: np.ndarray, goal_tolerance_m: float) -> None:
@@ -247,7 +251,7 @@ class ActivePlanner:
         world = CrowdWorld(torch.as_tensor(hist, dtype=torch.float32), torch.as_tensor(velocities, dtype=torch.float32),
                            torch.as_tensor(np.asarray(obs.log_beliefs, dtype=np.float64)))
         position = np.asarray(obs.robot_position, dtype=float)
-        goal = self.carrots.carrot(position)
+        goal, sought = self._goal(obs, ids, position)
         w_active = self._w_active(obs, ids, position)
         timings = {"prepare": time.perf_counter() - start}
 
@@ -297,7 +301,7 @@ class ActivePlanner:
             total_cost=sum(chosen.values()), candidate_paths=paths.numpy(), candidate_costs=total.numpy(),
             w_active=w_active, num_humans=len(ids), num_affected=int(prediction.affected.any(dim=0).sum()),
             steps_done=prediction.steps_done, over_budget=prediction.steps_done < self.config.horizon_steps,
-            timings_s=timings)
+            timings_s=timings, sought_id=sought)
 
     def score(self, world: CrowdWorld, robot_paths: torch.Tensor, goal: np.ndarray, w_active: float,
               deadline: float | None = None, timings: dict[str, float] | None = None,
@@ -429,6 +433,21 @@ class ActivePlanner:
         if not (math.isfinite(obs.stamp_s) and math.isfinite(obs.robot_yaw)) or obs.stamp_s <= self._stamp:
             raise PlannerError(f"stamp {obs.stamp_s} must be finite and after the previous plan at {self._stamp}")
         return ids.astype(np.int64)
+
+    def _goal(self, obs: PlannerObservation, ids: np.ndarray, position: np.ndarray) -> tuple[np.ndarray, int]:
+        """The carrot and the id it seeks (-1: the goal's own). The goal's carrot is taken every step,
+        so the loop or path resumes from wherever seeking left the robot."""
+        goal = self.carrots.carrot(position)   # type: ignore[union-attr]
+        if self.config.mode != "active" or not self.seeker.config.seek or not len(ids):
+            return goal, -1
+        positions, velocities = np.asarray(obs.positions, dtype=float), np.asarray(obs.velocities, dtype=float)
+        row = self.seeker.choose(obs.stamp_s, ids, positions, np.asarray(obs.log_beliefs, dtype=float), position)
+        if row is None:
+            return goal, -1
+        target = self.seeker.target(positions[row], velocities[row], position)
+        if not bool(self.scenario.contains(target[None], BODY_RADIUS_M)[0]):   # ahead of them is a wall
+            target = self.seeker.target(positions[row], np.zeros(2), position)
+        return bounded(position, target, self.config.carrot_lookahead_m), int(ids[row])
 
     def _w_active(self, obs: PlannerObservation, ids: np.ndarray, position: np.ndarray) -> float:
         base = self.cost_config.w_active

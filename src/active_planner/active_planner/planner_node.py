@@ -63,6 +63,7 @@ from .errors import PlannerError
 from .goals import GoalConfig
 from .planner import ActivePlanner, CostConfig, PlannerConfig, PlanResult, nearest_people
 from .rollout import ConstantVelocityCrowd, RolloutConfig, make_learned_crowd
+from .seek import SeekConfig
 
 SYNCS = ("lockstep", "latest")
 COMMAND_TYPES = ("twist", "twist_stamped")
@@ -117,7 +118,7 @@ class PlannerNodeConfig:
 
 
 PARAMETERS = parameter_defaults(PlannerNodeConfig, RolloutConfig, PlannerConfig, CostConfig, ComfortConfig,
-                                CoverageConfig, GoalConfig, DriveConfig)   # what the orchestrator checks a run against
+                                CoverageConfig, GoalConfig, DriveConfig, SeekConfig)   # what the orchestrator checks a run against
 
 
 def _keep(store: OrderedDict[float, Any], stamp: float, value: Any, kept: int) -> None:
@@ -149,6 +150,7 @@ class PlannerNode(Node):
         coverage = declare_config(self, CoverageConfig())
         self.goal_config = declare_config(self, GoalConfig())
         drive = declare_config(self, DriveConfig())
+        seek = declare_config(self, SeekConfig())
         refuse_unknown_parameters(self)
         torch.set_num_threads(self.settings.torch_threads)
         self.model, self.metadata = load_model(self.settings.model_path or SHIPPED_MODEL)
@@ -157,7 +159,8 @@ class PlannerNode(Node):
                                                                                 self.settings.map_yaml)
         if self.goal_config.goal_source == "patrol" and not len(self.scenario.waypoints):
             raise PlannerError(f"goal_source patrol: {self.scenario.name} has no patrol loop; use pose or path")
-        self.planner = ActivePlanner(config, costs, comfort, self.scenario, ConstantVelocityCrowd(), coverage, drive)
+        self.planner = ActivePlanner(config, costs, comfort, self.scenario, ConstantVelocityCrowd(), coverage, drive,
+                                     seek)
         self.live = self.settings.sync == "latest"
         self.num_personalities = 1
         self.grid: np.ndarray | None = None      # the estimator's, once it came

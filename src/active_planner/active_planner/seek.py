@@ -1,0 +1,112 @@
+"""The seeking layer: which person the active robot goes to, above the 2.5 s rollout (ROS-free).
+
+The rollout's information term only ranks candidates that end within a few metres of each
+other, and the goal term (exp of the squared distance to the carrot) spreads the same
+candidates by about 75 times more (room, 10 humans: 1.9 against 0.026 per step), so the
+active robot went wherever the waypoint loop went and met people only by chance (ring, one
+human: never within 12 m in 400 steps). This layer moves the carrot instead: to a point just
+ahead of the tracked person who offers the most information per second, reckoned as the
+belief entropy left above `known_entropy_nats` over the time to get there plus
+`probe_time_s`. The rollout then chooses how to pass in front of them. When nobody in view is
+worth it (everyone known, or given up on), the carrot is the waypoint loop's again, which is
+also how unseen people are found.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from personality_estimator.config import param
+
+from .errors import PlannerError
+
+STANDING_MPS = 0.2   # slower than this, a person has no walking direction to get in front of
+
+
+@dataclass(frozen=True)
+class SeekConfig:
+    """When and whom the active robot seeks (field names double as planner-node ROS parameters)."""
+
+    seek: bool = param(True, "active mode: steer the carrot toward the tracked person most worth probing (belief entropy per second of travel and probing); off: the waypoint loop or goal only")
+    seek_known_entropy_nats: float = param(1.0, "a person whose belief entropy is below this counts as known and is not sought (nats; a stranger has log M)")
+    seek_probe_time_s: float = param(10.0, "the time to probe a person, added to the travel time in the information rate (s)")
+    seek_standoff_m: float = param(1.5, "the carrot lies this far ahead of the sought person along their walking direction (m)")
+    seek_switch_ratio: float = param(1.25, "another person is sought only when their rate exceeds the sought one's this many times (no dithering)")
+    seek_radius_m: float = param(12.0, "only people within this distance of the robot are sought (m)")
+    seek_give_up_s: float = param(30.0, "a person sought this long without becoming known is left alone for as long again (s)")
+
+    def validate(self) -> None:
+        for name in ("seek_known_entropy_nats", "seek_probe_time_s", "seek_standoff_m", "seek_radius_m",
+                     "seek_give_up_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise PlannerError(f"{name}: must be finite and > 0, got {value}")
+        if not (math.isfinite(self.seek_switch_ratio) and self.seek_switch_ratio >= 1.0):
+            raise PlannerError(f"seek_switch_ratio: must be finite and >= 1, got {self.seek_switch_ratio}")
+
+
+def entropy_nats(log_beliefs: np.ndarray) -> np.ndarray:
+    """H(b) per row of log beliefs (N, M)."""
+    probabilities = np.exp(log_beliefs)
+    return -(probabilities * np.where(probabilities > 0, log_beliefs, 0.0)).sum(axis=-1)
+
+
+class Seeker:
+    """Keeps the sought person between steps (with hysteresis and a give-up time)."""
+
+    def __init__(self, config: SeekConfig, robot_speed_mps: float) -> None:
+        config.validate()
+        self.config = config
+        self.robot_speed_mps = robot_speed_mps
+        self.reset()
+
+    def reset(self) -> None:
+        self.sought: int | None = None
+        self._since_s = 0.0
+        self._left_until_s: dict[int, float] = {}
+
+    def rates(self, ids: np.ndarray, positions: np.ndarray, log_beliefs: np.ndarray,
+              robot_position: np.ndarray) -> np.ndarray:
+        """Information per second (nats/s) of seeking each person (N,); 0 for the known and the far."""
+        config = self.config
+        distance = np.linalg.norm(np.asarray(positions, dtype=float).reshape(-1, 2) - robot_position, axis=1)
+        left = np.maximum(entropy_nats(np.asarray(log_beliefs, dtype=float)) - config.seek_known_entropy_nats, 0.0)
+        rate = left / (distance / self.robot_speed_mps + config.seek_probe_time_s)
+        return np.where(distance <= config.seek_radius_m, rate, 0.0)
+
+    def choose(self, stamp_s: float, ids: np.ndarray, positions: np.ndarray, log_beliefs: np.ndarray,
+               robot_position: np.ndarray) -> int | None:
+        """The row of the person to seek now, or None (nobody worth it: follow the goal)."""
+        config, ids = self.config, np.asarray(ids, dtype=np.int64)
+        rate = self.rates(ids, positions, log_beliefs, robot_position)
+        for row, person in enumerate(ids.tolist()):
+            if self._left_until_s.get(person, -math.inf) > stamp_s:
+                rate[row] = 0.0
+        current = np.flatnonzero(ids == self.sought) if self.sought is not None else np.zeros(0, dtype=int)
+        if len(current) and rate[current[0]] > 0 and stamp_s - self._since_s > config.seek_give_up_s:
+            self._left_until_s[int(self.sought)] = stamp_s + config.seek_give_up_s   # type: ignore[arg-type]
+            rate[current[0]] = 0.0
+        if not len(rate) or float(rate.max()) <= 0.0:
+            self.sought = None
+            return None
+        best = int(np.argmax(rate))
+        if len(current) and rate[current[0]] > 0 and rate[best] < config.seek_switch_ratio * rate[current[0]]:
+            return int(current[0])
+        if self.sought != int(ids[best]):
+            self.sought, self._since_s = int(ids[best]), stamp_s
+        return best
+
+    def target(self, position: np.ndarray, velocity: np.ndarray, robot_position: np.ndarray) -> np.ndarray:
+        """Where to go for a person at `position` walking at `velocity`: `seek_standoff_m` ahead of them
+        (in their way, where their reaction tells most), or on the robot's side when they stand."""
+        position, velocity = np.asarray(position, dtype=float), np.asarray(velocity, dtype=float)
+        speed = float(np.linalg.norm(velocity))
+        if speed >= STANDING_MPS:
+            direction = velocity / speed
+        else:
+            offset = np.asarray(robot_position, dtype=float) - position
+            norm = float(np.linalg.norm(offset))
+            direction = offset / norm if norm > 1e-9 else np.array([1.0, 0.0])
+        return position + self.config.seek_standoff_m * direction
