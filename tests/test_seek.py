@@ -9,7 +9,9 @@ from active_planner.comfort import ComfortConfig
 from active_planner.errors import PlannerError
 from active_planner.planner import ActivePlanner, CostConfig, PlannerConfig, PlannerObservation
 from active_planner.rollout import ConstantVelocityCrowd
-from active_planner.seek import Seeker, SeekConfig, entropy_nats
+from active_planner.seek import Seeker, SeekConfig
+import torch
+from personality_estimator.belief import entropy
 from personality_estimator.scenarios import make_scenario
 
 M = 27
@@ -22,14 +24,8 @@ def known(entropy_below: float = 0.3) -> np.ndarray:
     probabilities = np.full(M, 1e-4)
     probabilities[0] = 1.0 - 1e-4 * (M - 1)
     log_b = np.log(probabilities)
-    assert entropy_nats(log_b[None])[0] < entropy_below
+    assert float(entropy(torch.as_tensor(log_b))) < entropy_below
     return log_b
-
-
-def test_entropy_of_a_stranger_is_log_m_and_of_a_certain_belief_0() -> None:
-    certain = np.full(M, -np.inf)
-    certain[3] = 0.0
-    assert entropy_nats(np.stack([STRANGER, certain])) == pytest.approx([math.log(M), 0.0])
 
 
 def test_a_stranger_is_sought_before_a_known_person_and_a_near_one_before_a_far_one() -> None:

@@ -18,6 +18,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import torch
+from personality_estimator import belief
 from personality_estimator.config import param
 
 from .errors import PlannerError
@@ -47,12 +49,6 @@ class SeekConfig:
             raise PlannerError(f"seek_switch_ratio: must be finite and >= 1, got {self.seek_switch_ratio}")
 
 
-def entropy_nats(log_beliefs: np.ndarray) -> np.ndarray:
-    """H(b) per row of log beliefs (N, M)."""
-    probabilities = np.exp(log_beliefs)
-    return -(probabilities * np.where(probabilities > 0, log_beliefs, 0.0)).sum(axis=-1)
-
-
 class Seeker:
     """Keeps the sought person between steps (with hysteresis and a give-up time)."""
 
@@ -72,7 +68,8 @@ class Seeker:
         """Information per second (nats/s) of seeking each person (N,); 0 for the known and the far."""
         config = self.config
         distance = np.linalg.norm(np.asarray(positions, dtype=float).reshape(-1, 2) - robot_position, axis=1)
-        left = np.maximum(entropy_nats(np.asarray(log_beliefs, dtype=float)) - config.seek_known_entropy_nats, 0.0)
+        entropy = belief.entropy(torch.as_tensor(np.asarray(log_beliefs, dtype=float))).numpy()
+        left = np.maximum(entropy - config.seek_known_entropy_nats, 0.0)
         rate = left / (distance / self.robot_speed_mps + config.seek_probe_time_s)
         return np.where(distance <= config.seek_radius_m, rate, 0.0)
 
