@@ -8,5 +8,5 @@ loads none of them.
 __all__ = [
     "bezier", "comfort", "conversions", "costs", "coverage", "crowd_features", "drive",
     "errors", "goals", "model_ops", "patrol", "patrol_node", "planner", "planner_node",
-    "rollout"
+    "rollout", "seek"
 ]

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 from personality_estimator import belief
-from personality_estimator.config import param
+from crowd_wiring.config import param
 
 from .errors import PlannerError
 
