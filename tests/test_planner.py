@@ -384,9 +384,31 @@ def test_plan_never_commands_nan_or_over_the_limit(selection) -> None:
         for obs in fuzz_observations(rng, robot, 6):
             result = planner.plan(obs)
             assert np.all(np.isfinite(result.command_mps)) and np.linalg.norm(result.command_mps) <= 1.5 + 1e-9
-            assert np.isfinite(result.total_cost) and (result.best_index == -1) == (selection == "mppi")
+            assert np.isfinite(result.total_cost) and (result.best_index >= 0 or selection == "mppi")
             linear, yaw_rate = body_command(result.command_mps, obs.robot_yaw, planner.config)
             assert np.isclose(np.linalg.norm(linear), np.linalg.norm(result.command_mps)) and abs(yaw_rate) <= 2.0
+
+
+def test_the_mppi_average_is_not_commanded_through_a_person() -> None:
+    """A person walks head-on at the robot; the best candidates pass them on the left and on the
+    right, and their average would pass within d_safe (0.77 m), so the best candidate is commanded."""
+    scene = make_scenario("room")
+    planner = ActivePlanner(PlannerConfig(mode="inactive", num_samples=64, selection="mppi", temperature=1.0),
+                            CostConfig(), ComfortConfig(), scene, ConstantVelocityCrowd())
+    planner.follow(np.array([[8.0, 0.0]]), 0.5)
+    person, velocity = np.array([[4.0, 0.0]]), np.array([[-1.2, 0.0]])
+    obs = PlannerObservation(0.0, np.zeros(2), np.array([1.4, 0.0]), 0.0, np.array([0]), person, velocity,
+                             uniform(1, 27).numpy())
+    result = planner.plan(obs)
+    walking = person + velocity * (np.arange(len(result.best_path))[:, None] * DT_S)
+    assert result.best_index >= 0
+    assert np.linalg.norm(result.best_path - walking, axis=1).min() > 0.9
+    free = ActivePlanner(PlannerConfig(mode="inactive", num_samples=64, selection="mppi"), CostConfig(), ComfortConfig(),
+                         scene, ConstantVelocityCrowd())
+    free.follow(np.array([[8.0, 0.0]]), 0.5)
+    empty = PlannerObservation(0.0, np.zeros(2), np.array([1.0, 0.0]), 0.0, np.zeros(0, dtype=int), np.zeros((0, 2)),
+                               np.zeros((0, 2)), np.zeros((0, 27)))
+    assert free.plan(empty).best_index == -1       # nobody to run into: the average is commanded
 
 
 @pytest.mark.parametrize("change,match", [

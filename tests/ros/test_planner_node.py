@@ -123,8 +123,9 @@ def test_one_command_per_odometry_planned_on_inputs_of_its_stamp(graph) -> None:
     last = peer.diagnostics[-1]
     assert last.mode == "active" and last.num_candidates == 16 and last.num_humans_considered == 3
     assert last.compute_time_s > 0     # over_budget depends on the host's speed: not asserted
-    assert math.isclose(last.cost_total, last.cost_goal + last.cost_collision + last.cost_active, abs_tol=1e-6) or \
-        last.cost_total >= last.cost_goal + last.cost_collision + last.cost_active    # plus the wall term
+    terms = last.cost_goal + last.cost_collision + last.cost_active + last.cost_walls + last.cost_coverage
+    assert math.isclose(last.cost_total, terms, abs_tol=1e-6)          # every term is published
+    assert last.sought_id in (-1, 0, 1, 2)                              # -1, or one of the three tracks
     candidates, best, goal = peer.markers[-1].markers
     assert len(candidates.points) == 16 * 10 * 2 and len(candidates.colors) == len(candidates.points)
     assert len(best.points) == 11 and goal.type == goal.SPHERE

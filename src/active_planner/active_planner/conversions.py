@@ -108,6 +108,8 @@ def diagnostics_to_msg(result: PlanResult | None, header: Header, mode: str, num
         msg.cost_goal = float(result.costs.get("goal", 0.0))
         msg.cost_collision = float(result.costs.get("collision", 0.0))
         msg.cost_active = float(result.costs.get("active", 0.0))
+        msg.cost_walls = float(result.costs.get("walls", 0.0))
+        msg.cost_coverage = float(result.costs.get("coverage", 0.0))
         msg.w_active = float(result.w_active)
         msg.num_humans_considered = int(result.num_humans)
         msg.sought_id = int(result.sought_id)

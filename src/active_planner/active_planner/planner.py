@@ -48,6 +48,7 @@ MODES = ("active", "inactive", "comfort")
 FIXED_ROWS = (WARM_START_ROW, STRAIGHT_ROW, BRAKE_ROW)   # always finalists
 SCREEN_REACH_M = D_H_M + BODY_RADIUS_M                     # a human farther from a candidate is not affected by it
 SELECTIONS = ("argmin", "mppi")
+SAFETY_TERMS = ("collision", "walls")   # the MPPI average is commanded only when it is no worse in these
 PER_PAPER_AREA = 1.0 / paper_sq_to_m2(1.0)   # 1 / pu^2 in 1 / m^2: converts the paper's alphas
 
 
@@ -64,7 +65,7 @@ class PlannerConfig:
     sample_spread: float = param(0.5, "std of the sampled control points about the straight line, as a fraction of the reach")
     max_speed_mps: float = param(1.5, "robot speed limit of every candidate step and of the command (m/s)")
     seed: int = param(0, "seed of the candidate sampler")
-    selection: str = param("argmin", "argmin (the lowest-cost curve, the paper's) or mppi (exp(-C/temperature)-weighted average)")
+    selection: str = param("argmin", "argmin (the lowest-cost curve, the paper's) or mppi (exp(-C/temperature)-weighted average, re-scored and commanded only when its collision and wall costs are no higher than the best curve's)")
     temperature: float = param(0.1, "MPPI temperature lambda (cost units)")
     final_filter: bool = param(True, "pass the first action through NN_f with the robot's rays (the paper's last step)")
     carrot_lookahead_m: float = param(2.5, "the goal g is the point this far ahead along the waypoint loop (m)")
@@ -142,7 +143,7 @@ class PlanResult:
     body_velocity_mps: np.ndarray      # (2,) the command in the body frame (differential: (v, 0))
     yaw_rate_rps: float                # the command's yaw rate
     first_action_mps: np.ndarray       # (2,) the chosen curve's first step
-    best_index: int                    # argmin row (-1 for the MPPI average)
+    best_index: int                    # argmin row (-1: the MPPI average, commanded when it costs no more than that row)
     best_control_points: np.ndarray    # (n+1, 2)
     best_path: np.ndarray              # (T+1, 2)
     goal: np.ndarray                   # (2,) the carrot
@@ -269,18 +270,16 @@ class ActivePlanner:
         if not bool(torch.isfinite(total).any()):
             total = torch.zeros_like(total)
             total[BRAKE_ROW] = -1.0                # nothing scores: brake
-        if self.config.selection == "argmin":
-            best = int(torch.argmin(total))
-            weights = torch.zeros_like(total)
-            weights[best] = 1.0
-        else:
-            best = -1
-            weights = torch.softmax(-(total - total.min()) / self.config.temperature, dim=0)
-            weights = torch.nan_to_num(weights)
-        control_points = (weights[:, None, None] * candidates.control_points).sum(0)
+        best = int(torch.argmin(total))
+        control_points = candidates.control_points[best]
+        chosen = {name: float(torch.nan_to_num(c[best], posinf=0.0)) for name, c in costs.items()}
+        if self.config.selection == "mppi":
+            average = self._mppi_average(obs, world, candidates.control_points, total, chosen, goal, w_active,
+                                         deadline)
+            if average is not None:
+                best, (control_points, chosen) = -1, average
         path = self.sampler.evaluate(control_points[None])[0]
         first_action = (path[1] - path[0]) / DT_S
-        chosen = {name: float((weights * torch.nan_to_num(c, posinf=0.0)).sum()) for name, c in costs.items()}
         command = self._command(world, first_action, prediction)
         if self.drive.drive == "differential":
             path = self._unicycle(obs, path[None])[0][0]
@@ -348,6 +347,23 @@ class ActivePlanner:
             rows = self._refinement_rows(costs, rolled, model_free, late or prediction.steps_done < steps)
         timings["batches"] = float(len(batches))
         return costs, _merge(batches)
+
+    def _mppi_average(self, obs: PlannerObservation, world: CrowdWorld, control_points: torch.Tensor,
+                      total: torch.Tensor, best_costs: dict[str, float], goal: np.ndarray, w_active: float,
+                      deadline: float | None) -> tuple[torch.Tensor, dict[str, float]] | None:
+        """The exp(-C/temperature)-weighted average of the candidates' control points and its own
+        costs, scored like any candidate; None when its collision or wall cost is above the best
+        candidate's (the average of a pass on the left and one on the right can go through the
+        person between them)."""
+        weights = torch.nan_to_num(torch.softmax(-(total - total.min()) / self.config.temperature, dim=0))
+        average = (weights[:, None, None] * control_points).sum(0)
+        path = self.sampler.evaluate(average[None])
+        if self.drive.drive == "differential":
+            path, _ = self._unicycle(obs, path)
+        costs, _ = self.score(world, path, goal, w_active, deadline)
+        own = {name: float(torch.nan_to_num(c[0], nan=torch.inf)) for name, c in costs.items()}
+        safe = all(own[name] <= best_costs[name] + 1e-9 for name in SAFETY_TERMS if name in own)
+        return (average, own) if safe and math.isfinite(sum(own.values())) else None
 
     def _weighted(self, term: CostTerm, w_active: float) -> CostTerm:
         """The term with this step's weight: C_active at w_active, C_cover at w_active * w_coverage."""

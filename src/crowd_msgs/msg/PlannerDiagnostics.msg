@@ -5,6 +5,8 @@ float64 cost_total             # cost of the chosen candidate (dimensionless)
 float64 cost_goal              # its C_goal share, weighted
 float64 cost_collision         # its C_coll share, weighted
 float64 cost_active            # its C_active share, weighted (negative = entropy is expected to drop)
+float64 cost_walls             # its wall-clearance share, weighted
+float64 cost_coverage          # its C_cover share, weighted (0 unless w_coverage > 0)
 float64 w_active               # information weight used at this step
 uint32 num_candidates          # K candidate curves scored
 uint32 num_humans_considered   # humans rolled out
