@@ -85,8 +85,8 @@ def test_floor_and_forgetting_let_a_belief_recover() -> None:
     certain[0, 0] = 0.0
     evidence = torch.tensor([[0.0, 5.0, 0.0]], dtype=torch.float64)
     recovered = certain
-    for _ in range(10):
-        recovered = update(recovered, evidence)                  # the floor keeps column 1 alive
+    for _ in range(25):
+        recovered = update(recovered, evidence)                  # the floor (e^-100) keeps column 1 alive: 25 x 5 nats overcome it
     assert recovered.argmax().item() == 1
     assert recovered.min().item() >= BeliefConfig().min_log_prob - 1e-6
     forgetful = BeliefConfig(forgetting=0.1)

@@ -10,6 +10,7 @@ from crowd_sim_node.simulation import SimConfig, Simulation
 from personality_estimator import personality
 from personality_estimator.errors import ConfigError, EstimatorError, ModelLoadError
 from personality_estimator.estimator import (EstimatorConfig, Observation, PersonalityEstimator, category_shares,
+                                             crowd_level_rule,
                                              crowd_proportions, likelihood_scales)
 from personality_estimator.model import BehaviourModel, ModelConfig
 
@@ -162,3 +163,11 @@ def test_learned_model_humans_are_mostly_recognised_despite_heading_noise():
     # 1.00, so what remains is the heading the estimator has to guess from the track
     assert accuracy >= 0.6, f"category accuracy {accuracy:.2f}"
     assert report.entropy_nats.mean() < 0.6 * math.log(3)  # well below the uniform belief
+
+
+def test_the_crowd_level_rule_infers_over_the_categories_and_counts_only_crowds() -> None:
+    config = EstimatorConfig(grid="prior")
+    assert crowd_level_rule(config, False, 5) == (config, 0)          # per-person mode: every scored person counts
+    private, min_people = crowd_level_rule(config, True, 5)
+    assert private.grid == "categories" and min_people == 5
+    assert private == EstimatorConfig(**{**config.__dict__, "grid": "categories"})

@@ -21,7 +21,7 @@ What is computed once, not K times (shapes: K candidates, T steps, N humans, M p
 - the phi terms of the head's first layer (grid and phi_hat), and per subject the latent
   and ray terms shared by the phi_hat pass and the M scoring passes.
 The step log-likelihoods are summed and folded into each belief with one `belief.update` at
-the end: the product of the step likelihoods (the estimator's 2e-9 floor then applies once).
+the end: the product of the step likelihoods (the one belief floor, `belief.MIN_LOG_PROB`, then applies once).
 Cheaper scoring (approximations, measured by the benchmark): `belief_stride` s > 1 scores a
 pair's belief every s-th step from its t0, the log-likelihood weighted by the steps it stands
 for; `belief_scoring = "linear"` replaces the M head passes per step by d mu / d phi (3

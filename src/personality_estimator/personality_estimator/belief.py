@@ -8,8 +8,9 @@ probability: logsumexp over M is 0.
 with e = `BeliefConfig.forgetting` (0 by default: personality is static, as the paper
 assumes; e > 0 lets a belief that locked onto the wrong personality recover).
 `BeliefConfig.min_log_prob` floors every log-probability after the update so no
-personality becomes unreachable; at the default (-20, i.e. 2e-9) the floor never shows in
-the entropy or the expected personality for any practical M.
+personality becomes unreachable; at the default (`MIN_LOG_PROB`, e^-100), the one floor of
+the estimator and the planner's tentative beliefs, it never shows in the entropy or the
+expected personality for any practical M.
 
 Rows whose log-likelihood holds a non-finite value (NaN, inf) are left unchanged: the check
 lives here, in `update`, so every caller (estimator, planner rollouts) is protected;
@@ -27,12 +28,15 @@ import torch
 from .errors import ConfigError, EstimatorError
 
 
+MIN_LOG_PROB = -100.0   # the floor of every belief, observed (estimator) or predicted (planner)
+
+
 @dataclass(frozen=True)
 class BeliefConfig:
     """Filter settings (dimensionless)."""
 
     forgetting: float = 0.0        # e: mix toward uniform before each update, 0 <= e < 1
-    min_log_prob: float = -20.0    # floor of each log-probability after an update
+    min_log_prob: float = MIN_LOG_PROB    # floor of each log-probability after an update
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.forgetting < 1.0:

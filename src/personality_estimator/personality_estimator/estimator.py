@@ -12,7 +12,7 @@ from each track, and only people the robot sees enter anyone's neighbourhood.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from . import belief, personality
-from .belief import BeliefConfig
+from .belief import MIN_LOG_PROB, BeliefConfig
 from crowd_wiring.config import param
 from .errors import ConfigError
 from .features import Features, build_features, estimate_heading, facing_yaw, to_world
@@ -49,7 +49,7 @@ class EstimatorConfig:
     sigma_mps: float = param(0.0, "scale of the speed term (robust, speed_heading) or of the velocity error (gaussian), m/s; 0 = calibrated in the model file")
     alpha: float = param(0.0, "sharpness of the heading term (robust, speed_heading, cosine); 0 = calibrated in the model file")
     forgetting: float = param(0.0, "mix each belief toward uniform by this fraction before an update (0 = static personality)")
-    min_log_prob: float = param(-100.0, "floor of every log-probability after an update: keeps each personality reachable; a higher floor forgets the evidence beyond it")
+    min_log_prob: float = param(MIN_LOG_PROB, "floor of every log-probability after an update: keeps each personality reachable; a higher floor forgets the evidence beyond it")
     forget_after_s: float = param(60.0, "drop a track unseen for this long (s): a tracker reuses ids, and a reused id must not inherit a stranger's belief; 0 = keep every belief forever (a simulator's ids)")
     max_agents: int = param(200, "people per message beyond this, farthest from the robot first, are dropped and counted (bounds the step time)")
     max_gap_s: float = param(1.0, "two samples of a track at most this far apart (s) are interpolated onto the model's steps; a longer gap restarts the track's history")
@@ -328,6 +328,15 @@ def crowd_proportions(probabilities: np.ndarray, grid: np.ndarray) -> np.ndarray
     """(3,) expected share of each category among the N people (zeros for nobody)."""
     shares = category_shares(probabilities, grid)
     return shares.mean(axis=0) if len(shares) else np.zeros(len(personality.CATEGORY_NAMES))
+
+
+def crowd_level_rule(config: EstimatorConfig, crowd_level: bool, min_crowd_size: int) -> tuple[EstimatorConfig, int]:
+    """The privacy mode's one rule, for the node and the replay alike: crowd-level inference is over
+    the three categories, and proportions count only over at least `min_crowd_size` scored people
+    (returned as the `min_people` of `scored_proportions`; 0 outside the mode)."""
+    if not crowd_level:
+        return config, 0
+    return replace(config, grid="categories"), min_crowd_size
 
 
 def scored_proportions(report: BeliefReport, grid: np.ndarray, min_people: int = 0) -> tuple[np.ndarray, int]:

@@ -24,7 +24,7 @@ from std_msgs.msg import Header
 
 from . import conversions
 from .errors import ConfigError, EstimatorError
-from .estimator import EstimatorConfig, PersonalityEstimator, scored_proportions
+from .estimator import EstimatorConfig, PersonalityEstimator, crowd_level_rule, scored_proportions
 from .pairing import OdometryPairing
 from .scenarios import open_world
 
@@ -68,12 +68,11 @@ class EstimatorNode(Node):
         torch.set_num_threads(max(1, self.settings.torch_threads))
         if self.settings.crowd_level and config.grid != "categories":
             self.get_logger().info("crowd-level mode infers over the three categories (grid 'categories')")
-            config = EstimatorConfig(**{**config.__dict__, "grid": "categories"})
+        config, self.min_crowd_size = crowd_level_rule(config, self.settings.crowd_level, self.settings.min_crowd_size)
         self.estimator = PersonalityEstimator(config)
         self.pairing: OdometryPairing[TrackedAgentArray, Odometry] = OdometryPairing()
         self.last_tracks_wall = time.monotonic()
         self.dropped_agents = 0
-        self.min_crowd_size = self.settings.min_crowd_size if self.settings.crowd_level else 0
         # Subscribe first: the simulator starts once this node's output has a publisher.
         self.create_subscription(Odometry, topics.ODOMETRY, self.on_odometry, INPUT_QOS)
         self.create_subscription(TrackedAgentArray, topics.TRACKS, self.on_tracks, INPUT_QOS)

@@ -37,7 +37,7 @@ from tqdm import tqdm
 
 from . import conversions
 from .errors import ConfigError, EstimatorError
-from .estimator import EstimatorConfig, PersonalityEstimator, scored_proportions
+from .estimator import EstimatorConfig, PersonalityEstimator, crowd_level_rule, scored_proportions
 from .estimator_node import EstimatorNodeConfig
 from .pairing import OdometryPairing
 
@@ -114,15 +114,12 @@ def replay(bag_path: Path, out_path: Path, parameters: dict[str, Any], remaps: d
     has no tracks topic or none of its tracks could be scored."""
     parameters = dict(parameters)
     crowd_level = bool(parameters.pop("crowd_level", False))
-    min_crowd_size = int(parameters.pop("min_crowd_size", EstimatorNodeConfig().min_crowd_size)) if crowd_level else 0
-    parameters.pop("min_crowd_size", None)
+    min_crowd_size = int(parameters.pop("min_crowd_size", EstimatorNodeConfig().min_crowd_size))
     frame_id = frame_id or str(parameters.pop("frame_id", DEFAULT_FRAME))
     parameters.pop("frame_id", None)   # given on the command line: the parameters' one is not used
     for node_only in NODE_ONLY:
         parameters.pop(node_only, None)
-    config = replace_checked(EstimatorConfig(), parameters)
-    if crowd_level:
-        config = dataclasses.replace(config, grid="categories")
+    config, min_crowd_size = crowd_level_rule(replace_checked(EstimatorConfig(), parameters), crowd_level, min_crowd_size)
     counts = bag.message_counts(bag_path)
     remaps = remaps or {}
     tracks_topic = resolve_topic(list(counts), remaps.get(TRACKS, TRACKS))
