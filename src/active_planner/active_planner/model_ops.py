@@ -2,7 +2,7 @@
 
 `BehaviourModel.encode` runs the neighbour GRU and pools inside; the planner needs the
 per-neighbour pair codes themselves (a human-human pair code is reused across candidate
-worlds), and the head and NN_f split so the phi_hat pass, the M scoring passes and the
+worlds) and pools them with the model's own `fuse_codes`, and the head and NN_f split so the phi_hat pass, the M scoring passes and the
 Jacobian passes share one latent term and one ray term per subject. `ModelOps` composes
 the model's own submodules in the order of `encode`, `intermediate_all` and `final`, and
 checks at construction, on random inputs, that it reproduces them: a model whose internals
@@ -76,15 +76,7 @@ class ModelOps:
     def encode(self, state: torch.Tensor, rays: torch.Tensor, codes: torch.Tensor, mask: torch.Tensor) -> Encoding:
         """`BehaviourModel.encode` with the pair codes (S, K, H) given (zero where mask (S, K) is 0)."""
         model = self.model
-        state_code = model.state_encoder(state / model.state_scale)
-        ray_code = model.encode_rays(rays)
-        weights = mask.unsqueeze(-1)
-        count = weights.sum(dim=1)
-        mean = (codes * weights).sum(dim=1) / count.clamp(min=1.0)
-        peak = codes.masked_fill(weights < 0.5, -torch.inf).amax(dim=1)
-        peak = torch.where(count > 0, peak, torch.zeros_like(peak))
-        pooled = torch.cat([mean, peak, count / max(mask.shape[1], 1)], dim=1)
-        return Encoding(model.fuse(torch.cat([state_code, ray_code, pooled], dim=1)), ray_code)
+        return model.fuse_codes(model.state_encoder(state / model.state_scale), model.encode_rays(rays), codes, mask)
 
     # ---- heads -------------------------------------------------------------------------------
     def heads(self, encoding: Encoding, phi_term: torch.Tensor) -> HeadTerms:

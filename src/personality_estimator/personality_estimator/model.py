@@ -165,15 +165,20 @@ class BehaviourModel(nn.Module):
         if bool(present.any()):      # run the GRU only on neighbours that exist
             _, last = self.neighbour_rnn(sequences[present])
             hidden = hidden.index_put((present,), last[0])
-        hidden = hidden.reshape(num_subjects, num_neighbours, -1)
+        return self.fuse_codes(state_code, ray_code, hidden.reshape(num_subjects, num_neighbours, -1), neighbour_mask)
+
+    def fuse_codes(self, state_code: torch.Tensor, ray_code: torch.Tensor, neighbour_codes: torch.Tensor,
+                   neighbour_mask: torch.Tensor) -> Encoding:
+        """The encoding from the state and ray codes and the per-neighbour GRU codes (B, K, H), pooled
+        over the neighbours present in the mask (B, K): masked mean, masked max and the share of K
+        present. The planner, which computes pair codes its own way, pools through this too."""
         mask = neighbour_mask.unsqueeze(-1)
         count = mask.sum(dim=1)
-        mean = (hidden * mask).sum(dim=1) / count.clamp(min=1.0)
-        peak = hidden.masked_fill(mask < 0.5, -torch.inf).amax(dim=1)
+        mean = (neighbour_codes * mask).sum(dim=1) / count.clamp(min=1.0)
+        peak = neighbour_codes.masked_fill(mask < 0.5, -torch.inf).amax(dim=1)
         peak = torch.where(count > 0, peak, torch.zeros_like(peak))
-        neighbour_code = torch.cat([mean, peak, count / max(num_neighbours, 1)], dim=1)
-        latent = self.fuse(torch.cat([state_code, ray_code, neighbour_code], dim=1))
-        return Encoding(latent, ray_code)
+        pooled = torch.cat([mean, peak, count / max(neighbour_mask.shape[1], 1)], dim=1)
+        return Encoding(self.fuse(torch.cat([state_code, ray_code, pooled], dim=1)), ray_code)
 
     def encode_features(self, features: Features) -> Encoding:
         """`encode` on a numpy `Features` record (no copy)."""
