@@ -4,17 +4,16 @@
 # 127.0.0.1, the phases, targets and counters, the session file); the recorder.
 # The crowd walks by ORCA with random personalities (the paper's RVO agents). crowd_study.play
 # sets run.steps from the phases' durations and, for bots, turns the graph to lock-step.
+#
+# An overlay of default.yaml (every key is documented there): mappings merge key by key,
+# lists and values replace, null removes a key (the node's default applies).
+extends: default.yaml
+
 run:
   name: "session-{time}"
   steps: 1480             # crowd_study.play sets it: (trial_s + part1_s + part2_s) / dt_s
-  seed: 0
-  scenario: room
-  humans: 10
-  sim: sim_node
-  recorder: recorder
   timeout_s: 1200.0       # crowd_study.play sets it from the session's length
   graph_timeout_s: 90.0
-  stop_grace_s: 5.0
   nodes:
     - {name: recorder, module: crowd_bags.recorder_node}
     - {name: sim_node, module: crowd_sim_node.sim_node}
@@ -34,27 +33,25 @@ run:
     - player/cmd_vel:geometry_msgs/msg/TwistStamped
     - player/odom:nav_msgs/msg/Odometry
 
-recorder:
-  ros__parameters:
-    use_sim_time: true
-
 sim_node:
   ros__parameters:
     clock_mode: realtime
+    lockstep_timeout_s: null
+    heading_noise_rad: null
     lockstep_wait_for_estimator: false
     motion_model: orca
     player: true
     robot_range_m: 51.0   # the whole room (its diagonal): the game's robot sees everyone, the player included
 
 estimator_node:
-  ros__parameters:
-    use_sim_time: true
-    forget_after_s: 0.0   # the simulator never reuses an id
-    scenario: room
+  ros__parameters:        # the estimator's defaults
+    grid: null
+    num_personalities: null
+    likelihood: null
+    crowd_level: null
 
 planner_node:
   ros__parameters:
-    scenario: room
     mode: active          # crowd_study.play --robot comfort: comfort mode with the player as the user
     sync: latest
     time_budget_s: 0.2

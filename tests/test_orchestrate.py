@@ -37,6 +37,30 @@ def test_main_config_runs_the_planner_on_learned_model_humans() -> None:
     assert abs(params['sim_node']['heading_noise_rad'] - 3.141592653589793 / 6) < 1e-9
 
 
+def test_patrol_and_game_are_overlays_of_the_one_graph_definition() -> None:
+    """config/default.yaml is the only full graph; patrol.yaml and game.yaml say what differs."""
+    for name in ('patrol.yaml', 'game.yaml'):
+        assert yaml.safe_load((REPO / 'config' / name).read_text())['extends'] == 'default.yaml'
+    patrol = orch.parse_config(orch.load_config(REPO / 'config' / 'patrol.yaml'))
+    assert [n.name for n in patrol.nodes] == ['recorder', 'sim_node', 'estimator_node', 'patrol_node']
+    params = orch.node_parameters(patrol, Path('/tmp/bag'))
+    assert 'planner_node' not in params and 'motion_model' not in params['sim_node']   # ORCA humans, the default
+    assert params['estimator_node'] == orch.node_parameters(
+        orch.parse_config(orch.load_config(REPO / 'config' / 'default.yaml')), Path('/tmp/bag'))['estimator_node']
+
+
+def test_an_overlay_merges_mappings_replaces_the_rest_and_null_removes(tmp_path: Path) -> None:
+    (tmp_path / 'base.yaml').write_text('run: {steps: 10, nodes: [a, b]}\nsim: {p: {x: 1, y: 2}}\nplanner: {p: {z: 3}}\n')
+    (tmp_path / 'top.yaml').write_text('extends: base.yaml\nrun: {nodes: [c]}\nsim: {p: {y: null, w: 4}}\nplanner: null\n')
+    assert orch.load_config(tmp_path / 'top.yaml') == {'run': {'steps': 10, 'nodes': ['c']}, 'sim': {'p': {'x': 1, 'w': 4}}}
+    (tmp_path / 'loop.yaml').write_text('extends: loop.yaml\nrun: {}\n')
+    with pytest.raises(OrchestrationError, match='extends itself'):
+        orch.load_config(tmp_path / 'loop.yaml')
+    (tmp_path / 'orphan.yaml').write_text('extends: missing.yaml\nrun: {}\n')
+    with pytest.raises(OrchestrationError, match='missing.yaml'):
+        orch.load_config(tmp_path / 'orphan.yaml')
+
+
 def test_default_config_is_valid() -> None:
     config = orch.parse_config(DEFAULT)
     assert [n.name for n in config.nodes] == ['recorder', 'sim_node', 'estimator_node', 'patrol_node']

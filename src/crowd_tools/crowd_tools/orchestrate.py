@@ -127,8 +127,13 @@ class RunConfig:
 
 # ---- config -------------------------------------------------------------------------------
 
-def load_config(path: Path) -> dict[str, Any]:
-    """Read a run config file (YAML mapping)."""
+def load_config(path: Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """Read a run config file (YAML mapping). One with ``extends: FILE`` (relative to it) is an
+    overlay: ``overlay(FILE's config, the rest of this one)``."""
+    path = Path(path)
+    if path.resolve() in _seen:
+        msg = f'config {path}: extends itself (through {" -> ".join(str(p) for p in _seen)})'
+        raise OrchestrationError(msg)
     try:
         raw = yaml.safe_load(path.read_text())
     except (OSError, yaml.YAMLError) as err:
@@ -137,7 +142,27 @@ def load_config(path: Path) -> dict[str, Any]:
     if not isinstance(raw, dict):
         msg = f'config {path}: expected a mapping with a run: section'
         raise OrchestrationError(msg)
-    return raw
+    base = raw.pop('extends', None)
+    if base is None:
+        return raw
+    if not isinstance(base, str) or not base:
+        msg = f'config {path}: extends: expected a file name, got {base!r}'
+        raise OrchestrationError(msg)
+    return overlay(load_config(path.parent / base, (*_seen, path.resolve())), raw)
+
+
+def overlay(base: Mapping[str, Any], changes: Mapping[str, Any]) -> dict[str, Any]:
+    """``base`` with ``changes`` laid over it: mappings merge key by key, any other value (a list,
+    a scalar) replaces the base's, and ``null`` removes the key (e.g. a node's section)."""
+    out = copy.deepcopy(dict(base))
+    for key, value in changes.items():
+        if value is None:
+            out.pop(key, None)
+        elif isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
+            out[key] = overlay(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
 
 
 def apply_overrides(raw: Mapping[str, Any], run_values: Mapping[str, Any],
