@@ -4,4 +4,4 @@ The modules are imported one by one (`from crowd_sim_node import conversions`); 
 loads none of them.
 """
 
-__all__ = ["conversions", "errors", "motion", "orca", "realtime", "sim_node", "simulation"]
+__all__ = ["conversions", "errors", "motion", "orca", "orca_lp", "orca_obstacles", "realtime", "sim_node", "simulation"]

@@ -4,7 +4,9 @@ Follows RVO2's ``Agent::computeNewVelocity`` and ``linearProgram1/2/3`` (van den
 Guy, Snape, Lin, Manocha; Apache-2.0) in float64: obstacle half-planes first (hard),
 then one half-plane per neighbour agent with half the avoidance each, solved by the 2-D
 incremental LP in the max-speed disc and, when that is infeasible, by the 3-D LP that
-minimises the largest violation of the agent half-planes.
+minimises the largest violation of the agent half-planes. Split as RVO2 is: this module is
+the agent (`Agent::computeNewVelocity`), `orca_obstacles` the obstacles and their tree,
+`orca_lp` the linear programs.
 
 Obstacles go through RVO2's obstacle tree (edges split the same way, neighbours found in
 the same order). Deviations from RVO2, both outside its defined behaviour: agent neighbours
@@ -15,11 +17,13 @@ along +-x by index instead of producing NaN.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
+
+from .orca_lp import RVO_EPSILON, _det, _lp2, _lp3
+from .orca_obstacles import Obstacles, OrcaError, _as_float_array, _insert_sorted, _obstacle_neighbors
 
 __all__ = [
     "RVO_EPSILON",
@@ -29,195 +33,6 @@ __all__ = [
     "orca_velocities",
     "orca_velocities_with_stats",
 ]
-
-RVO_EPSILON = 1e-5
-
-
-class OrcaError(ValueError):
-    """Invalid input to the ORCA motion model."""
-
-
-def _as_float_array(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
-    array = np.ascontiguousarray(value, dtype=np.float64)
-    if array.shape != shape:
-        raise OrcaError(f"{name} must have shape {shape}, got {array.shape}")
-    if not np.all(np.isfinite(array)):
-        raise OrcaError(f"{name} must be finite, got non-finite values")
-    return array
-
-
-def _left_of(a: tuple[float, float], b: tuple[float, float], c: tuple[float, float]) -> float:
-    """> 0 when c lies left of the line a -> b (RVO2's leftOf)."""
-    return (a[0] - c[0]) * (b[1] - a[1]) - (a[1] - c[1]) * (b[0] - a[0])
-
-
-@dataclass
-class _VertexLists:
-    """Mutable obstacle vertices while RVO2's obstacle tree construction splits edges."""
-
-    point: list[tuple[float, float]]
-    unit_dir: list[tuple[float, float]]
-    next_index: list[int]
-    prev_index: list[int]
-    is_convex: list[bool]
-    tree_vertex: list[int] = field(default_factory=list)
-    tree_left: list[int] = field(default_factory=list)
-    tree_right: list[int] = field(default_factory=list)
-
-    def _sides(self, i: int, j: int) -> tuple[float, float]:
-        a, b = self.point[i], self.point[self.next_index[i]]
-        return _left_of(a, b, self.point[j]), _left_of(a, b, self.point[self.next_index[j]])
-
-    def build_tree(self, edges: list[int]) -> int:
-        """RVO2's buildObstacleTreeRecursive; returns the node (-1: none).
-
-        Edges crossing a split line are cut there, as RVO2 does, so that agents see the same
-        edge pieces (with convex split vertices) in the same order.
-        """
-        if not edges:
-            return -1
-        best, best_key = 0, (len(edges), len(edges))
-        for i, edge_i in enumerate(edges):  # the split line that balances the two sides
-            left = right = 0
-            for j, edge_j in enumerate(edges):
-                if i == j:
-                    continue
-                side1, side2 = self._sides(edge_i, edge_j)
-                if side1 >= -RVO_EPSILON and side2 >= -RVO_EPSILON:
-                    left += 1
-                elif side1 <= RVO_EPSILON and side2 <= RVO_EPSILON:
-                    right += 1
-                else:
-                    left += 1
-                    right += 1
-                if (max(left, right), min(left, right)) >= best_key:
-                    break
-            if (max(left, right), min(left, right)) < best_key:
-                best, best_key = i, (max(left, right), min(left, right))
-        edge_i = edges[best]
-        left_edges, right_edges = [], []
-        for j, edge_j in enumerate(edges):
-            if j == best:
-                continue
-            side1, side2 = self._sides(edge_i, edge_j)
-            if side1 >= -RVO_EPSILON and side2 >= -RVO_EPSILON:
-                left_edges.append(edge_j)
-            elif side1 <= RVO_EPSILON and side2 <= RVO_EPSILON:
-                right_edges.append(edge_j)
-            else:  # edge j crosses the split line: cut it there
-                new = self._split(edge_i, edge_j)
-                (left_edges if side1 > 0.0 else right_edges).append(edge_j)
-                (right_edges if side1 > 0.0 else left_edges).append(new)
-        node = len(self.tree_vertex)
-        self.tree_vertex.append(edge_i)
-        self.tree_left.append(-1)
-        self.tree_right.append(-1)
-        self.tree_left[node] = self.build_tree(left_edges)
-        self.tree_right[node] = self.build_tree(right_edges)
-        return node
-
-    def _split(self, edge_i: int, edge_j: int) -> int:
-        (ax, ay), (bx, by) = self.point[edge_i], self.point[self.next_index[edge_i]]
-        (cx, cy), (dx, dy) = self.point[edge_j], self.point[self.next_index[edge_j]]
-        t = ((bx - ax) * (cy - ay) - (by - ay) * (cx - ax)) / (
-            (bx - ax) * (cy - dy) - (by - ay) * (cx - dx)
-        )
-        new = len(self.point)
-        following = self.next_index[edge_j]
-        self.point.append((cx + t * (dx - cx), cy + t * (dy - cy)))
-        self.unit_dir.append(self.unit_dir[edge_j])
-        self.next_index.append(following)
-        self.prev_index.append(edge_j)
-        self.is_convex.append(True)
-        self.next_index[edge_j] = new
-        self.prev_index[following] = new
-        return new
-
-
-@dataclass(frozen=True)
-class Obstacles:
-    """RVO2's obstacle vertices, built once per scenario; vertex i's edge runs to next_index[i]."""
-
-    point: np.ndarray  # (V, 2) vertex positions, m
-    unit_dir: np.ndarray  # (V, 2) unit direction to the next vertex
-    next_index: np.ndarray  # (V,) int64
-    prev_index: np.ndarray  # (V,) int64
-    is_convex: np.ndarray  # (V,) bool
-    # RVO2's obstacle BSP tree, root node 0: node k splits along the edge of vertex
-    # tree_vertex[k]; children tree_left/tree_right (-1: none). Sets the neighbour order.
-    tree_vertex: np.ndarray  # (V,) int64
-    tree_left: np.ndarray  # (V,) int64
-    tree_right: np.ndarray  # (V,) int64
-
-    def __post_init__(self) -> None:
-        if np.ndim(self.point) != 2:
-            raise OrcaError(f"point must have shape (V, 2), got {np.shape(self.point)}")
-        count = np.shape(self.point)[0]
-        object.__setattr__(self, "point", _as_float_array("point", self.point, (count, 2)))
-        object.__setattr__(self, "unit_dir", _as_float_array("unit_dir", self.unit_dir, (count, 2)))
-        for name, low in (("next_index", 0), ("prev_index", 0), ("tree_vertex", 0),
-                          ("tree_left", -1), ("tree_right", -1)):  # fmt: skip
-            index = np.ascontiguousarray(getattr(self, name), dtype=np.int64)
-            if index.shape != (count,) or np.any(index >= count) or np.any(index < low):
-                raise OrcaError(f"{name} must hold indices in [{low}, {count}), shape ({count},)")
-            object.__setattr__(self, name, index)
-        convex = np.ascontiguousarray(self.is_convex, dtype=bool)
-        if convex.shape != (count,):
-            raise OrcaError(f"is_convex must have shape ({count},), got {convex.shape}")
-        object.__setattr__(self, "is_convex", convex)
-
-    @staticmethod
-    def from_polygons(polygons: Sequence[np.ndarray]) -> Obstacles:
-        """Vertices of polygons (P >= 2, 2); counter-clockwise = solid, clockwise = a room.
-
-        A 2-vertex polygon is a thin wall (both sides solid), as in RVO2's addObstacle.
-        """
-        vertices = _VertexLists([], [], [], [], [])
-        for k, polygon in enumerate(polygons):
-            corners = np.asarray(polygon, dtype=np.float64)
-            if corners.ndim != 2 or corners.shape[0] < 2 or corners.shape[1] != 2:
-                raise OrcaError(f"polygon {k} must have shape (P>=2, 2), got {corners.shape}")
-            if not np.all(np.isfinite(corners)):
-                raise OrcaError(f"polygon {k} has non-finite vertices")
-            following = np.roll(corners, -1, axis=0)
-            preceding = np.roll(corners, 1, axis=0)
-            edge = following - corners
-            length = np.hypot(edge[:, 0], edge[:, 1])
-            if np.any(length <= RVO_EPSILON):
-                raise OrcaError(f"polygon {k} has coincident consecutive vertices")
-            a, b = preceding - following, corners - preceding  # RVO2: leftOf(prev, this, next)
-            convex = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0] >= 0.0
-            count, start = len(corners), len(vertices.point)
-            vertices.point.extend(map(tuple, corners))
-            vertices.unit_dir.extend(map(tuple, edge / length[:, None]))
-            vertices.next_index.extend(start + (i + 1) % count for i in range(count))
-            vertices.prev_index.extend(start + (i - 1) % count for i in range(count))
-            vertices.is_convex.extend([True] * 2 if count == 2 else convex.tolist())
-        vertices.build_tree(list(range(len(vertices.point))))
-        return Obstacles(
-            point=np.array(vertices.point, dtype=np.float64).reshape(-1, 2),
-            unit_dir=np.array(vertices.unit_dir, dtype=np.float64).reshape(-1, 2),
-            next_index=np.array(vertices.next_index, dtype=np.int64),
-            prev_index=np.array(vertices.prev_index, dtype=np.int64),
-            is_convex=np.array(vertices.is_convex, dtype=bool),
-            tree_vertex=np.array(vertices.tree_vertex, dtype=np.int64),
-            tree_left=np.array(vertices.tree_left, dtype=np.int64),
-            tree_right=np.array(vertices.tree_right, dtype=np.int64),
-        )
-
-    @staticmethod
-    def empty() -> Obstacles:
-        """No obstacles."""
-        return Obstacles(
-            point=np.zeros((0, 2)),
-            unit_dir=np.zeros((0, 2)),
-            next_index=np.zeros(0, dtype=np.int64),
-            prev_index=np.zeros(0, dtype=np.int64),
-            is_convex=np.zeros(0, dtype=bool),
-            tree_vertex=np.zeros(0, dtype=np.int64),
-            tree_left=np.zeros(0, dtype=np.int64),
-            tree_right=np.zeros(0, dtype=np.int64),
-        )
 
 
 @dataclass(frozen=True)
@@ -304,106 +119,6 @@ def orca_velocities_with_stats(
         float(dt_s), new_velocities,
     )  # fmt: skip
     return new_velocities, int(num_lp3)
-
-
-@njit(cache=True)
-def _det(ax: float, ay: float, bx: float, by: float) -> float:
-    return ax * by - ay * bx
-
-
-@njit(cache=True)
-def _lp1(
-    lp: np.ndarray, ld: np.ndarray, line_no: int, radius: float, opt_x: float, opt_y: float,
-    direction_opt: bool,
-) -> tuple[bool, float, float]:
-    """1-D LP on line line_no under lines [0, line_no) and the disc; (ok, x, y)."""
-    px, py, dx, dy = lp[line_no, 0], lp[line_no, 1], ld[line_no, 0], ld[line_no, 1]
-    dot = px * dx + py * dy
-    discriminant = dot * dot + radius * radius - (px * px + py * py)
-    if discriminant < 0.0:
-        return False, 0.0, 0.0  # the max-speed disc fully invalidates this line
-    sqrt_disc = np.sqrt(discriminant)
-    t_left = -dot - sqrt_disc
-    t_right = -dot + sqrt_disc
-    for i in range(line_no):
-        denominator = _det(dx, dy, ld[i, 0], ld[i, 1])
-        numerator = _det(ld[i, 0], ld[i, 1], px - lp[i, 0], py - lp[i, 1])
-        if abs(denominator) <= RVO_EPSILON:  # (almost) parallel
-            if numerator < 0.0:
-                return False, 0.0, 0.0
-            continue
-        t = numerator / denominator
-        if denominator >= 0.0:
-            t_right = min(t_right, t)
-        else:
-            t_left = max(t_left, t)
-        if t_left > t_right:
-            return False, 0.0, 0.0
-    if direction_opt:
-        t = t_right if opt_x * dx + opt_y * dy > 0.0 else t_left
-    else:
-        t = min(max(dx * (opt_x - px) + dy * (opt_y - py), t_left), t_right)
-    return True, px + t * dx, py + t * dy
-
-
-@njit(cache=True)
-def _lp2(
-    lp: np.ndarray, ld: np.ndarray, num_lines: int, radius: float, opt_x: float, opt_y: float,
-    direction_opt: bool,
-) -> tuple[int, float, float]:
-    """2-D incremental LP in the disc; (index of the failing line or num_lines, x, y)."""
-    if direction_opt:  # opt is a unit vector here
-        rx, ry = opt_x * radius, opt_y * radius
-    elif opt_x * opt_x + opt_y * opt_y > radius * radius:
-        norm = np.hypot(opt_x, opt_y)
-        rx, ry = opt_x / norm * radius, opt_y / norm * radius
-    else:
-        rx, ry = opt_x, opt_y
-    for i in range(num_lines):
-        if _det(ld[i, 0], ld[i, 1], lp[i, 0] - rx, lp[i, 1] - ry) > 0.0:
-            ok, x, y = _lp1(lp, ld, i, radius, opt_x, opt_y, direction_opt)
-            if not ok:
-                return i, rx, ry  # keep the last feasible result
-            rx, ry = x, y
-    return num_lines, rx, ry
-
-
-@njit(cache=True)
-def _lp3(
-    lp: np.ndarray, ld: np.ndarray, num_lines: int, num_obst_lines: int, begin_line: int,
-    radius: float, rx: float, ry: float, proj_p: np.ndarray, proj_d: np.ndarray,
-) -> tuple[float, float]:
-    """3-D LP: minimise the largest violation of the agent lines, obstacle lines stay hard."""
-    distance = 0.0
-    for i in range(begin_line, num_lines):
-        dix, diy = ld[i, 0], ld[i, 1]
-        if _det(dix, diy, lp[i, 0] - rx, lp[i, 1] - ry) <= distance:
-            continue
-        proj_p[:num_obst_lines] = lp[:num_obst_lines]
-        proj_d[:num_obst_lines] = ld[:num_obst_lines]
-        num_proj = num_obst_lines
-        for j in range(num_obst_lines, i):
-            djx, djy = ld[j, 0], ld[j, 1]
-            determinant = _det(dix, diy, djx, djy)
-            if abs(determinant) <= RVO_EPSILON:  # parallel
-                if dix * djx + diy * djy > 0.0:
-                    continue  # same direction
-                px = 0.5 * (lp[i, 0] + lp[j, 0])
-                py = 0.5 * (lp[i, 1] + lp[j, 1])
-            else:
-                s = _det(djx, djy, lp[i, 0] - lp[j, 0], lp[i, 1] - lp[j, 1]) / determinant
-                px = lp[i, 0] + s * dix
-                py = lp[i, 1] + s * diy
-            nx, ny = djx - dix, djy - diy
-            norm = np.hypot(nx, ny)
-            proj_p[num_proj, 0], proj_p[num_proj, 1] = px, py
-            proj_d[num_proj, 0], proj_d[num_proj, 1] = nx / norm, ny / norm
-            num_proj += 1
-        fail, x, y = _lp2(proj_p, proj_d, num_proj, radius, -diy, dix, True)
-        if fail >= num_proj:  # else floating-point trouble: keep the current result
-            rx, ry = x, y
-        distance = _det(dix, diy, lp[i, 0] - rx, lp[i, 1] - ry)
-    return rx, ry
 
 
 @njit(cache=True)
@@ -549,73 +264,6 @@ def _obstacle_lines(
             cx, cy = rcx, rcy
         n = _push(lp, ld, n, cx - radius * inv_tau * dy, cy + radius * inv_tau * dx, dx, dy)
     return n
-
-
-@njit(cache=True)
-def _insert_sorted(
-    keys: np.ndarray, values: np.ndarray, size: int, capacity: int, key: float, value: int
-) -> int:
-    """RVO2's insertion into a list sorted by key, truncated to capacity; returns the size."""
-    if size < capacity:
-        size += 1
-    elif key >= keys[size - 1]:
-        return size
-    i = size - 1
-    while i > 0 and key < keys[i - 1]:
-        keys[i], values[i] = keys[i - 1], values[i - 1]
-        i -= 1
-    keys[i], values[i] = key, value
-    return size
-
-
-@njit(cache=True)
-def _obstacle_neighbors(
-    px: float, py: float, range_sq: float, opt: np.ndarray, onext: np.ndarray,
-    tree_vertex: np.ndarray, tree_left: np.ndarray, tree_right: np.ndarray, stack: np.ndarray,
-    dist: np.ndarray, order: np.ndarray,
-) -> int:
-    """RVO2's queryObstacleTreeRecursive: edges within range with the agent on their right
-    (outer) side, sorted by distance, ties in tree order; returns the count."""
-    num_vertices = opt.shape[0]
-    num = 0
-    top = 0
-    if tree_vertex.shape[0] > 0:
-        stack[0] = 0  # entries: 2 * node (visit) or 2 * node + 1 (this node, then far side)
-        top = 1
-    while top > 0:
-        top -= 1
-        node, after_near = stack[top] // 2, stack[top] % 2 == 1
-        o1 = tree_vertex[node]
-        o2 = onext[o1]
-        ex, ey = opt[o2, 0] - opt[o1, 0], opt[o2, 1] - opt[o1, 1]
-        left_of = _det(opt[o1, 0] - px, opt[o1, 1] - py, ex, ey)
-        near = tree_left[node] if left_of >= 0.0 else tree_right[node]
-        far = tree_right[node] if left_of >= 0.0 else tree_left[node]
-        if not after_near:
-            stack[top] = 2 * node + 1
-            top += 1
-            if near >= 0:
-                stack[top] = 2 * near
-                top += 1
-            continue
-        edge_sq = ex * ex + ey * ey
-        if left_of * left_of / edge_sq >= range_sq:
-            continue
-        if left_of < 0.0:
-            r = ((px - opt[o1, 0]) * ex + (py - opt[o1, 1]) * ey) / edge_sq
-            # Distances to a shared vertex tie exactly, as in RVO2; the tree order decides.
-            if r < 0.0:
-                dist_sq = (px - opt[o1, 0]) ** 2 + (py - opt[o1, 1]) ** 2
-            elif r > 1.0:
-                dist_sq = (px - opt[o2, 0]) ** 2 + (py - opt[o2, 1]) ** 2
-            else:
-                dist_sq = (px - opt[o1, 0] - r * ex) ** 2 + (py - opt[o1, 1] - r * ey) ** 2
-            if dist_sq < range_sq:
-                num = _insert_sorted(dist, order, num, num_vertices, dist_sq, o1)
-        if far >= 0:
-            stack[top] = 2 * far
-            top += 1
-    return num
 
 
 @njit(cache=True)
