@@ -311,3 +311,18 @@ def test_the_report_is_refused_from_a_dirty_tree(monkeypatch, tmp_path: Path, ca
     experiments.refuse_dirty_tree(allow_dirty=True)  # the development override
     monkeypatch.setattr(orchestrate, 'git_commit', lambda where: '0123abc')
     experiments.refuse_dirty_tree(allow_dirty=False)
+
+
+def test_every_run_is_an_overlay_of_the_one_graph_definition() -> None:
+    """A run's config is config/default.yaml with only what the run changes: every node section of
+    default.yaml but the replaced controller keeps its parameters unless the run sets them."""
+    base = orchestrate.load_config(orchestrate.REPO_CONFIG)
+    preset = experiments.PRESETS['quick']
+    for spec in experiments.plan_runs(preset)[:3]:
+        for controller in (PATROL, PLANNER):
+            config = experiments.run_config(spec, controller, preset)
+            assert 'planner_node' not in config or controller.name == 'planner_node'
+            assert config['estimator_node']['ros__parameters']['grid'] == base['estimator_node']['ros__parameters']['grid']
+            assert config['sim_node']['ros__parameters']['clock_mode'] == base['sim_node']['ros__parameters']['clock_mode']
+            assert config['run']['graph_timeout_s'] == base['run']['graph_timeout_s']
+            assert [n['name'] for n in config['run']['nodes']][-1] == controller.name

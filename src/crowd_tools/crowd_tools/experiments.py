@@ -74,6 +74,7 @@ NOISE_LEVELS_RAD = (0.0, math.pi / 6, math.pi / 3, math.pi / 2)
 PAPER_NOISE_RAD = math.pi / 6
 THREE_CATEGORIES = 'aggressive=0.33,normal=0.33,shy=0.34'
 RECORDER, SIM, ESTIMATOR = 'recorder', 'sim_node', 'estimator_node'
+GRAPH_CONTROLLER = 'planner_node'   # default.yaml's controller, replaced by the run's own
 RECORD = (
     f'{topics.CLOCK}:rosgraph_msgs/msg/Clock',
     f'{topics.ODOMETRY}:nav_msgs/msg/Odometry',
@@ -193,36 +194,33 @@ def plan_runs(preset: Preset) -> list[RunSpec]:
 
 
 def run_config(spec: RunSpec, controller: Controller, preset: Preset, sets: Sequence[str] = ()) -> dict[str, Any]:
-    """The orchestrator config of one run (``sets``: NODE.PARAM=VALUE overrides)."""
+    """The orchestrator config of one run: an overlay of config/default.yaml, the one graph
+    definition (``sets``: NODE.PARAM=VALUE overrides)."""
     record = [t for t in RECORD if not (spec.crowd_level and t.startswith(f'{topics.BELIEFS}:'))]
-    # The estimator runs on sim time: it stamps its grid with its clock, and the recorder logs
-    # unstamped messages at the latest stamp seen, so a wall-clock stamp would skew the bag. The
-    # controller stays on wall time: its input-wait timer must tick while lock-step holds the
-    # sim clock still (it stamps its outputs with the odometry's stamp).
+    # The estimator runs on sim time (default.yaml): it stamps its grid with its clock, and the
+    # recorder logs unstamped messages at the latest stamp seen, so a wall-clock stamp would skew
+    # the bag. The controller stays on wall time: its input-wait timer must tick while lock-step
+    # holds the sim clock still (it stamps its outputs with the odometry's stamp).
     control: dict[str, Any] = {'scenario': spec.scenario}
     if controller.takes_mode:
         control.update(seed=spec.seed, mode=spec.mode)
-    raw = {
+    base = orchestrate.load_config(orchestrate.REPO_CONFIG)
+    nodes = [node for node in base['run']['nodes'] if node['name'] != GRAPH_CONTROLLER]
+    changes: dict[str, Any] = {
         'run': {
             'name': spec.name, 'steps': spec.steps, 'seed': spec.seed, 'scenario': spec.scenario,
-            'humans': spec.humans, 'sim': SIM, 'recorder': RECORDER, 'timeout_s': preset.timeout_s,
-            'nodes': [{'name': RECORDER, 'module': 'crowd_bags.recorder_node'},
-                      {'name': SIM, 'module': 'crowd_sim_node.sim_node'},
-                      {'name': ESTIMATOR, 'module': 'personality_estimator.estimator_node'},
-                      {'name': controller.name, 'module': controller.module}],
-            'record': record,
+            'humans': spec.humans, 'timeout_s': preset.timeout_s, 'record': record,
+            'nodes': [*nodes, {'name': controller.name, 'module': controller.module}],
         },
-        RECORDER: {orchestrate.PARAMS_KEY: {'use_sim_time': True}},
         SIM: {orchestrate.PARAMS_KEY: {
-            'clock_mode': 'lockstep', 'lockstep_timeout_s': preset.lockstep_timeout_s,
-            'lockstep_wait_for_estimator': True, 'crowd': spec.crowd, 'motion_model': spec.motion_model,
+            'lockstep_timeout_s': preset.lockstep_timeout_s, 'crowd': spec.crowd, 'motion_model': spec.motion_model,
             'heading_noise_rad': spec.heading_noise_rad}},
-        ESTIMATOR: {orchestrate.PARAMS_KEY: {'use_sim_time': True, 'scenario': spec.scenario, 'forget_after_s': 0.0,
-                                             'crowd_level': spec.crowd_level}},
+        ESTIMATOR: {orchestrate.PARAMS_KEY: {'scenario': spec.scenario, 'crowd_level': spec.crowd_level}},
+        GRAPH_CONTROLLER: None,
         controller.name: {orchestrate.PARAMS_KEY: control},
     }
     try:
-        out = orchestrate.apply_overrides(raw, {}, sets)
+        out = orchestrate.apply_overrides(orchestrate.overlay(base, changes), {}, sets)
         orchestrate.parse_config(out)
     except orchestrate.OrchestrationError as err:
         msg = f'--set: {err}'
