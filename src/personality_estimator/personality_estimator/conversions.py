@@ -16,14 +16,16 @@ from builtin_interfaces.msg import Time
 from std_msgs.msg import Header
 
 from . import personality
-from .estimator import BeliefReport, Observation
+from .estimator import BeliefReport
 from .maps import OccupancyMap
+from .observation import Observation
 
 FRAME_ID = "map"
 
 
 def stamp_to_seconds(stamp: Any) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
+    seconds: float = stamp.sec + stamp.nanosec * 1e-9
+    return seconds
 
 
 def stamp_from_seconds(seconds: float) -> Time:

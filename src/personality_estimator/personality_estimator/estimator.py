@@ -321,7 +321,8 @@ def category_shares(probabilities: np.ndarray, grid: np.ndarray) -> np.ndarray:
     """(N, 3) belief mass per category (CATEGORY_NAMES order): each grid point counts for its nearest category."""
     nearest = personality.classify(grid)                                  # (M,)
     one_hot = np.eye(len(personality.CATEGORY_NAMES))[nearest]            # (M, 3)
-    return np.asarray(probabilities) @ one_hot
+    shares: np.ndarray = np.asarray(probabilities) @ one_hot
+    return shares
 
 
 def crowd_proportions(probabilities: np.ndarray, grid: np.ndarray) -> np.ndarray:

@@ -36,7 +36,8 @@ class Walls:
         ab = b - a
         t = np.einsum("pwk,wk->pw", points[:, None] - a, ab) / np.maximum(np.einsum("wk,wk->w", ab, ab), 1e-12)
         closest = a + np.clip(t, 0.0, 1.0)[..., None] * ab
-        return np.linalg.norm(points[:, None] - closest, axis=-1).min(axis=1)
+        distance: np.ndarray = np.linalg.norm(points[:, None] - closest, axis=-1).min(axis=1)
+        return distance
 
 
 def ray_angles(num_rays: int) -> np.ndarray:
@@ -63,9 +64,11 @@ def cast_rays(
     origins = np.ascontiguousarray(origins, dtype=np.float64).reshape(-1, 2)
     yaw = np.asarray(facing_yaw, dtype=np.float64).reshape(-1)[:, None] + ray_angles(num_rays)[None, :]
     own = np.full(len(origins), -1, dtype=np.int64) if self_index is None else np.asarray(self_index, dtype=np.int64)
-    return _cast(origins, np.cos(yaw), np.sin(yaw), np.ascontiguousarray(walls.segments, dtype=np.float64).reshape(-1, 2, 2),
-                 np.ascontiguousarray(disc_centres, dtype=np.float64).reshape(-1, 2),
-                 np.ascontiguousarray(disc_radii, dtype=np.float64).reshape(-1), float(max_range_m), own)
+    ranges: np.ndarray = _cast(origins, np.cos(yaw), np.sin(yaw),
+                               np.ascontiguousarray(walls.segments, dtype=np.float64).reshape(-1, 2, 2),
+                               np.ascontiguousarray(disc_centres, dtype=np.float64).reshape(-1, 2),
+                               np.ascontiguousarray(disc_radii, dtype=np.float64).reshape(-1), float(max_range_m), own)
+    return ranges
 
 
 @njit(cache=True)

@@ -35,8 +35,9 @@ def cosine_log_likelihood(
     observed_t, predicted_t = _check(observed, predicted)
     if not alpha > 0:
         raise EstimatorError(f"alpha must be > 0, got {alpha!r}")
-    observed_speed = observed_t.norm(dim=-1)                                       # (N,)
-    predicted_speed = predicted_t.norm(dim=-1)                                     # (N, M)
+    # Tensor.norm carries no return type: the annotations keep the scores typed as tensors.
+    observed_speed: torch.Tensor = observed_t.norm(dim=-1)                         # (N,)
+    predicted_speed: torch.Tensor = predicted_t.norm(dim=-1)                       # (N, M)
     dot = (predicted_t * observed_t.unsqueeze(1)).sum(dim=-1)
     cosine = dot / (observed_speed.unsqueeze(1) * predicted_speed).clamp(min=1e-12)
     cosine = torch.where(predicted_speed < MIN_PREDICTED_SPEED_MPS, torch.zeros_like(cosine), cosine)
@@ -76,7 +77,7 @@ def speed_heading_log_likelihood(
     observed_t, predicted_t = _check(observed, predicted)
     if not sigma_speed_mps > 0:
         raise EstimatorError(f"sigma_speed_mps must be > 0, got {sigma_speed_mps!r}")
-    speed_error = predicted_t.norm(dim=-1) - observed_t.norm(dim=-1).unsqueeze(1)
+    speed_error: torch.Tensor = predicted_t.norm(dim=-1) - observed_t.norm(dim=-1).unsqueeze(1)
     return -speed_error.square() / (2.0 * sigma_speed_mps**2) + cosine_log_likelihood(observed_t, predicted_t, alpha)
 
 
@@ -103,7 +104,7 @@ def robust_log_likelihood(
         raise EstimatorError(f"speed_scale_mps must be > 0, got {speed_scale_mps!r}")
     if not weight > 0:
         raise EstimatorError(f"weight must be > 0, got {weight!r}")
-    speed_error = predicted_t.norm(dim=-1) - observed_t.norm(dim=-1).unsqueeze(1)
+    speed_error: torch.Tensor = predicted_t.norm(dim=-1) - observed_t.norm(dim=-1).unsqueeze(1)
     speed_term = -weight * torch.log1p((speed_error / speed_scale_mps).square())
     return speed_term + cosine_log_likelihood(observed_t, predicted_t, alpha)
 
@@ -145,7 +146,7 @@ def pairwise_divergence(name: str, predicted: torch.Tensor, scales: dict[str, fl
     vanishing predicted one has cos = 0). predicted (..., M, 2) m/s, any frame.
     """
     predicted = torch.as_tensor(predicted)
-    speed = predicted.norm(dim=-1)                                          # (..., M)
+    speed: torch.Tensor = predicted.norm(dim=-1)                            # (..., M)
     speed_i, speed_j = speed.unsqueeze(-1), speed.unsqueeze(-2)
     if name == "gaussian":
         squared = (speed_i.square() + speed_j.square() - 2.0 * predicted @ predicted.transpose(-1, -2)).clamp(min=0.0)

@@ -35,10 +35,11 @@ def check_observation(obs: Observation, previous_stamp_s: float) -> np.ndarray:
     unique, counts = np.unique(ids, return_counts=True)
     if len(unique) != n:
         raise EstimatorError(f"duplicate track ids {unique[counts > 1].tolist()} in one message")
-    checks = [("positions", obs.positions, (n, 2)), ("velocities", obs.velocities, (n, 2))]
+    checks: list[tuple[str, np.ndarray, tuple[int, ...]]] = [("positions", obs.positions, (n, 2)),
+                                                             ("velocities", obs.velocities, (n, 2))]
     if (obs.robot_position is None) != (obs.robot_velocity is None):
         raise EstimatorError("robot_position and robot_velocity must be given together")
-    if obs.robot_position is not None:
+    if obs.robot_position is not None and obs.robot_velocity is not None:   # both or neither (checked above)
         checks += [("robot_position", obs.robot_position, (2,)), ("robot_velocity", obs.robot_velocity, (2,))]
     for name, array, shape in checks:
         array = np.asarray(array, dtype=float)

@@ -69,7 +69,8 @@ class Expression:
 def parameters_to_pen(parameters: np.ndarray) -> np.ndarray:
     """PEN (..., 3) of parameter vectors (..., 5) in SI units (ND m, MN, PH s, R m, S m/s)."""
     x = (np.asarray(parameters, dtype=float) - DEFAULT_PARAMETERS) / PARAMETER_SCALES
-    return x @ A_PEN.T
+    pen: np.ndarray = x @ A_PEN.T
+    return pen
 
 
 def pen_to_parameters(pen: np.ndarray) -> np.ndarray:
@@ -77,7 +78,8 @@ def pen_to_parameters(pen: np.ndarray) -> np.ndarray:
     pen = np.asarray(pen, dtype=float)
     if pen.shape[-1] != 3 or not np.all(np.isfinite(pen)):
         raise PersonalityError(f"a PEN must be finite with 3 components, got {pen!r}")
-    return DEFAULT_PARAMETERS + (pen @ A_PEN_PINV.T) * PARAMETER_SCALES
+    parameters: np.ndarray = DEFAULT_PARAMETERS + (pen @ A_PEN_PINV.T) * PARAMETER_SCALES
+    return parameters
 
 
 def express(pen: np.ndarray) -> Expression:
@@ -113,7 +115,8 @@ def category_grid() -> np.ndarray:
 def classify(pen: np.ndarray) -> np.ndarray:
     """Index into CATEGORY_NAMES of the category nearest to each PEN (..., 3)."""
     d = np.linalg.norm(np.asarray(pen, dtype=float)[..., None, :] - category_grid(), axis=-1)
-    return np.argmin(d, axis=-1)
+    nearest: np.ndarray = np.argmin(d, axis=-1)
+    return nearest
 
 
 def representative_grid(num_personalities: int, seed: int = 0, num_samples: int = 20000) -> np.ndarray:
@@ -124,6 +127,7 @@ def representative_grid(num_personalities: int, seed: int = 0, num_samples: int 
     samples = sample_prior_pen(num_samples, rng)
     from scipy.cluster.vq import kmeans2  # here: the PEN table is imported by tooling that never clusters
 
+    centres: np.ndarray
     centres, _ = kmeans2(samples, num_personalities, minit="++", seed=rng, iter=50)
     order = np.lexsort(centres.T[::-1])
     return centres[order]

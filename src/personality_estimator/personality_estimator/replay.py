@@ -63,7 +63,7 @@ class ReplayStats:
 
     written: dict[str, int]
     tracks_read: int = 0
-    skipped: Counter = dataclasses.field(default_factory=Counter)   # reason -> messages
+    skipped: Counter[str] = dataclasses.field(default_factory=Counter)   # reason -> messages
     scored_people: int = 0
     with_robot: bool = False
 
@@ -160,6 +160,7 @@ def replay(bag_path: Path, out_path: Path, parameters: dict[str, Any], remaps: d
                                                        stamp)))
 
         inputs = [tracks_topic] + ([odometry_topic] if odometry_topic else [])
+        msg: Any   # rosbags' decoded messages: read by attribute, as conversions reads rclpy's
         for topic, _, msg in bag.read_messages(bag_path, inputs):
             problem = conversions.check_header(msg.header, frame_id, 0.0, 0.0)
             if problem:

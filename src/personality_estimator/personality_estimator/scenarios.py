@@ -52,8 +52,9 @@ class Scenario:
             assert self.occupancy is not None
             return ~self.occupancy.occupied_at(points) & (self.walls.distance_to(points) >= margin_m)
         if self.kind == "room":
-            return np.all(np.abs(points) <= self.half_size_m - margin_m, axis=1)
-        radius = np.linalg.norm(points, axis=1)
+            inside: np.ndarray = np.all(np.abs(points) <= self.half_size_m - margin_m, axis=1)
+            return inside
+        radius: np.ndarray = np.linalg.norm(points, axis=1)
         return (radius >= self.inner_radius_m + margin_m) & (radius <= self.half_size_m - margin_m)
 
     def sample_free(self, count: int, rng: np.random.Generator, margin_m: float) -> np.ndarray:
@@ -69,7 +70,8 @@ class Scenario:
     def ring_goal(self, positions: np.ndarray, lane_radius_m: np.ndarray) -> np.ndarray:
         """Counter-clockwise carrot (P, 2) on each human's lane, a fixed angle ahead."""
         angle = np.arctan2(positions[:, 1], positions[:, 0]) + RING_LOOKAHEAD_RAD
-        return lane_radius_m[:, None] * np.stack([np.cos(angle), np.sin(angle)], axis=1)
+        carrot: np.ndarray = lane_radius_m[:, None] * np.stack([np.cos(angle), np.sin(angle)], axis=1)
+        return carrot
 
 
 def _box(x0: float, y0: float, x1: float, y1: float) -> np.ndarray:
