@@ -125,7 +125,8 @@ def _colour(rgba: tuple[float, float, float, float]) -> ColorRGBA:
     return ColorRGBA(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
 
 
-def _disc(marker_id: int, ns: str, position: np.ndarray, radius: float, rgba: tuple, stamp: Time) -> Marker:
+def _disc(marker_id: int, ns: str, position: np.ndarray, radius: float, rgba: tuple[float, float, float, float],
+          stamp: Time) -> Marker:
     m = Marker(header=_header(stamp), ns=ns, id=marker_id, type=Marker.CYLINDER, action=Marker.ADD)
     m.pose.position = Point(x=float(position[0]), y=float(position[1]), z=0.5)
     m.pose.orientation.w = 1.0

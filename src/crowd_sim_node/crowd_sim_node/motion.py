@@ -46,7 +46,8 @@ class LearnedMotion:
         # A person never walks faster than the ORCA limit its personality gives.
         limit = sim.orca_agents.max_speed_mps[:n]
         speed = np.linalg.norm(velocities, axis=1)
-        return velocities * np.minimum(1.0, limit / np.maximum(speed, 1e-9))[:, None]
+        limited: np.ndarray = velocities * np.minimum(1.0, limit / np.maximum(speed, 1e-9))[:, None]
+        return limited
 
 
 def make_motion_model(config: SimConfig, model_path: str = "") -> MotionModel:

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import rclpy
+import rclpy.utilities
 from crowd_msgs.msg import CrowdCategoryProportions, CrowdGroundTruth, TrackedAgentArray
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
@@ -17,6 +18,7 @@ from personality_estimator.errors import EstimatorError
 from crowd_wiring.node_main import run_node
 from crowd_wiring.ros_params import declare_config, refuse_unknown_parameters
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from rclpy.duration import Duration
 from rclpy.qos import ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -83,8 +85,8 @@ class SimNode(Node):
         self.tracks_pub = self.create_publisher(TrackedAgentArray, topics.TRACKS, STATE_QOS)
         self.truth_pub = self.create_publisher(CrowdGroundTruth, topics.GROUND_TRUTH, STATE_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, topics.CROWD_MARKERS, MARKER_QOS)
-        self.state_publishers = (self.clock_pub, self.odom_pub, self.scan_pub, self.tracks_pub, self.truth_pub,
-                                 self.marker_pub)
+        self.state_publishers: tuple[Publisher, ...] = (self.clock_pub, self.odom_pub, self.scan_pub, self.tracks_pub,
+                                                        self.truth_pub, self.marker_pub)   # the player's publisher may join
         if self.settings.command_type == "twist_stamped":
             self.create_subscription(TwistStamped, topics.CMD_VEL, self.on_cmd_vel_stamped, STATE_QOS)
         else:
@@ -260,7 +262,7 @@ class SimNode(Node):
 
 def spin_until_done(node: SimNode) -> None:
     """Step until max_steps, then let the subscribers acknowledge the last steps."""
-    while rclpy.ok() and not node.done:
+    while rclpy.utilities.ok() and not node.done:   # rclpy re-exports ok without declaring it
         rclpy.spin_once(node, timeout_sec=0.1)
     if node.done:
         node.wait_for_delivery()

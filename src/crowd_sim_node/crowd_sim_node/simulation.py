@@ -237,7 +237,8 @@ class Simulation:
 
     @property
     def robot_position(self) -> np.ndarray:
-        return self.positions[-1]
+        position: np.ndarray = self.positions[-1]
+        return position
 
     @property
     def player_index(self) -> int | None:
@@ -259,12 +260,13 @@ class Simulation:
         dist = np.linalg.norm(to_goal, axis=1, keepdims=True)
         max_speed = self.orca_agents.max_speed_mps[:n] if max_speed_mps is None else max_speed_mps[:n]
         speed = max_speed[:, None] / self.config.max_speed_ratio
-        pref = to_goal * np.minimum(speed / np.maximum(dist, 1e-9), 1.0 / self.config.dt_s)
+        pref: np.ndarray = to_goal * np.minimum(speed / np.maximum(dist, 1e-9), 1.0 / self.config.dt_s)
         if not jitter:
             return pref
         angle = self.rng.uniform(0, 2 * np.pi, n)
         jitter_mps = self.rng.uniform(0, self.config.pref_velocity_jitter_mps, n)
-        return pref + jitter_mps[:, None] * np.stack([np.cos(angle), np.sin(angle)], axis=1)
+        jittered: np.ndarray = pref + jitter_mps[:, None] * np.stack([np.cos(angle), np.sin(angle)], axis=1)
+        return jittered
 
     def step(self, robot_linear_body: np.ndarray, robot_yaw_rate_rps: float,
              player_velocity: np.ndarray | None = None) -> None:
@@ -385,8 +387,9 @@ class Simulation:
     def robot_scan(self) -> np.ndarray:
         """(scan_rays,) robot ranges over its front 180 degrees, up to d_R: walls and human bodies."""
         radii = np.full(len(self.positions) - 1, BODY_RADIUS_M)
-        return cast_rays(self.robot_position[None], np.array([self.robot_yaw]), self.walls, self.positions[:-1], radii,
-                         self.config.robot_range_m, self.config.scan_rays)[0]
+        ranges: np.ndarray = cast_rays(self.robot_position[None], np.array([self.robot_yaw]), self.walls, self.positions[:-1],
+                                       radii, self.config.robot_range_m, self.config.scan_rays)[0]
+        return ranges
 
     def min_human_distance(self) -> float:
         """Smallest centre distance between two humans (inf with fewer than two)."""
