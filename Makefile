@@ -19,7 +19,7 @@ setup:
 
 # ruff over src/ tests/ benchmarks/ tools/ (ruff.toml), mypy --strict (mypy.ini) over the packages
 # that pass it; CI (.ci/run) runs it before the tests.
-MYPY_PACKAGES := crowd_wiring crowd_bags personality_estimator crowd_sim_node
+MYPY_PACKAGES := crowd_wiring crowd_bags personality_estimator crowd_sim_node active_planner
 lint: setup
 	@$(IN_ENV) ruff check && mypy $(addprefix -p ,$(MYPY_PACKAGES))
 

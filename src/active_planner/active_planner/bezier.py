@@ -65,8 +65,8 @@ class BezierSampler:
         self.bernstein = bernstein_matrix(degree, steps / horizon_steps)                      # (T+1, n+1)
         # Shift: control points of the same polynomial started one step later, Q = S @ P.
         nodes = torch.linspace(0.0, 1.0, degree + 1, dtype=dtype, device=self.device)
-        self.shift = torch.linalg.solve(bernstein_matrix(degree, nodes),
-                                        bernstein_matrix(degree, nodes + 1.0 / horizon_steps))  # (n+1, n+1)
+        self.shift: torch.Tensor = torch.linalg.solve(bernstein_matrix(degree, nodes),
+                                                      bernstein_matrix(degree, nodes + 1.0 / horizon_steps))  # (n+1, n+1)
         self.fraction = torch.arange(degree + 1, dtype=dtype, device=self.device) / degree     # j / n
 
     @property
@@ -89,7 +89,7 @@ class BezierSampler:
     def limit_speed(self, control_points: torch.Tensor) -> torch.Tensor:
         """Scale each curve about P_0 so that no step is faster than max_speed_mps."""
         paths = self.evaluate(control_points)
-        peak = (paths[:, 1:] - paths[:, :-1]).norm(dim=-1).amax(dim=1) / self.dt_s           # (K,)
+        peak: torch.Tensor = (paths[:, 1:] - paths[:, :-1]).norm(dim=-1).amax(dim=1) / self.dt_s   # (K,)
         scale = (self.max_speed_mps / peak.clamp(min=1e-12)).clamp(max=1.0)
         start = control_points[:, :1]
         return start + (control_points - start) * scale[:, None, None]

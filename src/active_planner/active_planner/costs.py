@@ -65,9 +65,13 @@ class CostInputs:
 
 
 class CostTerm(Protocol):
-    name: str
-    weight: float
-    enabled: bool
+    # Read-only members: the terms are frozen dataclasses (a step's weight is set by replace()).
+    @property
+    def name(self) -> str: ...
+    @property
+    def weight(self) -> float: ...
+    @property
+    def enabled(self) -> bool: ...
 
     def __call__(self, inputs: CostInputs) -> torch.Tensor:
         """Weighted cost (K,) float64."""

@@ -75,7 +75,8 @@ class CoverageMap:
         """World positions (C, 2) of the cells `ahead_s` from now (the crowd frame turns at the fitted rate)."""
         angle = self.rotation_rad + self.rate_rps * ahead_s
         c, s = math.cos(angle), math.sin(angle)
-        return self.centres @ np.array([[c, s], [-s, c]])
+        cells: np.ndarray = self.centres @ np.array([[c, s], [-s, c]])
+        return cells
 
     def update(self, stamp_s: float, robot_position: np.ndarray, positions: np.ndarray, velocities: np.ndarray) -> None:
         """One observation: the tracked people (N, 2) m and (N, 2) m/s and the robot's position (2,)."""

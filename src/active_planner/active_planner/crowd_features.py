@@ -63,7 +63,10 @@ class WallSet:
                 starts.append(a)
                 edges.append(edge)
                 normals.append(normal)
-        rows = lambda values: np.ascontiguousarray(np.array(values, dtype=np.float64).reshape(-1, 2))  # noqa: E731
+
+        def rows(values: list[np.ndarray]) -> np.ndarray:
+            return np.ascontiguousarray(np.array(values, dtype=np.float64).reshape(-1, 2))
+
         return WallSet(rows(starts), rows(edges), rows(normals))
 
     def __len__(self) -> int:
@@ -146,8 +149,9 @@ class FeatureBuilder:
         return SubjectInputs(*(torch.from_numpy(a) for a in (state, rays, neighbours, mask, facing, ids)))
 
 
+# Un-annotated: numba types the arguments when it compiles (hence the ignore, as geometry._cast's).
 @njit(cache=True)
-def _subject_features(positions, start, velocity, world, agent, wall_starts, wall_edges, wall_normals, fan,
+def _subject_features(positions, start, velocity, world, agent, wall_starts, wall_edges, wall_normals, fan,  # type: ignore[no-untyped-def]
                       range_m, radius_m, dt, state, rays, neighbours, mask, facing, ids):  # pragma: no cover (compiled)
     num_agents, history, num_rays = positions.shape[2], neighbours.shape[2], fan.shape[0]
     max_neighbours = neighbours.shape[1]

@@ -53,7 +53,8 @@ def _walk(points: np.ndarray, index: int, target: np.ndarray, distance_m: float,
         step = points[index] - target
         length = float(np.linalg.norm(step))
         if length >= distance_m:
-            return target + step * (distance_m / length)
+            point: np.ndarray = target + step * (distance_m / length)
+            return point
         target, distance_m = points[index], distance_m - length
         if not closed and index == len(points) - 1:
             break

@@ -41,7 +41,8 @@ class WaypointLoop:
         """The waypoint to head for from `position`, advancing the loop on arrival."""
         if np.linalg.norm(self.waypoints[self.index] - position) < self.tolerance_m:
             self.index = (self.index + 1) % len(self.waypoints)
-        return self.waypoints[self.index]
+        waypoint: np.ndarray = self.waypoints[self.index]
+        return waypoint
 
 
 def go_to(position: np.ndarray, yaw: float, target: np.ndarray, config: PatrolConfig) -> tuple[np.ndarray, float]:

@@ -338,8 +338,8 @@ class ActivePlanner:
             inputs = CostInputs(robot_paths[rows], prediction.paths, world.log_beliefs,
                                 prediction.tentative_log_beliefs, goal_t, walking_on, prediction.expected_information,
                                 None if unseen is None else unseen[rows])
-            for name, value in evaluate_terms(terms, inputs).items():
-                costs[name][rows] = value.double()
+            for name, cost in evaluate_terms(terms, inputs).items():
+                costs[name][rows] = cost.double()
             rolled[rows] = True
             batches.append((rows, prediction))
             timings["costs"] += time.perf_counter() - mark
@@ -487,7 +487,10 @@ class ActivePlanner:
             # NN_f may not make the step less safe than the checked plan: compare clearances at t+1.
             humans = prediction.paths[0, 1].double()
             robot = world.hist[-1, -1].double()
-            clearance = lambda v: float((robot + v * DT_S - humans).norm(dim=-1).min())  # noqa: E731
+
+            def clearance(v: torch.Tensor) -> float:
+                return float((robot + v * DT_S - humans).norm(dim=-1).min())
+
             if clearance(command) < self.cost_config.safe_distance_m and clearance(command) < clearance(planned):
                 command = planned
         return command.numpy()

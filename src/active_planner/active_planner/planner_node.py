@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 import rclpy
+import rclpy.utilities
 import torch
 from crowd_msgs.msg import PersonalityBeliefArray, PersonalityGrid, PlannerDiagnostics, TrackedAgentArray
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped, Twist, TwistStamped
@@ -468,6 +469,7 @@ class PlannerNode(Node):
         compute_s = time.perf_counter() - start
         over = result is not None and result.over_budget
         if over:
+            assert result is not None and deadline is not None   # only a deadline (live mode) cuts a rollout short
             self.tails_s.append(max(start + compute_s - deadline, 0.0))
             self.get_logger().warning(f"step {stamp:.3f} s over budget: rollout cut at step {result.steps_done} "
                                       f"of {self.planner.config.horizon_steps}", throttle_duration_sec=LOG_THROTTLE_S)
@@ -507,10 +509,10 @@ def main(args: list[str] | None = None) -> None:
         code = 2
     finally:
         if node is not None:
-            if rclpy.ok():
+            if rclpy.utilities.ok():   # rclpy forwards ok and try_shutdown without declaring them exports
                 node.stop_robot()
             node.destroy_node()
-        rclpy.try_shutdown()
+        rclpy.utilities.try_shutdown()
     sys.exit(code)
 
 

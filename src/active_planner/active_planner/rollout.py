@@ -243,7 +243,7 @@ class LearnedCrowd:
         if self.config.likelihood == "gaussian":
             return jacobian.transpose(1, 2) @ jacobian / self.scales["sigma_mps"] ** 2
         mu = terms.mu.double()
-        speed = mu.norm(dim=-1)
+        speed: torch.Tensor = mu.norm(dim=-1)   # Tensor.norm carries no return type
         unit = mu / speed.clamp(min=1e-12)[:, None]
         along = unit[:, None, :] @ jacobian                                                  # (S, 1, 3) d|mu| / d phi
         # Cosine loss to second order: only the turn of the action counts, scaled by 1/|mu|^2.
@@ -331,7 +331,7 @@ class LearnedCrowd:
             if information is None:
                 log_likelihood, divergence = self._scores(_rows(terms, torch.cat([everyone, n + scored])), expected)
                 pair_sum[pairs] += weight * log_likelihood[n:]
-                if pair_divergence is not None:
+                if pair_divergence is not None and divergence is not None:   # both come with `expected`
                     pair_divergence[pairs] += (weight * visible[:, t][pairs])[:, None, None] * divergence[n:]
             else:
                 log_likelihood, divergence = self._scores(_rows(terms, everyone), expected)
@@ -340,14 +340,15 @@ class LearnedCrowd:
                 if information_seen is not None:
                     information_seen[pairs] += visible[:, t][pairs][:, None, None] * step_information
             nominal_sum += log_likelihood[:n]
-            if nominal_divergence is not None:
+            if nominal_divergence is not None and divergence is not None:   # both come with `expected`
                 nominal_divergence[t] = divergence[:n]
             timer.lap("score")
         affected = first < steps
         if information is not None:
             offset = self.grid.double()[None] - phi_hat.double()[:, None]                       # (N, M, 3)
             pair_sum -= 0.5 * torch.einsum("nmx,knxy,nmy->knm", offset, information, offset)
-            if information_seen is not None:   # the linearised law: D_ij = 1/2 (phi_i - phi_j)^T F (phi_i - phi_j)
+            # The linearised law: D_ij = 1/2 (phi_i - phi_j)^T F (phi_i - phi_j) (both arrays come with `expected`).
+            if information_seen is not None and pair_divergence is not None:
                 apart = self.grid.double()[:, None] - self.grid.double()[None]                  # (M, M, 3)
                 pair_divergence += 0.5 * torch.einsum("ijx,knxy,ijy->knij", apart, information_seen, apart).float()
         summed = torch.where(affected[..., None], pair_sum, nominal_sum.expand(k, n, m))
