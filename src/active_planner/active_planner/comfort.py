@@ -11,13 +11,12 @@ comes back over about 67 steps (17 s) away from them.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from crowd_wiring.config import param
 from personality_estimator.units import D_H_M
 
-from .errors import PlannerError
+from .errors import require_positive
 
 
 @dataclass(frozen=True)
@@ -31,10 +30,7 @@ class ComfortConfig:
     comfort_margin: float = param(20.0, "comfort mode: m_tilde, the m_r at which w_active reaches 0")
 
     def validate(self) -> None:
-        for name in ("comfort_radius_m", "comfort_boost", "comfort_decay", "comfort_margin"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise PlannerError(f"{name}: must be finite and > 0, got {value}")
+        require_positive(self, ("comfort_radius_m", "comfort_boost", "comfort_decay", "comfort_margin"))
 
 
 class ComfortSchedule:

@@ -26,7 +26,7 @@ from crowd_wiring.config import param
 from personality_estimator.scenarios import Scenario
 from personality_estimator.units import D_R_M, DT_S
 
-from .errors import PlannerError
+from .errors import PlannerError, require_positive
 
 FLOW_SMOOTHING = 0.1     # weight of a step's rotation-rate fit in its running mean
 
@@ -45,9 +45,7 @@ class CoverageConfig:
     def validate(self) -> None:
         if not (math.isfinite(self.w_coverage) and self.w_coverage >= 0):
             raise PlannerError(f"w_coverage: must be finite and >= 0, got {self.w_coverage}")
-        for name in ("cell_m", "forget_s", "lookahead_s"):
-            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
-                raise PlannerError(f"{name}: must be finite and > 0, got {getattr(self, name)}")
+        require_positive(self, ("cell_m", "forget_s", "lookahead_s"))
         if self.lookahead_samples < 1:
             raise PlannerError(f"lookahead_samples: must be >= 1, got {self.lookahead_samples}")
 

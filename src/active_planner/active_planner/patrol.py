@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 from crowd_wiring.config import param
 
-from .errors import PlannerError
+from .errors import PlannerError, require_positive
 
 
 @dataclass(frozen=True)
@@ -20,10 +20,7 @@ class PatrolConfig:
     max_yaw_rate_rps: float = param(2.0, "yaw-rate limit (rad/s)")
 
     def validate(self) -> None:
-        for name in ("max_speed_mps", "waypoint_tolerance_m", "yaw_gain", "max_yaw_rate_rps"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
-                raise PlannerError(f"{name}: must be finite and > 0, got {value}")
+        require_positive(self, ("max_speed_mps", "waypoint_tolerance_m", "yaw_gain", "max_yaw_rate_rps"))
 
 
 class WaypointLoop:

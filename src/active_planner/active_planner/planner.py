@@ -39,7 +39,7 @@ from .costs import (CollisionCost, CostInputs, CostTerm, CoverageCost, GoalCost,
                     evaluate_terms)
 from .coverage import CoverageConfig, CoverageMap
 from .drive import CommandLimits, DriveConfig, unicycle_paths
-from .errors import PlannerError
+from .errors import PlannerError, require_positive
 from .goals import Carrot, LoopCarrot, PathCarrot, bounded
 from .rollout import CrowdModel, CrowdPrediction, CrowdWorld
 from .seek import Seeker, SeekConfig
@@ -83,11 +83,8 @@ class PlannerConfig:
             raise PlannerError(f"finalists_by_bound: must be in [0, 1], got {self.finalists_by_bound}")
         if not (self.finalists == 0 or self.finalists >= len(FIXED_ROWS)):
             raise PlannerError(f"finalists: must be 0 (all candidates) or >= {len(FIXED_ROWS)}, got {self.finalists}")
-        for name in ("sample_spread", "max_speed_mps", "temperature", "carrot_lookahead_m", "waypoint_tolerance_m",
-                     "yaw_gain", "max_yaw_rate_rps", "max_gap_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise PlannerError(f"{name}: must be finite and > 0, got {value}")
+        require_positive(self, ("sample_spread", "max_speed_mps", "temperature", "carrot_lookahead_m", "waypoint_tolerance_m",
+                     "yaw_gain", "max_yaw_rate_rps", "max_gap_s"))
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ import torch
 from personality_estimator import belief
 from crowd_wiring.config import param
 
-from .errors import PlannerError
+from .errors import PlannerError, require_positive
 
 STANDING_MPS = 0.2   # slower than this, a person has no walking direction to get in front of
 
@@ -40,11 +40,8 @@ class SeekConfig:
     seek_give_up_s: float = param(30.0, "a person sought this long without becoming known is left alone for as long again (s)")
 
     def validate(self) -> None:
-        for name in ("seek_known_entropy_nats", "seek_probe_time_s", "seek_standoff_m", "seek_radius_m",
-                     "seek_give_up_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise PlannerError(f"{name}: must be finite and > 0, got {value}")
+        require_positive(self, ("seek_known_entropy_nats", "seek_probe_time_s", "seek_standoff_m", "seek_radius_m",
+                                "seek_give_up_s"))
         if not (math.isfinite(self.seek_switch_ratio) and self.seek_switch_ratio >= 1.0):
             raise PlannerError(f"seek_switch_ratio: must be finite and >= 1, got {self.seek_switch_ratio}")
 
