@@ -60,7 +60,7 @@ class Seeker:
         self._since_s = 0.0
         self._left_until_s: dict[int, float] = {}
 
-    def rates(self, ids: np.ndarray, positions: np.ndarray, log_beliefs: np.ndarray,
+    def rates(self, positions: np.ndarray, log_beliefs: np.ndarray,
               robot_position: np.ndarray) -> np.ndarray:
         """Information per second (nats/s) of seeking each person (N,); 0 for the known and the far."""
         config = self.config
@@ -74,7 +74,7 @@ class Seeker:
                robot_position: np.ndarray) -> int | None:
         """The row of the person to seek now, or None (nobody worth it: follow the goal)."""
         config, ids = self.config, np.asarray(ids, dtype=np.int64)
-        rate = self.rates(ids, positions, log_beliefs, robot_position)
+        rate = self.rates(positions, log_beliefs, robot_position)
         for row, person in enumerate(ids.tolist()):
             if self._left_until_s.get(person, -math.inf) > stamp_s:
                 rate[row] = 0.0
