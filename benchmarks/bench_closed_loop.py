@@ -31,6 +31,7 @@ from _common import print_table, write_result
 from active_planner.coverage import CoverageConfig
 from active_planner.planner import CostConfig, PlannerConfig
 from active_planner.rollout import RolloutConfig
+from active_planner.seek import SeekConfig
 from bench_planner import Loop, shipped
 from personality_estimator import belief
 from crowd_tools.metrics import (mean_ci, observed_interactions, onsets, paired_reduction,
@@ -38,11 +39,12 @@ from crowd_tools.metrics import (mean_ci, observed_interactions, onsets, paired_
 from tqdm import tqdm
 
 CURVE_EVERY_STEPS = 10    # PE_mean / BE_mean: the mean over these steps, how fast the beliefs converge
-CONFIGS = {"planner": PlannerConfig, "costs": CostConfig, "rollout": RolloutConfig, "coverage": CoverageConfig}
+CONFIGS = {"planner": PlannerConfig, "costs": CostConfig, "rollout": RolloutConfig, "coverage": CoverageConfig,
+           "seek": SeekConfig}
 
 
 def parse_overrides(pairs: list[str]) -> dict[str, dict[str, Any]]:
-    """{'planner'|'costs'|'rollout': {field: value}} from 'section.field=value' strings."""
+    """{section: {field: value}} (sections: CONFIGS) from 'section.field=value' strings."""
     overrides: dict[str, dict[str, Any]] = {name: {} for name in CONFIGS}
     for pair in pairs:
         key, _, text = pair.partition("=")
@@ -78,7 +80,7 @@ def run_one(job: tuple[str, int, str, int, str, int, dict[str, dict[str, Any]], 
     planner_config = PlannerConfig(mode=mode, seed=seed, **overrides["planner"])
     loop = Loop(scenario, n, model, metadata, planner_config, RolloutConfig(**overrides["rollout"]), seed=seed,
                 learned_humans=humans == "learned", costs=CostConfig(**overrides["costs"]),
-                coverage=CoverageConfig(**overrides["coverage"]))
+                coverage=CoverageConfig(**overrides["coverage"]), seek=SeekConfig(**overrides["seek"]))
     interactions, contacts, walls, curve = 0, [], [], []
     started = time.perf_counter()
     for step in range(steps):
@@ -186,7 +188,7 @@ def main() -> None:
                 jobs=args.jobs, duration_s=time.perf_counter() - started,
                 planner=PlannerConfig(**overrides["planner"]).__dict__, costs=CostConfig(**overrides["costs"]).__dict__,
                 rollout=RolloutConfig(**overrides["rollout"]).__dict__,
-                coverage=CoverageConfig(**overrides["coverage"]).__dict__)
+                coverage=CoverageConfig(**overrides["coverage"]).__dict__, seek=SeekConfig(**overrides["seek"]).__dict__)
     path = write_result(args.name, rows, meta)
     print(f"\nwrote {path}")
 

@@ -24,6 +24,7 @@ import torch
 from _common import print_table, write_sections
 from active_planner.comfort import ComfortConfig
 from active_planner.coverage import CoverageConfig
+from active_planner.seek import SeekConfig
 from active_planner.planner import ActivePlanner, CostConfig, PlannerConfig, PlannerObservation, body_command
 from active_planner.rollout import CrowdWorld, RolloutConfig, make_learned_crowd
 from crowd_sim_node.motion import LearnedMotion
@@ -68,7 +69,8 @@ class Loop:
 
     def __init__(self, scenario: str, num_humans: int, model: BehaviourModel, metadata: dict[str, Any],
                  planner_config: PlannerConfig, rollout: RolloutConfig, seed: int = 0, learned_humans: bool = False,
-                 costs: CostConfig = CostConfig(), coverage: CoverageConfig = CoverageConfig()) -> None:
+                 costs: CostConfig = CostConfig(), coverage: CoverageConfig = CoverageConfig(),
+                 seek: SeekConfig = SeekConfig()) -> None:
         config = SimConfig(scenario=scenario, num_humans=num_humans, seed=seed,
                            motion_model="learned" if learned_humans else "orca")
         self.sim = Simulation(config, LearnedMotion(model, config.heading_noise_rad, seed) if learned_humans else None)
@@ -77,7 +79,7 @@ class Loop:
                                               metadata=metadata)
         scene = make_scenario(scenario)
         crowd = make_learned_crowd(model, metadata, torch.as_tensor(self.estimator.grid), scene, rollout)
-        self.planner = ActivePlanner(planner_config, costs, ComfortConfig(), scene, crowd, coverage)
+        self.planner = ActivePlanner(planner_config, costs, ComfortConfig(), scene, crowd, coverage, seek=seek)
         self.last: PlannerObservation | None = None
 
     def step(self) -> tuple[Any, float, float]:

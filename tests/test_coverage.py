@@ -24,24 +24,41 @@ def test_unseen_cells_hold_the_prior_entropy_of_the_people_expected_there() -> N
     room = make_scenario("room")
     coverage = CoverageMap(room, CoverageConfig(cell_m=2.0, forget_s=60.0))
     people = np.array([[1.0, 1.0], [-2.0, 3.0], [4.0, -1.0]])
-    coverage.update(0.0, np.zeros(2), people, np.zeros((3, 2)))
+    coverage.update(0.0, np.zeros(2), np.arange(3), people, np.zeros((3, 2)))
     worth = coverage.unseen_information(27)
     seen = np.linalg.norm(coverage.centres, axis=1) <= 12.0
     assert np.all(worth[seen] == 0.0)
     density = coverage.density_per_m2
-    np.testing.assert_allclose(worth[~seen], density * 4.0 * math.log(27))
-    coverage.update(30.0, np.array([15.0, 15.0]), people, np.zeros((3, 2)))   # 30 s later, elsewhere
+    assert density == pytest.approx(3 / (seen.sum() * 4.0))          # the first look sets the density
+    share = coverage.never_met_share()
+    assert share == pytest.approx(1.0 - 3 / (density * coverage.free_area_m2))
+    np.testing.assert_allclose(worth[~seen], density * 4.0 * share * math.log(27))
+    coverage.update(30.0, np.array([15.0, 15.0]), np.arange(3), people, np.zeros((3, 2)))   # 30 s later, elsewhere
     worth = coverage.unseen_information(27)
     looked_at_early = seen & (np.linalg.norm(coverage.centres - [15.0, 15.0], axis=1) > 12.0)
-    ratio = worth[looked_at_early] / (coverage.density_per_m2 * 4.0 * math.log(27))
+    ratio = worth[looked_at_early] / (coverage.density_per_m2 * 4.0 * coverage.never_met_share() * math.log(27))
     np.testing.assert_allclose(ratio, 1.0 - math.exp(-0.5))
+
+
+def test_a_crowd_the_robot_has_met_is_worth_nothing_until_it_is_forgotten() -> None:
+    room = make_scenario("room")
+    coverage = CoverageMap(room, CoverageConfig(forget_s=60.0))
+    everyone = np.arange(40)                    # more ids than the density implies: all met
+    coverage.update(0.0, np.zeros(2), everyone[:3], np.array([[1.0, 1.0], [-2.0, 3.0], [4.0, -1.0]]), np.zeros((3, 2)))
+    assert 0.0 < coverage.never_met_share() < 1.0
+    coverage.update(1.0, np.zeros(2), everyone, np.zeros((40, 2)), np.zeros((40, 2)))
+    assert coverage.never_met_share() == 0.0
+    assert not coverage.unseen_information(27).any()
+    assert coverage.exploration(np.zeros(2), 27, 1.5, 10.0) is None
+    coverage.update(100.0, np.zeros(2), np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)))   # nobody met for 99 s
+    assert coverage.never_met_share() == 1.0
 
 
 def test_heading_to_unexplored_ground_is_worth_more_and_each_cell_counts_once() -> None:
     room = make_scenario("room")
     coverage = CoverageMap(room, CoverageConfig(w_coverage=1.0))
-    coverage.update(0.0, np.array([-10.0, 0.0]), np.array([[-8.0, 1.0]]), np.zeros((1, 2)))
-    coverage.update(0.25, np.array([-10.0, 0.0]), np.array([[-8.0, 1.0]]), np.zeros((1, 2)))
+    coverage.update(0.0, np.array([-10.0, 0.0]), np.array([0]), np.array([[-8.0, 1.0]]), np.zeros((1, 2)))
+    coverage.update(0.25, np.array([-10.0, 0.0]), np.array([0]), np.array([[-8.0, 1.0]]), np.zeros((1, 2)))
     paths = torch.stack([line([-10.0, 0.0], [1.2, 0.0]), line([-10.0, 0.0], [-1.2, 0.0]), line([-10.0, 0.0], [0.0, 0.0])])
     value = coverage.value(paths, 27)
     assert value[0] > value[1] > 0.0            # toward the unexplored east, then the west strip behind the robot
@@ -62,10 +79,30 @@ def test_the_map_turns_with_a_circulating_crowd() -> None:
         angle = rate * step * DT_S
         turn = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
         for coverage in maps.values():
-            coverage.update(step * DT_S, turn @ robot, people @ turn.T, velocities @ turn.T)
+            coverage.update(step * DT_S, turn @ robot, np.arange(len(people)), people @ turn.T, velocities @ turn.T)
     assert maps[True].rate_rps == pytest.approx(rate, rel=0.05)
     seen_share = {flow: float(np.isfinite(m.last_seen_s).mean()) for flow, m in maps.items()}
     assert seen_share[True] < 0.6 < seen_share[False]             # with the flow, little new ground in the crowd's frame
+
+
+def test_exploration_looks_where_nobody_has_looked_by_a_way_clear_of_walls() -> None:
+    room = make_scenario("room")
+    coverage = CoverageMap(room, CoverageConfig())
+    robot = np.array([-10.0, 0.0])
+    coverage.update(0.0, robot, np.array([0]), np.array([[-8.0, 1.0]]), np.zeros((1, 2)))
+    target, rate = coverage.exploration(robot, 27, 1.5, 10.0)
+    assert target[0] > 2.0                                          # east, past what the robot saw
+    disc = np.linalg.norm(coverage.cells_now() - target, axis=1) <= coverage.sensing_range_m
+    travel_s = float(np.linalg.norm(target - robot)) / 1.5
+    assert rate == pytest.approx(coverage.unseen_information(27)[disc].sum() / (travel_s + 10.0))
+    ring = make_scenario("ring")
+    coverage = CoverageMap(ring, CoverageConfig(flow_frame=False))
+    robot = np.array([16.0, 0.0])
+    coverage.update(0.0, robot, np.array([0]), np.array([[16.0, 2.0]]), np.zeros((1, 2)))
+    target, _ = coverage.exploration(robot, 27, 1.5, 10.0)
+    way = robot + np.linspace(0.0, 1.0, 200)[:, None] * (target - robot)
+    assert ring.contains(way[1:], 0.3).all()                        # not through the ring's core
+    assert np.linalg.norm(target - robot) > 12.0
 
 
 def test_planner_weighs_coverage_only_when_active() -> None:

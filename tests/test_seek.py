@@ -74,6 +74,24 @@ def test_a_person_who_stays_unknown_is_given_up_for_a_while() -> None:
     assert seeker.choose(11.0, ids, positions, beliefs, robot) == 0     # its time is over
 
 
+def test_looking_for_people_competes_with_seeking_one_in_the_same_unit_with_hysteresis() -> None:
+    seeker = Seeker(SeekConfig(seek_switch_ratio=1.25), robot_speed_mps=1.5)
+    ids, robot, near = np.array([1]), np.zeros(2), np.array([[3.0, 0.0]])
+    stranger_rate = float(seeker.rates(near, STRANGER[None], robot)[0])
+    assert seeker.choose(0.0, ids, near, STRANGER[None], robot, explore_rate_nps=1.2 * stranger_rate) == 0
+    assert not seeker.exploring                                        # not clearly better: the stranger
+    assert seeker.choose(0.25, ids, near, STRANGER[None], robot, explore_rate_nps=1.3 * stranger_rate) is None
+    assert seeker.exploring and seeker.sought is None
+    assert seeker.choose(0.5, ids, near, STRANGER[None], robot, explore_rate_nps=0.9 * stranger_rate) is None
+    assert seeker.exploring                                            # kept until the person is clearly better
+    assert seeker.choose(0.75, ids, near, STRANGER[None], robot, explore_rate_nps=0.7 * stranger_rate) == 0
+    assert not seeker.exploring
+    assert seeker.choose(1.0, ids, near, known()[None], robot, explore_rate_nps=1e-3) is None
+    assert seeker.exploring                                            # everyone in view known: look for others
+    assert seeker.choose(1.25, ids, near, known()[None], robot, explore_rate_nps=0.0) is None
+    assert not seeker.exploring                                        # nothing worth it: the goal
+
+
 def test_the_target_is_in_the_way_of_a_walking_person_and_beside_a_standing_one() -> None:
     seeker = Seeker(SeekConfig(seek_standoff_m=1.5), robot_speed_mps=1.5)
     walking = seeker.target(np.array([2.0, 3.0]), np.array([0.0, -1.0]), np.zeros(2))
@@ -126,3 +144,20 @@ def test_the_active_robot_goes_to_a_stranger_and_back_to_its_loop_once_it_is_kno
     assert min(distances) < 2.5 and min(distances) > 0.6     # close enough to probe, never in contact
     result = planner.plan(observation(7.5, robot, person, known()))
     assert result.sought_id == -1
+
+
+def test_the_active_robot_looks_for_people_where_it_has_not_been_and_only_it() -> None:
+    room = make_scenario("room")
+    west = np.array([-12.0, 0.0])
+    goals = {}
+    for mode in ("active", "inactive"):
+        planner = ActivePlanner(PlannerConfig(mode=mode, num_samples=16), CostConfig(), ComfortConfig(), room,
+                                ConstantVelocityCrowd())
+        planner.plan(observation(0.0, west, west + np.array([1.0, 1.0]), known()))   # met one, known
+        empty = PlannerObservation(0.25, west, np.zeros(2), 0.0, np.zeros(0, dtype=int), np.zeros((0, 2)),
+                                   np.zeros((0, 2)), np.zeros((0, M)))
+        result = planner.plan(empty)
+        goals[mode] = result
+    assert goals["active"].exploring and goals["active"].sought_id == -1
+    assert goals["active"].goal[0] > west[0] + 2.0                    # east, toward the ground it has not seen
+    assert not goals["inactive"].exploring

@@ -113,6 +113,7 @@ def diagnostics_to_msg(result: PlanResult | None, header: Header, mode: str, num
         msg.w_active = float(result.w_active)
         msg.num_humans_considered = int(result.num_humans)
         msg.sought_id = int(result.sought_id)
+        msg.exploring = bool(result.exploring)
     return msg
 
 

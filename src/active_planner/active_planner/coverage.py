@@ -7,12 +7,18 @@ robot last had them in sensing range, in the crowd's frame: for a crowd that cir
 ring) the cells turn with it, at the rotation rate fitted from the tracks, so walking with the
 flow does not look like new ground (in the room the fit stays near 0 and the frame is fixed).
 
-A cell's expected unseen information is density * area * log M * (1 - exp(-age / forget_s))
-(never seen: age infinite): the people per square metre that the tracks show, at the prior's
+A cell's expected unseen information is density * area * share * log M * (1 - exp(-age / forget_s))
+(never seen: age infinite): the people per square metre that the tracks show, the share of the
+crowd not yet met (1 - the ids seen within `forget_s` over the density times the free area:
+in a closed crowd the robot has met, stale cells hold people it already knows), at the prior's
 entropy, discounted where the robot looked recently. A candidate's value is the sum over the
 cells its robot would have in range along a coarse extension of its end (its velocity
 (mean velocity) held for `lookahead_s`, stopping at the walls), each cell counted once (diminishing returns:
 two looks at the same cell are worth one). Shapes: C cells, K candidates, S extension samples.
+
+`exploration` is the same quantity for the seeking layer (seek.py): the cell whose sensing disc
+holds the most unseen information per second of getting there and looking, reachable in a
+straight line, so that finding people competes with probing the ones in view in one unit (nats/s).
 """
 
 from __future__ import annotations
@@ -24,11 +30,13 @@ import numpy as np
 import torch
 from crowd_wiring.config import param
 from personality_estimator.scenarios import Scenario
-from personality_estimator.units import D_R_M, DT_S
+from personality_estimator.units import BODY_RADIUS_M, D_R_M, DT_S
 
 from .errors import PlannerError, require_positive
 
 FLOW_SMOOTHING = 0.1     # weight of a step's rotation-rate fit in its running mean
+REACH_STEP_M = 0.5       # spacing of the free-space checks along the straight way to an exploration cell
+REACH_TRIES = 8          # the best cells by rate tried for a free straight way, best first
 
 
 @dataclass(frozen=True)
@@ -61,6 +69,9 @@ class CoverageMap:
         centres = np.stack(np.meshgrid(axis, axis, indexing="ij"), axis=-1).reshape(-1, 2)
         self.centres = centres[scenario.contains(centres, 0.0)]              # (C, 2) in the crowd frame at t = 0
         self.cell_area_m2 = config.cell_m ** 2
+        self.free_area_m2 = len(self.centres) * self.cell_area_m2
+        # which cells share a sensing disc; distances in the crowd frame do not change as it turns
+        self._disc = (np.linalg.norm(self.centres[:, None] - self.centres[None], axis=-1) <= sensing_range_m).astype(float)
         self.reset()
 
     def reset(self) -> None:
@@ -68,6 +79,8 @@ class CoverageMap:
         self.last_seen_s = np.full(len(self.centres), -np.inf)
         self.rotation_rad, self.rate_rps, self.density_per_m2 = 0.0, 0.0, 0.0
         self.stamp_s: float | None = None
+        self._density_known = False
+        self._last_met_s: dict[int, float] = {}    # track id -> when it was last in view
 
     def cells_now(self, ahead_s: float = 0.0) -> np.ndarray:
         """World positions (C, 2) of the cells `ahead_s` from now (the crowd frame turns at the fitted rate)."""
@@ -76,8 +89,10 @@ class CoverageMap:
         cells: np.ndarray = self.centres @ np.array([[c, s], [-s, c]])
         return cells
 
-    def update(self, stamp_s: float, robot_position: np.ndarray, positions: np.ndarray, velocities: np.ndarray) -> None:
-        """One observation: the tracked people (N, 2) m and (N, 2) m/s and the robot's position (2,)."""
+    def update(self, stamp_s: float, robot_position: np.ndarray, ids: np.ndarray, positions: np.ndarray,
+               velocities: np.ndarray) -> None:
+        """One observation: the tracked people's ids (N,), positions (N, 2) m and velocities (N, 2) m/s, and the
+        robot's position (2,)."""
         if self.stamp_s is not None and self.config.flow_frame:
             self.rotation_rad += self.rate_rps * max(stamp_s - self.stamp_s, 0.0)
         self.stamp_s = stamp_s
@@ -92,7 +107,20 @@ class CoverageMap:
         self.last_seen_s[in_range] = stamp_s
         if in_range.any():
             seen_density = len(positions) / (in_range.sum() * self.cell_area_m2)
-            self.density_per_m2 += FLOW_SMOOTHING * (seen_density - self.density_per_m2)
+            # the first look sets it: a running mean from 0 would read a crowd the robot has just met as nearly empty
+            weight = FLOW_SMOOTHING if self._density_known else 1.0
+            self.density_per_m2 += weight * (seen_density - self.density_per_m2)
+            self._density_known = True
+        for person in np.asarray(ids, dtype=np.int64).reshape(-1).tolist():
+            self._last_met_s[person] = stamp_s
+
+    def never_met_share(self) -> float:
+        """The share of the crowd (density times free area) not met within `forget_s`, in [0, 1]."""
+        expected = self.density_per_m2 * self.free_area_m2
+        if self.stamp_s is None or expected <= 0:
+            return 0.0
+        met = sum(1 for seen_s in self._last_met_s.values() if self.stamp_s - seen_s <= self.config.forget_s)
+        return float(np.clip(1.0 - met / expected, 0.0, 1.0))
 
     def unseen_information(self, num_personalities: int) -> np.ndarray:
         """(C,) nats expected from people in each cell whom the robot is not tracking now (M personalities)."""
@@ -100,7 +128,30 @@ class CoverageMap:
             return np.zeros(len(self.centres))
         age = self.stamp_s - self.last_seen_s
         stale = 1.0 - np.exp(-age / self.config.forget_s)                     # 1 for never seen (age inf)
-        return self.density_per_m2 * self.cell_area_m2 * math.log(max(num_personalities, 1)) * stale
+        worth: np.ndarray = (self.density_per_m2 * self.cell_area_m2 * self.never_met_share()
+                             * math.log(max(num_personalities, 1)) * stale)
+        return worth
+
+    def exploration(self, robot_position: np.ndarray, num_personalities: int, speed_mps: float,
+                    look_time_s: float) -> tuple[np.ndarray, float] | None:
+        """Where to look for people not in view: the cell (world position (2,)) whose sensing disc holds the
+        most unseen information per second (travel at `speed_mps` plus `look_time_s`), and that rate (nats/s);
+        None when nothing is worth it or no such cell is reachable in a straight line."""
+        disc_worth = self._disc @ self.unseen_information(num_personalities)
+        if not disc_worth.any():
+            return None
+        robot = np.asarray(robot_position, dtype=float)
+        cells = self.cells_now()
+        distance = np.linalg.norm(cells - robot, axis=1)
+        rate = disc_worth / (distance / speed_mps + look_time_s)
+        for cell in np.argsort(-rate)[:REACH_TRIES]:
+            if rate[cell] <= 0:
+                break
+            samples = max(int(math.ceil(distance[cell] / REACH_STEP_M)), 1)
+            way = robot + np.linspace(0.0, 1.0, samples + 1)[:, None] * (cells[cell] - robot)
+            if bool(self.scenario.contains(way[1:], BODY_RADIUS_M).all()):
+                return cells[cell], float(rate[cell])
+        return None
 
     def value(self, robot_paths: torch.Tensor, num_personalities: int) -> torch.Tensor:
         """(K,) nats: the unseen information within sensing range along each candidate's coarse extension."""

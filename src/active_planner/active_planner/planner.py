@@ -155,6 +155,7 @@ class PlanResult:
     over_budget: bool
     timings_s: dict[str, float] = field(default_factory=dict)
     sought_id: int = -1                # the track the carrot was moved to (`seek`), -1 for the goal's own
+    exploring: bool = False            # the carrot was moved to the coverage map's best cell to look at (`seek_explore`)
 
 
 def nearest_people(obs: PlannerObservation, max_agents: int) -> tuple[PlannerObservation, int]:
@@ -242,14 +243,16 @@ class ActivePlanner:
             raise PlannerError(f"no goal: {self.scenario.name} has no patrol loop; give a goal (follow)")
         self.histories.update(obs.stamp_s, ids, np.asarray(obs.positions, dtype=float), np.asarray(obs.robot_position, dtype=float))
         self._stamp = obs.stamp_s
-        if self.coverage.config.w_coverage > 0:   # off by default: no map work on the hot path
-            self.coverage.update(obs.stamp_s, np.asarray(obs.robot_position, dtype=float), obs.positions, obs.velocities)
+        if self.coverage.config.w_coverage > 0 or self._explores():   # else no map work on the hot path
+            self.coverage.update(obs.stamp_s, np.asarray(obs.robot_position, dtype=float), ids, obs.positions,
+                                 obs.velocities)
         hist, velocities = self.histories.arrays(ids, np.asarray(obs.velocities, dtype=float).reshape(-1, 2),
                                                  np.asarray(obs.robot_velocity, dtype=float))
         world = CrowdWorld(torch.as_tensor(hist, dtype=torch.float32), torch.as_tensor(velocities, dtype=torch.float32),
                            torch.as_tensor(np.asarray(obs.log_beliefs, dtype=np.float64)))
         position = np.asarray(obs.robot_position, dtype=float)
         goal, sought = self._goal(obs, ids, position)
+        exploring = self.seeker.exploring and sought == -1
         w_active = self._w_active(obs, ids, position)
         timings = {"prepare": time.perf_counter() - start}
 
@@ -297,7 +300,7 @@ class ActivePlanner:
             total_cost=sum(chosen.values()), candidate_paths=paths.numpy(), candidate_costs=total.numpy(),
             w_active=w_active, num_humans=len(ids), num_affected=int(prediction.affected.any(dim=0).sum()),
             steps_done=prediction.steps_done, over_budget=prediction.steps_done < self.config.horizon_steps,
-            timings_s=timings, sought_id=sought)
+            timings_s=timings, sought_id=sought, exploring=exploring)
 
     def score(self, world: CrowdWorld, robot_paths: torch.Tensor, goal: np.ndarray, w_active: float,
               deadline: float | None = None, timings: dict[str, float] | None = None,
@@ -451,16 +454,24 @@ class ActivePlanner:
         """The carrot and the id it seeks (-1: the goal's own). The goal's carrot is taken every step,
         so the loop or path resumes from wherever seeking left the robot."""
         goal = self.carrots.carrot(position)   # type: ignore[union-attr]
-        if self.config.mode != "active" or not self.seeker.config.seek or not len(ids):
+        if self.config.mode != "active" or not self.seeker.config.seek:
             return goal, -1
         positions, velocities = np.asarray(obs.positions, dtype=float), np.asarray(obs.velocities, dtype=float)
-        row = self.seeker.choose(obs.stamp_s, ids, positions, np.asarray(obs.log_beliefs, dtype=float), position)
+        log_beliefs = np.asarray(obs.log_beliefs, dtype=float)   # (N, M), checked
+        look = (self.coverage.exploration(position, log_beliefs.shape[1], self.config.max_speed_mps,
+                                          self.seeker.config.seek_probe_time_s) if self._explores() else None)
+        row = self.seeker.choose(obs.stamp_s, ids, positions, log_beliefs, position, look[1] if look else 0.0)
+        if self.seeker.exploring and look is not None:
+            return bounded(position, look[0], self.config.carrot_lookahead_m), -1
         if row is None:
             return goal, -1
         target = self.seeker.target(positions[row], velocities[row], position)
         if not bool(self.scenario.contains(target[None], BODY_RADIUS_M)[0]):   # ahead of them is a wall
             target = self.seeker.target(positions[row], np.zeros(2), position)
         return bounded(position, target, self.config.carrot_lookahead_m), int(ids[row])
+
+    def _explores(self) -> bool:
+        return self.config.mode == "active" and self.seeker.config.seek and self.seeker.config.seek_explore
 
     def _w_active(self, obs: PlannerObservation, ids: np.ndarray, position: np.ndarray) -> float:
         base = self.cost_config.w_active

@@ -7,9 +7,14 @@ active robot went wherever the waypoint loop went and met people only by chance 
 human: never within 12 m in 400 steps). This layer moves the carrot instead: to a point just
 ahead of the tracked person who offers the most information per second, reckoned as the
 belief entropy left above `known_entropy_nats` over the time to get there plus
-`probe_time_s`. The rollout then chooses how to pass in front of them. When nobody in view is
-worth it (everyone known, or given up on), the carrot is the waypoint loop's again, which is
-also how unseen people are found.
+`probe_time_s`. The rollout then chooses how to pass in front of them.
+
+Following one person kept the robot with them and away from the rest (ring, 5 humans: 88 % of
+the crowd seen against the inactive robot's 100 %), so finding people competes in the same
+unit: with `seek_explore`, the coverage map's best cell to look at (coverage.exploration: the
+unseen information in its sensing disc per second of travel and `probe_time_s`) is one more
+option, with the same hysteresis. When neither pays (everyone known, or given up on, and no
+ground worth looking at), the carrot is the waypoint loop's again.
 """
 
 from __future__ import annotations
@@ -38,6 +43,7 @@ class SeekConfig:
     seek_switch_ratio: float = param(1.25, "another person is sought only when their rate exceeds the sought one's this many times (no dithering)")
     seek_radius_m: float = param(12.0, "only people within this distance of the robot are sought (m)")
     seek_give_up_s: float = param(30.0, "a person sought this long without becoming known is left alone for as long again (s)")
+    seek_explore: bool = param(True, "active mode: also weigh looking for people not in view (the coverage map's best cell, in nats/s like a person) against seeking one in view")
 
     def validate(self) -> None:
         require_positive(self, ("seek_known_entropy_nats", "seek_probe_time_s", "seek_standoff_m", "seek_radius_m",
@@ -57,6 +63,8 @@ class Seeker:
 
     def reset(self) -> None:
         self.sought: int | None = None
+        self.exploring = False          # the carrot goes to the coverage map's best cell to look at
+        self._rate_of_sought = 0.0
         self._since_s = 0.0
         self._left_until_s: dict[int, float] = {}
 
@@ -71,9 +79,26 @@ class Seeker:
         return np.where(distance <= config.seek_radius_m, rate, 0.0)
 
     def choose(self, stamp_s: float, ids: np.ndarray, positions: np.ndarray, log_beliefs: np.ndarray,
-               robot_position: np.ndarray) -> int | None:
-        """The row of the person to seek now, or None (nobody worth it: follow the goal)."""
-        config, ids = self.config, np.asarray(ids, dtype=np.int64)
+               robot_position: np.ndarray, explore_rate_nps: float = 0.0) -> int | None:
+        """The row of the person to seek now, or None: exploring pays more (`exploring` is then set; its
+        rate is `explore_rate_nps`, nats/s), or nothing is worth it (follow the goal)."""
+        row = self._best_person(stamp_s, np.asarray(ids, dtype=np.int64), positions, log_beliefs, robot_position)
+        person_rate = self._rate_of_sought if row is not None else 0.0
+        ratio = self.config.seek_switch_ratio
+        if self.exploring:
+            self.exploring = explore_rate_nps > 0 and person_rate < ratio * explore_rate_nps
+        else:
+            self.exploring = explore_rate_nps > 0 and explore_rate_nps >= ratio * person_rate
+        if self.exploring:
+            self.sought = None
+            return None
+        return row
+
+    def _best_person(self, stamp_s: float, ids: np.ndarray, positions: np.ndarray, log_beliefs: np.ndarray,
+                     robot_position: np.ndarray) -> int | None:
+        """The row of the person most worth seeking (hysteresis, giving up), or None; sets `_rate_of_sought`."""
+        config = self.config
+        self._rate_of_sought = 0.0
         rate = self.rates(positions, log_beliefs, robot_position)
         for row, person in enumerate(ids.tolist()):
             if self._left_until_s.get(person, -math.inf) > stamp_s:
@@ -87,9 +112,10 @@ class Seeker:
             return None
         best = int(np.argmax(rate))
         if len(current) and rate[current[0]] > 0 and rate[best] < config.seek_switch_ratio * rate[current[0]]:
-            return int(current[0])
+            best = int(current[0])
         if self.sought != int(ids[best]):
             self.sought, self._since_s = int(ids[best]), stamp_s
+        self._rate_of_sought = float(rate[best])
         return best
 
     def target(self, position: np.ndarray, velocity: np.ndarray, robot_position: np.ndarray) -> np.ndarray:
