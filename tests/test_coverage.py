@@ -29,29 +29,29 @@ def test_unseen_cells_hold_the_prior_entropy_of_the_people_expected_there() -> N
     seen = np.linalg.norm(coverage.centres, axis=1) <= 12.0
     assert np.all(worth[seen] == 0.0)
     density = coverage.density_per_m2
-    assert density == pytest.approx(3 / (seen.sum() * 4.0))          # the first look sets the density
-    share = coverage.never_met_share()
-    assert share == pytest.approx(1.0 - 3 / (density * coverage.free_area_m2))
-    np.testing.assert_allclose(worth[~seen], density * 4.0 * share * math.log(27))
+    assert density == pytest.approx(3 / (seen.sum() * 4.0))          # 3 people over the ground looked at
+    np.testing.assert_allclose(worth[~seen], density * 4.0 * math.log(27))
     coverage.update(30.0, np.array([15.0, 15.0]), np.arange(3), people, np.zeros((3, 2)))   # 30 s later, elsewhere
     worth = coverage.unseen_information(27)
     looked_at_early = seen & (np.linalg.norm(coverage.centres - [15.0, 15.0], axis=1) > 12.0)
-    ratio = worth[looked_at_early] / (coverage.density_per_m2 * 4.0 * coverage.never_met_share() * math.log(27))
+    ratio = worth[looked_at_early] / (coverage.density_per_m2 * 4.0 * math.log(27))
     np.testing.assert_allclose(ratio, 1.0 - math.exp(-0.5))
 
 
-def test_a_crowd_the_robot_has_met_is_worth_nothing_until_it_is_forgotten() -> None:
+def test_the_density_counts_each_person_met_once_over_the_ground_looked_at() -> None:
     room = make_scenario("room")
     coverage = CoverageMap(room, CoverageConfig(forget_s=60.0))
-    everyone = np.arange(40)                    # more ids than the density implies: all met
-    coverage.update(0.0, np.zeros(2), everyone[:3], np.array([[1.0, 1.0], [-2.0, 3.0], [4.0, -1.0]]), np.zeros((3, 2)))
-    assert 0.0 < coverage.never_met_share() < 1.0
-    coverage.update(1.0, np.zeros(2), everyone, np.zeros((40, 2)), np.zeros((40, 2)))
-    assert coverage.never_met_share() == 0.0
-    assert not coverage.unseen_information(27).any()
-    assert coverage.exploration(np.zeros(2), 27, 1.5, 10.0) is None
-    coverage.update(100.0, np.zeros(2), np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)))   # nobody met for 99 s
-    assert coverage.never_met_share() == 1.0
+    for step in range(40):                       # the robot stays with one person: still one person
+        coverage.update(step * 0.25, np.zeros(2), np.array([7]), np.array([[1.0, 1.0]]), np.zeros((1, 2)))
+    looked = np.linalg.norm(coverage.centres, axis=1) <= 12.0
+    assert coverage.density_per_m2 == pytest.approx(1 / (looked.sum() * 4.0))
+    before = float(coverage.unseen_information(27).sum())
+    assert before == pytest.approx((~looked).sum() / looked.sum() * math.log(27))   # the people expected elsewhere
+    for k, x in enumerate(np.linspace(-12.0, 12.0, 5)):   # it looks over the whole room and meets nobody else
+        for y in (-12.0, 0.0, 12.0):
+            coverage.update(20.0 + k + y / 100, np.array([x, y]), np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)))
+    assert coverage.density_per_m2 == pytest.approx(1 / (len(coverage.centres) * 4.0))
+    assert float(coverage.unseen_information(27).sum()) < 0.1 * before
 
 
 def test_heading_to_unexplored_ground_is_worth_more_and_each_cell_counts_once() -> None:

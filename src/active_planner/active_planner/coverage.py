@@ -7,11 +7,12 @@ robot last had them in sensing range, in the crowd's frame: for a crowd that cir
 ring) the cells turn with it, at the rotation rate fitted from the tracks, so walking with the
 flow does not look like new ground (in the room the fit stays near 0 and the frame is fixed).
 
-A cell's expected unseen information is density * area * share * log M * (1 - exp(-age / forget_s))
-(never seen: age infinite): the people per square metre that the tracks show, the share of the
-crowd not yet met (1 - the ids seen within `forget_s` over the density times the free area:
-in a closed crowd the robot has met, stale cells hold people it already knows), at the prior's
-entropy, discounted where the robot looked recently. A candidate's value is the sum over the
+A cell's expected unseen information is density * area * log M * (1 - exp(-age / forget_s))
+(never seen: age infinite): the people per square metre, at the prior's entropy, discounted
+where the robot looked recently. The density is the people met within `forget_s` over the
+ground looked at within `forget_s`: each person counts once however long the robot stays
+with them (a running mean of the people in view read one sought person as a crowd and sent
+the robot looking for people who were not there). A candidate's value is the sum over the
 cells its robot would have in range along a coarse extension of its end (its velocity
 (mean velocity) held for `lookahead_s`, stopping at the walls), each cell counted once (diminishing returns:
 two looks at the same cell are worth one). Shapes: C cells, K candidates, S extension samples.
@@ -37,6 +38,7 @@ from .errors import PlannerError, require_positive
 FLOW_SMOOTHING = 0.1     # weight of a step's rotation-rate fit in its running mean
 REACH_STEP_M = 0.5       # spacing of the free-space checks along the straight way to an exploration cell
 REACH_TRIES = 8          # the best cells by rate tried for a free straight way, best first
+MIN_CLOSING_SHARE = 0.1  # a cell receding as fast as the robot walks is still reached, slowly
 
 
 @dataclass(frozen=True)
@@ -69,7 +71,6 @@ class CoverageMap:
         centres = np.stack(np.meshgrid(axis, axis, indexing="ij"), axis=-1).reshape(-1, 2)
         self.centres = centres[scenario.contains(centres, 0.0)]              # (C, 2) in the crowd frame at t = 0
         self.cell_area_m2 = config.cell_m ** 2
-        self.free_area_m2 = len(self.centres) * self.cell_area_m2
         # which cells share a sensing disc; distances in the crowd frame do not change as it turns
         self._disc = (np.linalg.norm(self.centres[:, None] - self.centres[None], axis=-1) <= sensing_range_m).astype(float)
         self.reset()
@@ -79,7 +80,6 @@ class CoverageMap:
         self.last_seen_s = np.full(len(self.centres), -np.inf)
         self.rotation_rad, self.rate_rps, self.density_per_m2 = 0.0, 0.0, 0.0
         self.stamp_s: float | None = None
-        self._density_known = False
         self._last_met_s: dict[int, float] = {}    # track id -> when it was last in view
 
     def cells_now(self, ahead_s: float = 0.0) -> np.ndarray:
@@ -105,22 +105,14 @@ class CoverageMap:
             self.rate_rps += FLOW_SMOOTHING * (fit - self.rate_rps)
         in_range = np.linalg.norm(self.cells_now() - np.asarray(robot_position, float), axis=1) <= self.sensing_range_m
         self.last_seen_s[in_range] = stamp_s
-        if in_range.any():
-            seen_density = len(positions) / (in_range.sum() * self.cell_area_m2)
-            # the first look sets it: a running mean from 0 would read a crowd the robot has just met as nearly empty
-            weight = FLOW_SMOOTHING if self._density_known else 1.0
-            self.density_per_m2 += weight * (seen_density - self.density_per_m2)
-            self._density_known = True
         for person in np.asarray(ids, dtype=np.int64).reshape(-1).tolist():
             self._last_met_s[person] = stamp_s
+        looked_m2 = float(np.sum(stamp_s - self.last_seen_s <= self.config.forget_s)) * self.cell_area_m2
+        self.density_per_m2 = self._met_recently() / looked_m2 if looked_m2 > 0 else 0.0
 
-    def never_met_share(self) -> float:
-        """The share of the crowd (density times free area) not met within `forget_s`, in [0, 1]."""
-        expected = self.density_per_m2 * self.free_area_m2
-        if self.stamp_s is None or expected <= 0:
-            return 0.0
-        met = sum(1 for seen_s in self._last_met_s.values() if self.stamp_s - seen_s <= self.config.forget_s)
-        return float(np.clip(1.0 - met / expected, 0.0, 1.0))
+    def _met_recently(self) -> int:
+        assert self.stamp_s is not None
+        return sum(1 for seen_s in self._last_met_s.values() if self.stamp_s - seen_s <= self.config.forget_s)
 
     def unseen_information(self, num_personalities: int) -> np.ndarray:
         """(C,) nats expected from people in each cell whom the robot is not tracking now (M personalities)."""
@@ -128,8 +120,7 @@ class CoverageMap:
             return np.zeros(len(self.centres))
         age = self.stamp_s - self.last_seen_s
         stale = 1.0 - np.exp(-age / self.config.forget_s)                     # 1 for never seen (age inf)
-        worth: np.ndarray = (self.density_per_m2 * self.cell_area_m2 * self.never_met_share()
-                             * math.log(max(num_personalities, 1)) * stale)
+        worth: np.ndarray = self.density_per_m2 * self.cell_area_m2 * math.log(max(num_personalities, 1)) * stale
         return worth
 
     def exploration(self, robot_position: np.ndarray, num_personalities: int, speed_mps: float,
@@ -142,8 +133,14 @@ class CoverageMap:
             return None
         robot = np.asarray(robot_position, dtype=float)
         cells = self.cells_now()
-        distance = np.linalg.norm(cells - robot, axis=1)
-        rate = disc_worth / (distance / speed_mps + look_time_s)
+        offset = cells - robot
+        distance = np.linalg.norm(offset, axis=1)
+        # the cells turn with the crowd: one that moves away is reached slowly (chasing it along a ring
+        # that the crowd circulates never gains on it), one that comes toward the robot quickly
+        cell_velocity = self.rate_rps * np.stack([-cells[:, 1], cells[:, 0]], axis=1)
+        receding = np.sum(cell_velocity * offset, axis=1) / np.maximum(distance, 1e-9)
+        closing = np.maximum(speed_mps - receding, MIN_CLOSING_SHARE * speed_mps)
+        rate = disc_worth / (distance / closing + look_time_s)
         for cell in np.argsort(-rate)[:REACH_TRIES]:
             if rate[cell] <= 0:
                 break
