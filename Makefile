@@ -17,9 +17,9 @@ IN_ENV := source tools/env.sh &&
 setup:
 	@bash tools/setup.sh
 
-# ruff over src/ tests/ benchmarks/ tools/ (ruff.toml), mypy --strict (mypy.ini) over the packages
-# that pass it; CI (.ci/run) runs it before the tests.
-MYPY_PACKAGES := crowd_wiring crowd_bags personality_estimator crowd_sim_node active_planner
+# ruff over src/ tests/ benchmarks/ tools/ (ruff.toml), mypy --strict (mypy.ini) over every package
+# (vendored messages aside); CI (.ci/run) runs it before the tests.
+MYPY_PACKAGES := crowd_wiring crowd_bags personality_estimator crowd_sim_node active_planner crowd_adapters crowd_study crowd_tools
 lint: setup
 	@$(IN_ENV) ruff check && mypy $(addprefix -p ,$(MYPY_PACKAGES))
 

@@ -17,7 +17,7 @@ from .core import Agent, HunavAgent, NamedPerson, PosePerson, SpencerTrack
 
 
 def stamp_to_seconds(stamp: Any) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
+    return float(stamp.sec + stamp.nanosec * 1e-9)
 
 
 def _quaternion(q: Any) -> tuple[float, float, float, float]:

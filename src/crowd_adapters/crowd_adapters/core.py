@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Hashable, Iterable, Sequence
+from typing import Any, Hashable, Iterable, Sequence
 
 import numpy as np
 from crowd_wiring import topics
@@ -291,7 +291,7 @@ class NamedPerson:
     reliability: float
 
 
-def _first_of_each(converted: Converted, key: Hashable, seen: set, label: str) -> bool:
+def _first_of_each(converted: Converted, key: Hashable, seen: set[Any], label: str) -> bool:
     """True the first time `key` occurs in a message; a repeat is recorded as a problem."""
     if key in seen:
         converted.problems.append(f"{label}: repeated in one message, the repeat dropped")

@@ -28,7 +28,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
-from typing import Final, NamedTuple, cast
+from typing import Any, Final, NamedTuple, cast
 
 import yaml
 from mcap.exceptions import McapError
@@ -409,9 +409,10 @@ def _open_reader(path: Path) -> AnyReader:
 
 def read_messages(
     path: Path | str, topics: Sequence[str] | None = None
-) -> Iterator[tuple[str, int, object]]:
+) -> Iterator[tuple[str, int, Any]]:
     """Yield ``(topic, log_time_ns, message)`` in log-time order, decoded from the bag's own
-    definitions (no workspace types needed); ``topics`` restricts the topics read."""
+    definitions (no workspace types needed, so the messages are typed by their topic, not
+    statically); ``topics`` restricts the topics read."""
     reader = _open_reader(Path(path))
     try:
         conns = [c for c in reader.connections if topics is None or c.topic in topics]

@@ -68,8 +68,9 @@ class Bot:
         positions = np.concatenate([np.asarray(position, dtype=float)[None], np.asarray(others, dtype=float).reshape(-1, 2)])
         velocities = np.concatenate([np.asarray(velocity, dtype=float)[None],
                                      np.asarray(others_velocity, dtype=float).reshape(-1, 2)])
-        return orca_velocities(positions, velocities, np.concatenate([pref[None], velocities[1:]]), agents,
-                               self.obstacles, self.dt_s)[0]
+        chosen: np.ndarray = orca_velocities(positions, velocities, np.concatenate([pref[None], velocities[1:]]), agents,
+                                             self.obstacles, self.dt_s)[0]
+        return chosen
 
     def keys(self, position: np.ndarray, velocity: np.ndarray, target: np.ndarray | None,
              probe: np.ndarray | None, others: np.ndarray, others_velocity: np.ndarray,

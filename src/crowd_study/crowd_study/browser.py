@@ -46,7 +46,8 @@ def game_state(url: str, timeout_s: float = 2.0) -> dict[str, Any] | None:
     """The game's /state, or None while no server answers."""
     try:
         with urllib.request.urlopen(url.rstrip("/") + "/state", timeout=timeout_s) as reply:
-            return json.loads(reply.read())
+            state: dict[str, Any] = json.loads(reply.read())
+            return state
     except (urllib.error.URLError, ConnectionError, TimeoutError, json.JSONDecodeError):
         return None
 

@@ -165,7 +165,7 @@ class Game:
     def _new_target(self, player: np.ndarray) -> np.ndarray:
         margin = self.config.target_size_m / 2 + BODY_RADIUS_M
         for _ in range(100):
-            candidate = self.scenario.sample_free(1, self.rng, margin_m=margin)[0]
+            candidate: np.ndarray = self.scenario.sample_free(1, self.rng, margin_m=margin)[0]
             if np.linalg.norm(candidate - player) >= self.config.target_min_distance_m:
                 return candidate
         return candidate   # a world too small for the distance: the last free point

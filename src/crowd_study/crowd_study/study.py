@@ -90,7 +90,8 @@ def two_class(pen: np.ndarray) -> np.ndarray:
 
 def category(pen: np.ndarray) -> np.ndarray:
     """The project's 3 categories (n, 3) -> (n,) names: the nearest named personality."""
-    return np.array(CATEGORIES)[personality.classify(np.asarray(pen, dtype=float).reshape(-1, 3))]
+    names: np.ndarray = np.array(CATEGORIES)[personality.classify(np.asarray(pen, dtype=float).reshape(-1, 3))]
+    return names
 
 
 def load_session(folder: Path, phase: str) -> SessionResult:

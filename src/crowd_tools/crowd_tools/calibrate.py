@@ -29,7 +29,8 @@ import torch
 
 from personality_estimator import personality
 from personality_estimator.errors import EstimatorError
-from personality_estimator.estimator import EstimatorConfig, Observation, PersonalityEstimator
+from personality_estimator.estimator import EstimatorConfig, PersonalityEstimator
+from personality_estimator.observation import Observation
 from personality_estimator.features import MIN_FACING_SPEED_MPS
 from personality_estimator.likelihood import cauchy_scale
 from personality_estimator.model import BehaviourModel, load_model, save_model

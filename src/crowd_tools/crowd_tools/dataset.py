@@ -112,7 +112,8 @@ class RandomGoalRobot:
         if dist < 0.5:
             self.goal = self.sim.scenario.sample_free(1, self.rng, margin_m=1.0)[0]
             self.speed_mps = self.rng.uniform(0.3, self.sim.config.robot_max_speed_mps)
-        return to_goal / max(dist, 1e-9) * self.speed_mps
+        velocity: np.ndarray = to_goal / max(dist, 1e-9) * self.speed_mps
+        return velocity
 
 
 class ProbingRobot:
@@ -161,7 +162,8 @@ class ProbingRobot:
         distance = float(np.linalg.norm(to_aim))
         if self.mode == "standing" and distance < 0.3:
             return np.zeros(2)
-        return to_aim / max(distance, 1e-9) * min(top_speed, distance / sim.config.dt_s)
+        command: np.ndarray = to_aim / max(distance, 1e-9) * min(top_speed, distance / sim.config.dt_s)
+        return command
 
 
 def counterfactual_velocities(sim: Simulation, subjects: np.ndarray, parameters: np.ndarray,
@@ -179,7 +181,9 @@ def counterfactual_velocities(sim: Simulation, subjects: np.ndarray, parameters:
     changed = dataclasses.replace(agents, radius_m=radius, max_speed_mps=max_speed, neighbor_dist_m=neighbor_dist,
                                   max_neighbors=neighbors, time_horizon_s=horizon)
     preferred = np.concatenate([sim.preferred_velocities(max_speed, jitter=False), sim.velocities[-1:]])
-    return orca_velocities(sim.positions, sim.velocities, preferred, changed, sim.obstacles, config.dt_s)[subjects]
+    chosen: np.ndarray = orca_velocities(sim.positions, sim.velocities, preferred, changed, sim.obstacles,
+                                         config.dt_s)[subjects]
+    return chosen
 
 
 def choose_subjects(sim: Simulation, count: int, near_robot_first: bool, rng: np.random.Generator) -> np.ndarray:

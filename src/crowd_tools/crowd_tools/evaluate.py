@@ -55,6 +55,7 @@ from typing import Any
 import numpy as np
 import yaml
 from personality_estimator import personality
+from personality_estimator.units import INTERACTION_DISTANCE_M
 
 from crowd_bags import bag
 from crowd_wiring import topics
@@ -278,7 +279,7 @@ def load_run(path: Path) -> RunData:
                 continue
             written[k, j] = True
             pen_w[k, j], entropy_w[k, j], updates_w[k, j] = _pen(b.expected_pen), b.entropy_nats, b.num_updates
-            if true_index is not None and len(b.probabilities) == len(grid):
+            if true_index is not None and grid is not None and len(b.probabilities) == len(grid):
                 true_w[k, j] = b.probabilities[true_index[j]]
     num_updates = np.nan_to_num(_forward_fill(updates_w, written)).astype(np.int64)
 
@@ -336,7 +337,7 @@ def step_metrics(data: RunData) -> dict[str, np.ndarray]:
     robot_known = np.all(np.isfinite(data.robot_xy), axis=-1)
     pairs = np.array([metrics.observed_interactions(r, h[p], t[p]) if known else 0
                       for r, h, p, t, known in zip(data.robot_xy, data.human_xy, present, data.tracked, robot_known)])
-    near_robot = np.linalg.norm(data.human_xy - data.robot_xy[:, None], axis=-1) < metrics.INTERACTION_DISTANCE_M
+    near_robot = np.linalg.norm(data.human_xy - data.robot_xy[:, None], axis=-1) < INTERACTION_DISTANCE_M
     robot_pairs = np.sum(near_robot & data.tracked, axis=1)
     contact = metrics.in_contact(data.robot_xy, data.human_xy)
     events = np.cumsum(metrics.onsets(contact).sum(axis=1))
@@ -396,7 +397,7 @@ def summarize(data: RunData, per_step: Mapping[str, np.ndarray]) -> dict[str, An
         'run': data.name, 'bag': str(data.bag_path), 'scenario': data.scenario,
         'num_humans': len(data.track_ids), 'first_step': int(data.steps[0]), 'last_step': int(data.steps[-1]),
         'num_steps': len(data.steps), 'crowd_level': data.crowd_level,
-        'planner_mode': max(data.planner_modes, key=data.planner_modes.get) if data.planner_modes else '',
+        'planner_mode': max(data.planner_modes, key=lambda mode: data.planner_modes[mode]) if data.planner_modes else '',
         'pe': float(per_step['pe_mean'][-1]), 'be': float(per_step['be_mean'][-1]),
         'pe_seen': float(per_step['pe_seen_mean'][-1]), 'be_seen': float(per_step['be_seen_mean'][-1]),
         'accuracy': float(per_step['accuracy'][-1]), 'accuracy_seen': float(per_step['accuracy_seen'][-1]),

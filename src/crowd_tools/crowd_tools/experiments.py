@@ -225,7 +225,8 @@ def run_config(spec: RunSpec, controller: Controller, preset: Preset, sets: Sequ
     except orchestrate.OrchestrationError as err:
         msg = f'--set: {err}'
         raise ExperimentError(msg) from err
-    return _plain(out)
+    plain: dict[str, Any] = _plain(out)
+    return plain
 
 
 def _plain(value: Any) -> Any:
@@ -837,7 +838,8 @@ def write_results(context: Context, specs: Sequence[RunSpec], evaluations: Mappi
                   results_md: Path, plots_dir: Path) -> Path:
     """RESULTS.md with the tables in the paper's layout and the plots (written to plots_dir)."""
     commit = orchestrate.git_commit(REPO)    # before the plots: rewriting them makes the tree dirty
-    preset, by_exp = context.preset, {}
+    preset = context.preset
+    by_exp: dict[str, list[RunSpec]] = {}
     for spec in specs:
         by_exp.setdefault(spec.experiment, []).append(spec)
     grid = by_exp.get('grid', [])
@@ -863,7 +865,7 @@ def write_results(context: Context, specs: Sequence[RunSpec], evaluations: Mappi
                                         f'ring3x, {preset.side_humans} humans'),
         'interactions_room': interactions_plot(room_big, evaluations, plots_dir / 'interactions_room.png',
                                                f'room, {big} humans'),
-        'belief_true': belief_plot((pairs_ring['active'] or [None])[0], (pairs_ring['inactive'] or [None])[0],
+        'belief_true': belief_plot(next(iter(pairs_ring['active']), None), next(iter(pairs_ring['inactive']), None),
                                    plots_dir / 'belief_true.png'),
         'noise': comparison_plot(noise, evaluations, plots_dir / 'pe_be_noise.png',
                                  f'noise sweep, ring, {preset.side_humans} humans, active'),

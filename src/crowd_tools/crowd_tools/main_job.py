@@ -15,6 +15,7 @@ import datetime
 import sys
 import time
 from pathlib import Path
+from collections.abc import Mapping
 from typing import Any, Sequence
 
 from . import evaluate, orchestrate
@@ -40,7 +41,7 @@ def _cell(value: Any, fmt: str) -> str:
     return fmt.format(value)
 
 
-def comparison_table(summaries: dict[str, dict[str, Any]]) -> str:
+def comparison_table(summaries: Mapping[str, Mapping[str, Any]]) -> str:
     """A plain-text table, one column per mode."""
     modes = list(summaries)
     width = max(len(label) for _, label, _ in ROWS) + 2
@@ -63,7 +64,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     config_path = orchestrate.resolve_config_path(args.config)
     stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
-    summaries: dict[str, dict[str, Any]] = {}
+    summaries: dict[str, Mapping[str, Any]] = {}
     start = time.perf_counter()
     try:
         base = orchestrate.load_config(config_path)

@@ -16,7 +16,8 @@ from personality_estimator.units import COLLISION_DISTANCE_M, INTERACTION_DISTAN
 
 def prediction_error(expected_pen: np.ndarray, true_pen: np.ndarray) -> np.ndarray:
     """PE per person (N,): mean over P, E, N of the squared error."""
-    return np.mean((np.asarray(expected_pen, dtype=float) - np.asarray(true_pen, dtype=float)) ** 2, axis=-1)
+    error: np.ndarray = np.mean((np.asarray(expected_pen, dtype=float) - np.asarray(true_pen, dtype=float)) ** 2, axis=-1)
+    return error
 
 
 def category_accuracy(expected_pen: np.ndarray, true_categories: np.ndarray) -> float:
@@ -38,7 +39,8 @@ def in_contact(robot_position: np.ndarray, human_positions: np.ndarray) -> np.nd
     """Whether each human (..., N, 2) touches the robot (..., 2): centre distance <= 2 r (NaN: no)."""
     robot = np.asarray(robot_position, dtype=float)[..., None, :]
     d = np.linalg.norm(np.asarray(human_positions, dtype=float) - robot, axis=-1)
-    return d <= COLLISION_DISTANCE_M
+    touching: np.ndarray = d <= COLLISION_DISTANCE_M
+    return touching
 
 
 def robot_collisions(robot_position: np.ndarray, human_positions: np.ndarray) -> int:
@@ -68,13 +70,15 @@ def onsets(flags: np.ndarray) -> np.ndarray:
     (true at k = 0 counts as a start). A contact lasting several steps is one collision."""
     flags = np.asarray(flags, dtype=bool)
     before = np.concatenate([np.zeros_like(flags[:1]), flags[:-1]])
-    return flags & ~before
+    starts: np.ndarray = flags & ~before
+    return starts
 
 
 def nearest_grid_index(grid: np.ndarray, pen: np.ndarray) -> np.ndarray:
     """Index of the representative personality (grid (M, 3)) nearest to each PEN (..., 3)."""
     d = np.linalg.norm(np.asarray(pen, dtype=float)[..., None, :] - np.asarray(grid, dtype=float), axis=-1)
-    return np.argmin(d, axis=-1)
+    nearest: np.ndarray = np.argmin(d, axis=-1)
+    return nearest
 
 
 def uniform_belief(grid: np.ndarray) -> tuple[np.ndarray, float]:

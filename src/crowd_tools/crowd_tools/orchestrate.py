@@ -369,7 +369,8 @@ def node_parameters(config: RunConfig, bag_path: Path) -> dict[str, dict[str, An
 def params_file_text(params: Mapping[str, Mapping[str, Any]]) -> str:
     """The ROS parameters file for ``params`` (nodes with no parameter are left out)."""
     body = {name: {PARAMS_KEY: dict(values)} for name, values in params.items() if values}
-    return yaml.safe_dump(body, sort_keys=False)
+    text: str = yaml.safe_dump(body, sort_keys=False)
+    return text
 
 
 # ---- domain ids ---------------------------------------------------------------------------
@@ -576,12 +577,12 @@ class GraphProbe:
 
     def __init__(self, domain_id: int) -> None:
         import rclpy  # ROS only here, so that the pure helpers above import without it
+        from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions
 
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-        self._rclpy = rclpy
-        self.context = rclpy.Context()
+        self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id,
                    signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node('crowd_run', context=self.context, enable_rosout=False)
@@ -651,7 +652,9 @@ class GraphProbe:
         """Leave the graph."""
         self.executor.shutdown()
         self.node.destroy_node()
-        self._rclpy.try_shutdown(context=self.context)
+        from rclpy.utilities import try_shutdown
+
+        try_shutdown(context=self.context)
 
 
 # ---- one run ------------------------------------------------------------------------------
@@ -718,10 +721,10 @@ def run(config: RunConfig, out_dir: Path, record_info: Mapping[str, Any],
         env = node_env(lease.domain_id)
         probe: GraphProbe | None = None
         try:
-            for node in config.nodes:
+            for spec in config.nodes:
                 started.append(start_node(
-                    node.name, node_command(node.module, node.name, params_file),
-                    run_dir / 'logs' / f'{node.name}.log', env, keep_fds=[lease.fileno()]))
+                    spec.name, node_command(spec.module, spec.name, params_file),
+                    run_dir / 'logs' / f'{spec.name}.log', env, keep_fds=[lease.fileno()]))
             graph = probe = GraphProbe(lease.domain_id)
             wait_until(_Settled(graph, config), started,
                        config.graph_timeout_s,

@@ -100,16 +100,17 @@ class DaskEngine:
     def __init__(self, jobs: int, on_start: StartHook, scheduler: str | None = None) -> None:
         from distributed import Client, LocalCluster
 
-        self._cluster = None
+        self._cluster: LocalCluster | None = None
         if scheduler:
             self.client = Client(scheduler)
+            self.where = f'Dask scheduler {scheduler}'
         else:
             # One thread per worker: a run is a graph of processes that wants a core each, and
             # the ROS domain lease is per host, so workers in processes or threads both isolate.
             self._cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
                                          dashboard_address=None)
             self.client = Client(self._cluster)
-        self.where = f'Dask scheduler {self.client.scheduler.address}' + ('' if scheduler else ' (local cluster)')
+            self.where = f'Dask scheduler {self._cluster.scheduler_address} (local cluster)'
         self.client.subscribe_topic(START_TOPIC, lambda event: on_start(event[1]['run'], event[1]['host']))
 
     def submit(self, task: Callable[..., Any], *args: Any, key: str) -> Any:
