@@ -13,6 +13,7 @@ from personality_estimator.estimator import (EstimatorConfig, Observation, Perso
                                              crowd_level_rule,
                                              crowd_proportions, likelihood_scales)
 from personality_estimator.model import BehaviourModel, ModelConfig
+from personality_estimator.units import T_H
 
 
 @pytest.fixture()
@@ -45,7 +46,8 @@ def test_beliefs_are_normalised_and_entropy_starts_at_log_m(tiny_estimator):
     assert not first.scored.any()  # nothing predicted yet: nothing scored
     report = walk(sim, tiny_estimator, 10)
     np.testing.assert_allclose(report.probabilities.sum(axis=1), 1.0, atol=1e-9)
-    assert np.all(report.entropy_nats < math.log(5)) and np.all(report.num_updates == 10)  # 11 updates, the first unscored
+    # 11 updates: the first has nothing to compare, the next T_H a history padded as if standing
+    assert np.all(report.entropy_nats < math.log(5)) and np.all(report.num_updates == 10 - T_H)
     np.testing.assert_allclose(report.expected_pen, report.probabilities @ tiny_estimator.grid, atol=1e-9)
 
 
@@ -59,7 +61,7 @@ def test_beliefs_are_normalised_and_entropy_starts_at_log_m(tiny_estimator):
 ])
 def test_bad_input_is_rejected_and_corrupts_no_belief(tiny_estimator, corrupt, match):
     sim = Simulation(SimConfig(num_humans=4, seed=2))
-    walk(sim, tiny_estimator, 5)
+    walk(sim, tiny_estimator, T_H + 1)
     before = tiny_estimator.tracks.snapshot()
     sim.step(np.zeros(2), 0.0)
     with pytest.raises(EstimatorError, match=match):
@@ -81,13 +83,14 @@ def test_empty_message_is_an_empty_report(tiny_estimator):
 
 def test_a_track_that_vanishes_keeps_its_belief_and_restarts_its_history(tiny_estimator):
     sim = Simulation(SimConfig(num_humans=3, seed=4))
-    walk(sim, tiny_estimator, 6)
+    walk(sim, tiny_estimator, T_H + 4)   # scored on the last 3 steps (first: nothing to compare; T_H: padded)
     kept = tiny_estimator.tracks.log_beliefs([2]).clone()
     walk(sim, tiny_estimator, 4, ids=[0, 1])  # id 2 out of sight
     np.testing.assert_array_equal(tiny_estimator.tracks.log_beliefs([2]), kept)
     back = walk(sim, tiny_estimator, 1)
     assert back.scored.tolist() == [True, True, False]  # no prediction across the gap
-    assert back.num_updates.tolist() == [10, 10, 5]  # the very first update scores nothing
+    assert back.num_updates.tolist() == [8, 8, 3]
+    assert walk(sim, tiny_estimator, T_H).scored.tolist() == [True, True, False]  # its new history is padded
     assert walk(sim, tiny_estimator, 1).scored.all()
 
 

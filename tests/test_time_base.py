@@ -12,7 +12,7 @@ from personality_estimator.estimator import (EstimatorConfig, Observation, Perso
                                              scored_proportions)
 from personality_estimator.estimator import TrackHistories
 from personality_estimator.resample import SampledHistories, TickResampler
-from personality_estimator.units import DT_S
+from personality_estimator.units import DT_S, T_H
 
 
 def walker(t: float, ids=(3, 8)) -> Observation:
@@ -115,7 +115,8 @@ def test_beliefs_do_not_depend_on_the_tracker_rate():
         ids = np.arange(len(truth))
         probabilities = estimator.tracks.beliefs(ids).numpy()
         updates = np.array([estimator.tracks.num_updates(i) for i in ids])
-        assert updates.min() >= 0.9 * (steps - 1), f"{rate} Hz: only {updates.min()} steps scored"
+        # every step but the first T_H + 1 (no history to predict from, then a padded one)
+        assert updates.min() >= 0.9 * (steps - 1 - T_H), f"{rate} Hz: only {updates.min()} steps scored"
         figures[rate] = (np.mean(probabilities.argmax(axis=1) == truth),
                          np.mean(-np.sum(probabilities * np.log(probabilities), axis=1)),
                          np.mean(np.log(probabilities[ids, truth])))
@@ -129,8 +130,8 @@ def test_beliefs_do_not_depend_on_the_tracker_rate():
 
 def test_unscored_people_have_no_category_in_the_crowd_shares():
     estimator = PersonalityEstimator(EstimatorConfig(grid="categories"))
-    for k in range(3):
-        (report,) = estimator.observe(walker(k * DT_S, ids=[1, 2] if k < 2 else [1, 2, 5]))
+    for k in range(T_H + 3):   # 1 and 2 are scored on the last two steps, 5 arrives on the last
+        (report,) = estimator.observe(walker(k * DT_S, ids=[1, 2] if k < T_H + 2 else [1, 2, 5]))
     assert report.num_updates.tolist() == [2, 2, 0]
     shares, counted = scored_proportions(report, estimator.grid)
     assert counted == 2
@@ -168,7 +169,7 @@ def test_a_simulator_at_another_step_is_scored_on_the_models_steps():
     estimator = PersonalityEstimator(EstimatorConfig(grid="categories"))
     reports = [r for k in range(8) for r in estimator.observe(walker(0.5 * k))]
     assert [r.stamp_s for r in reports] == [0.25 * k for k in range(15)]
-    assert reports[-1].num_updates.tolist() == [14, 14]
+    assert reports[-1].num_updates.tolist() == [14 - T_H, 14 - T_H]   # all but the first T_H + 1
 
 
 def test_beyond_max_agents_the_farthest_people_are_dropped_and_counted():
@@ -177,3 +178,21 @@ def test_beyond_max_agents_the_farthest_people_are_dropped_and_counted():
     positions = np.array([[9.0, 0.0], [1.0, 0.0], [3.0, 0.0], [0.5, 0.0]])
     (report,) = estimator.observe(Observation(0.0, ids, positions, np.zeros((4, 2)), np.zeros(2), np.zeros(2)))
     assert report.ids.tolist() == [2, 4] and estimator.dropped_agents == 2
+
+
+def test_a_new_track_is_scored_only_once_its_whole_history_is_observed():
+    """A history padded with the first position reads as a person who stood still and set off:
+    on recorded walkers that biased the first scored step by -1.1 m/s. So a new track (or one
+    back after a gap) is predicted but not scored until its T_H + 1 positions are all real."""
+    estimator = PersonalityEstimator(EstimatorConfig(grid="categories"))
+    scored = [estimator.observe(walker(k * DT_S, ids=[3]))[0].scored[0] for k in range(T_H + 3)]
+    assert scored == [False] * (T_H + 1) + [True, True]
+    assert 3 in estimator.predictions()                 # predicted all along, for whoever asks
+    histories = TrackHistories(max_gap_s=0.375)
+    for k in range(T_H):
+        histories.update(k * DT_S, np.array([1]), np.zeros((1, 2)), None)
+    assert not histories.complete(np.array([1]))[0]
+    histories.update(T_H * DT_S, np.array([1]), np.zeros((1, 2)), None)
+    assert histories.complete(np.array([1, 9])).tolist() == [True, False]   # 9: never seen
+    histories.update(T_H * DT_S + 1.0, np.array([1]), np.zeros((1, 2)), None)   # back after a gap: starts over
+    assert not histories.complete(np.array([1]))[0]

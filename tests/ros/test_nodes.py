@@ -16,6 +16,7 @@ from crowd_sim_node.sim_node import SimNode  # noqa: E402
 from geometry_msgs.msg import Twist  # noqa: E402
 from personality_estimator.errors import ConfigError  # noqa: E402
 from personality_estimator.estimator_node import EstimatorNode  # noqa: E402
+from personality_estimator.units import T_H  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from ros_helpers import spin_until  # noqa: E402
 from rclpy.node import Node  # noqa: E402
@@ -122,33 +123,39 @@ def test_estimator_node_skips_bad_messages_and_keeps_estimating(ros):
     estimator = make(ros, EstimatorNode)
     peer = Node("peer")
     beliefs: list[PersonalityBeliefArray] = []
-    peer.create_subscription(PersonalityBeliefArray, "personality/beliefs", beliefs.append, 10)
-    tracks = peer.create_publisher(TrackedAgentArray, "tracked_agents", 10)
+    peer.create_subscription(PersonalityBeliefArray, "personality/beliefs", beliefs.append, 50)
+    tracks = peer.create_publisher(TrackedAgentArray, "tracked_agents", 50)   # the whole burst is kept
     executor = SingleThreadedExecutor()
     executor.add_node(estimator)
     executor.add_node(peer)
     try:
         assert spin_until(executor, lambda: tracks.get_subscription_count() > 0 and
                           estimator.count_publishers("personality/beliefs") > 0)
-        sequence = [
-            _tracks(0.25, [1, 2], [(0.0, 0.0), (2.0, 0.0)]),
-            _tracks(0.50, [1, 2], [(0.2, 0.0), (2.2, 0.0)]),
-            _tracks(0.40, [1, 2], [(0.3, 0.0), (2.3, 0.0)]),           # time going backwards: skipped
-            _tracks(0.75, [1, 2], [(0.4, 0.0), (math.nan, 0.0)]),      # NaN: skipped
-            _tracks(1.00, [1, 1], [(0.6, 0.0), (2.6, 0.0)]),           # duplicate id: skipped
-            _tracks(1.25, [1, 2], [(0.8, 0.0), (2.8, 0.0)]),           # 0.75 and 1.0 s interpolated
+        # T_H + 1 good messages first: a track is scored once its whole history is observed
+        lead_in = [_tracks(0.25 * (k + 1), [1, 2], [(0.2 * (k - 5), 0.0), (2.0 + 0.2 * (k - 5), 0.0)])
+                   for k in range(T_H)]
+        t0 = 0.25 * T_H
+        sequence = lead_in + [
+            _tracks(t0 + 0.25, [1, 2], [(0.0, 0.0), (2.0, 0.0)]),
+            _tracks(t0 + 0.50, [1, 2], [(0.2, 0.0), (2.2, 0.0)]),
+            _tracks(t0 + 0.40, [1, 2], [(0.3, 0.0), (2.3, 0.0)]),      # time going backwards: skipped
+            _tracks(t0 + 0.75, [1, 2], [(0.4, 0.0), (math.nan, 0.0)]), # NaN: skipped
+            _tracks(t0 + 1.00, [1, 1], [(0.6, 0.0), (2.6, 0.0)]),      # duplicate id: skipped
+            _tracks(t0 + 1.25, [1, 2], [(0.8, 0.0), (2.8, 0.0)]),      # t0 + 0.75 and + 1.0 s interpolated
             _tracks(time.time() + 1e6, [1, 2], [(1.0, 0.0), (3.0, 0.0)]),  # 11.6 days ahead: skipped
-            _tracks(1.50, [], []),                                     # empty: fine, "now" did not move
+            _tracks(t0 + 1.50, [], []),                                # empty: fine, "now" did not move
         ]
-        wrong_frame = _tracks(1.75, [1], [(1.0, 0.0)])
+        wrong_frame = _tracks(t0 + 1.75, [1], [(1.0, 0.0)])
         wrong_frame.header.frame_id = "odom"                           # wrong frame: skipped
         for msg in sequence + [wrong_frame]:
             tracks.publish(msg)
-        assert spin_until(executor, lambda: len(beliefs) >= 6)
+            executor.spin_once(timeout_sec=0.05)   # no burst beyond the subscription's depth
+        assert spin_until(executor, lambda: len(beliefs) >= T_H + 6)
         spin_until(executor, lambda: False, timeout_s=1.0)
         stamps = [b.header.stamp.sec + b.header.stamp.nanosec * 1e-9 for b in beliefs]
-        assert stamps == [0.25, 0.5, 0.75, 1.0, 1.25, 1.5]
-        assert [b.num_updates for b in beliefs[4].beliefs] == [4, 4]
+        assert stamps == pytest.approx([0.25 * (k + 1) for k in range(T_H + 6)])
+        # the ticks after the lead-in up to t0 + 1.25, the interpolated ones included, are all scored
+        assert [b.num_updates for b in beliefs[T_H + 4].beliefs] == [4, 4]
         for belief in beliefs[4].beliefs:
             assert abs(sum(belief.probabilities) - 1.0) < 1e-5 and math.isfinite(belief.entropy_nats)
     finally:

@@ -17,6 +17,7 @@ from crowd_msgs.msg import TrackedAgent, TrackedAgentArray  # noqa: E402
 from crowd_bags import bag  # noqa: E402
 from personality_estimator.replay import NO_USABLE_TRACKS_EXIT  # noqa: E402
 from personality_estimator.conversions import stamp_from_seconds  # noqa: E402
+from personality_estimator.units import T_H  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 from test_time_base import orca_crowd  # noqa: E402
 
@@ -60,7 +61,7 @@ def test_slow_and_fast_tracker_bags_with_slash_topics_replay_to_scored_beliefs(t
     beliefs = [m for _, _, m in bag.read_messages(tmp_path / "out", ["personality/beliefs"])]
     assert len(beliefs) >= STEPS * 0.9            # one per model step, whatever the tracker's rate
     assert {b.track_id for b in beliefs[-1].beliefs} == set(range(100, 106))
-    assert min(b.num_updates for b in beliefs[-1].beliefs) >= STEPS * 0.85
+    assert min(b.num_updates for b in beliefs[-1].beliefs) >= (STEPS - T_H) * 0.85   # all but a padded start
 
 
 def test_a_remapped_topic_is_read_and_other_frames_are_skipped(tmp_path):

@@ -149,6 +149,7 @@ class PersonalityEstimator:
         self.dropped_agents = 0          # people dropped beyond max_agents, over all messages
         self._predicted: dict[int, np.ndarray] = {}       # id -> (M, 2) map-frame velocity for the next update
         self._predicted_stamp = -math.inf
+        self._scorable: set[int] = set()                  # ids whose prediction came from a full, unpadded history
         self._stamp = -math.inf
 
     @property
@@ -202,7 +203,7 @@ class PersonalityEstimator:
         """Log-likelihood rows (N, M); NaN rows (no prediction to compare) leave a belief unchanged."""
         log_likelihood = torch.full((len(ids), self.num_personalities), math.nan, dtype=torch.float64)
         consecutive = obs.stamp_s - self._predicted_stamp <= TICK_GAP_S
-        rows = np.array([consecutive and int(i) in self._predicted for i in ids], dtype=bool)
+        rows = np.array([consecutive and int(i) in self._scorable for i in ids], dtype=bool)
         if rows.any():
             predicted = torch.as_tensor(np.stack([self._predicted[int(i)] for i in ids[rows]]))
             observed = torch.as_tensor(np.asarray(obs.velocities, dtype=float)[rows])
@@ -215,7 +216,7 @@ class PersonalityEstimator:
         self._stamp = obs.stamp_s
 
     def _predict(self, ids: np.ndarray, obs: Observation) -> None:
-        self._predicted = {}
+        self._predicted, self._scorable = {}, set()
         self._predicted_stamp = obs.stamp_s
         if len(ids) == 0:
             return
@@ -225,6 +226,9 @@ class PersonalityEstimator:
             _, mu = self.model.predict_all(features, self.grid_t)                  # (N, M, 2) ego
         world = to_world(mu.double().numpy(), features.facing_yaw.astype(float)[:, None])
         self._predicted = {int(k): world[row] for row, k in enumerate(ids)}
+        # A track shorter than the history is padded as if the person had stood still before it began:
+        # its prediction (a start from rest) would score a walker as slow, so it is not scored.
+        self._scorable = set(np.asarray(ids)[self.histories.complete(ids)].tolist())
 
     def _report(self, ids: np.ndarray, stamp_s: float, scored: np.ndarray) -> BeliefReport:
         log_b = self.tracks.log_beliefs(ids)
@@ -248,6 +252,7 @@ class TrackHistories:
         self.max_gap_s = max_gap_s
         self.forget_after_s = forget_after_s
         self._tracks: dict[int, np.ndarray] = {}    # id -> (T_H+1, 2), oldest first, padded at the front
+        self._steps: dict[int, int] = {}            # id -> model steps its track really covers (no padding)
         self._last_seen: dict[int, float] = {}
         self._robot: np.ndarray | None = None
         self._stamp = -math.inf
@@ -271,6 +276,8 @@ class TrackHistories:
             if track is not None and elapsed > self.max_gap_s:
                 track = None  # back after a gap: its old path says nothing now
             self._tracks[key] = self._append(track, position, elapsed)
+            steps = 0 if track is None else min(max(1, round(elapsed / DT_S)), T_H + 1)
+            self._steps[key] = (0 if track is None else self._steps[key]) + steps
             self._last_seen[key] = stamp_s
         if robot_position is None:
             self._robot = None
@@ -280,13 +287,17 @@ class TrackHistories:
         self._stamp = stamp_s
         if self.forget_after_s > 0:
             for key in [k for k, t in self._last_seen.items() if stamp_s - t > self.forget_after_s]:
-                del self._tracks[key], self._last_seen[key]
+                del self._tracks[key], self._last_seen[key], self._steps[key]
+
+    def complete(self, ids: np.ndarray) -> np.ndarray:
+        """(N,) whether each track's T_H+1 positions are all observed (or interpolated), none padded."""
+        return np.array([self._steps.get(int(i), 0) >= T_H for i in ids], dtype=bool)
 
     def arrays(self, ids: np.ndarray, velocities: np.ndarray,
                robot_velocity: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         """(T_H+1, A, 2) positions and (A, 2) velocities of `ids` then the robot (when known).
 
-        Short tracks are padded with their first position (standing still before).
+        Short tracks are padded with their first position (standing still before); `complete` says which are not.
         """
         tracks = [self._tracks[int(i)] for i in ids]
         if robot_velocity is not None and self._robot is not None:
