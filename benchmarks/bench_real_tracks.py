@@ -28,7 +28,11 @@ calls itself so that it sees each model step's observation.
 3. Nuisance: the share of the people scored in both runs whose category changes when the
    tracks are resampled to 0.25 s on import instead of 0.4 s, and when a static robot stands
    at the scene's mean position.
-These are measurements of the shipped model; nothing is fitted to these scenes.
+Every figure twice: with the likelihood scales of the model file (calibrated on simulated
+ORCA crowds), and with those of `calibrate --bag` on the *other* scene (one source, the ETH
+recordings, calibrated on data the scene's figures do not come from): rows `likelihood`
+"model" and "source". These are measurements of the shipped model; nothing is fitted to the
+scene measured.
 """
 
 from __future__ import annotations
@@ -45,6 +49,7 @@ import torch
 from crowd_bags import bag
 from crowd_bags.import_tracks import ImportOptions, import_tracks
 from crowd_tools import metrics
+from crowd_tools.calibrate import calibrate_source, scored_tracks
 from personality_estimator import personality
 from personality_estimator.conversions import observation_from_msgs
 from personality_estimator.estimator import EstimatorConfig, PersonalityEstimator
@@ -93,9 +98,17 @@ def fixed_index(grid: np.ndarray) -> int:
     return int(metrics.nearest_grid_index(grid, prior_mean))
 
 
-def run_scene(bag_path: Path, robot_at: np.ndarray | None = None) -> Run:
+def source_config(bag_path: Path) -> EstimatorConfig:
+    """The estimator with the likelihood scales `calibrate --bag` gives on `bag_path`."""
+    base = EstimatorConfig(scenario="open")
+    found = calibrate_source(scored_tracks(bag_path, PersonalityEstimator(dataclasses.replace(base, forget_after_s=0.0))))
+    return dataclasses.replace(base, sigma_mps=found["sigma_mps"], alpha=found["alpha"],
+                               error_correlation_steps=found["error_correlation_steps"])
+
+
+def run_scene(bag_path: Path, config: EstimatorConfig, robot_at: np.ndarray | None = None) -> Run:
     """Feed the bag's tracks to a fresh estimator; collect the one-step predictions and the final beliefs."""
-    estimator = PersonalityEstimator(EstimatorConfig(scenario="open"))
+    estimator = PersonalityEstimator(config)
     fixed = fixed_index(estimator.grid)
     run = Run([], {m: [] for m in METHODS}, [], {}, {})
     beliefs: dict[int, np.ndarray] = {}            # id -> belief of the previous step
@@ -106,7 +119,7 @@ def run_scene(bag_path: Path, robot_at: np.ndarray | None = None) -> Run:
         obs = observation_from_msgs(msg, None)
         if robot_at is not None:
             obs = dataclasses.replace(obs, robot_position=robot_at, robot_velocity=np.zeros(2))
-        for tick in estimator.resampler.add(obs):
+        for tick in estimator.ticks(obs):
             predictions = estimator.predictions()
             consecutive = previous is not None and tick.stamp_s - previous.stamp_s <= 1.5 * DT_S
             if consecutive:
@@ -163,6 +176,25 @@ def changed_share(base: dict[int, int], other: dict[int, int]) -> tuple[float, i
     return (float(np.mean([base[k] != other[k] for k in common])) if common else float("nan")), len(common)
 
 
+def scene_row(base: Run, at_025: Run, with_robot: Run) -> dict[str, float | int]:
+    """Section 2 and 3 figures of one scene under one likelihood."""
+    cats = categories(base)
+    scored = sorted(cats)
+    mean_speed = [float(np.mean(base.speeds[k])) for k in scored]
+    preferred = [float(personality.express(base.final_pen[k]).parameters[4]) for k in scored]
+    rho, p_value = spearmanr(mean_speed, preferred)
+    shares = metrics.category_proportions(np.array([cats[k] for k in scored]))
+    changed_resampling, n_resampling = changed_share(cats, categories(at_025))
+    changed_robot, n_robot = changed_share(cats, categories(with_robot))
+    return {"people_scored": len(scored), "model_steps": base.ticks,
+            "spearman_speed_vs_pref": round(float(rho), 3), "spearman_p": float(f"{p_value:.3g}"),
+            **{f"share_{name}": round(float(s), 3) for name, s in zip(personality.CATEGORY_NAMES, shares)},
+            "changed_0.25s_vs_0.4s": round(changed_resampling, 3), "compared_0.25s": n_resampling,
+            "changed_static_robot": round(changed_robot, 3), "compared_robot": n_robot,
+            "mean_observed_speed_mps": round(float(np.mean(mean_speed)), 3),
+            "estimator_s": round(base.seconds, 1)}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenes", default=",".join(SCENES), help=f"comma-separated, of {', '.join(SCENES)}")
@@ -170,38 +202,32 @@ def main() -> None:
     torch.set_num_threads(1)
     start = time.perf_counter()
     prediction_rows, scene_rows = [], []
+    calibrations = {}
     with tempfile.TemporaryDirectory(prefix="real_tracks_") as tmp:
+        natives = {scene: import_scene(DATA_DIR / file, Path(tmp) / f"{scene}_native", None)
+                   for scene, file in SCENES.items()}
         for scene in args.scenes.split(","):
-            source = DATA_DIR / SCENES[scene]
-            native = import_scene(source, Path(tmp) / f"{scene}_native", None)
-            resampled = import_scene(source, Path(tmp) / f"{scene}_resampled", RESAMPLED_STEP_S)
+            native = natives[scene]
+            resampled = import_scene(DATA_DIR / SCENES[scene], Path(tmp) / f"{scene}_resampled", RESAMPLED_STEP_S)
             centre = scene_centre(native)
-            base, at_025, with_robot = run_scene(native), run_scene(resampled), run_scene(native, centre)
-            observed = np.array(base.observed)
-            near = np.array(base.near)
-            for subset, mask in (("all", np.ones(len(near), bool)), (f"near<{NEAR_M:g}m", near)):
-                for method in METHODS:
-                    prediction_rows.append({"scene": scene, "subset": subset, "method": method,
-                                            "samples": int(mask.sum()),
-                                            **errors(observed[mask], np.array(base.predicted[method])[mask])})
-            cats = categories(base)
-            scored = sorted(cats)
-            mean_speed = [float(np.mean(base.speeds[k])) for k in scored]
-            preferred = [float(personality.express(base.final_pen[k]).parameters[4]) for k in scored]
-            rho, p_value = spearmanr(mean_speed, preferred)
-            shares = metrics.category_proportions(np.array([cats[k] for k in scored]))
-            changed_resampling, n_resampling = changed_share(cats, categories(at_025))
-            changed_robot, n_robot = changed_share(cats, categories(with_robot))
-            scene_rows.append({
-                "scene": scene, "people_scored": len(scored), "model_steps": base.ticks,
-                "spearman_speed_vs_pref": round(float(rho), 3), "spearman_p": float(f"{p_value:.3g}"),
-                **{f"share_{name}": round(float(s), 3) for name, s in zip(personality.CATEGORY_NAMES, shares)},
-                "changed_0.25s_vs_0.4s": round(changed_resampling, 3), "compared_0.25s": n_resampling,
-                "changed_static_robot": round(changed_robot, 3), "compared_robot": n_robot,
-                "mean_observed_speed_mps": round(float(np.mean(mean_speed)), 3),
-                "estimator_s": round(base.seconds, 1)})
-            print(f"{scene}: {len(scored)} people scored, {base.ticks} model steps, "
-                  f"runs {base.seconds:.0f} / {at_025.seconds:.0f} / {with_robot.seconds:.0f} s", flush=True)
+            other = next(s for s in SCENES if s != scene)
+            configs = {"model": EstimatorConfig(scenario="open"), "source": source_config(natives[other])}
+            calibrations[scene] = {"calibrated_on": other, **{name: getattr(configs["source"], name) for name in
+                                                             ("sigma_mps", "alpha", "error_correlation_steps")}}
+            for likelihood, config in configs.items():
+                base, at_025 = run_scene(native, config), run_scene(resampled, config)
+                with_robot = run_scene(native, config, centre)
+                observed = np.array(base.observed)
+                near = np.array(base.near)
+                for subset, mask in (("all", np.ones(len(near), bool)), (f"near<{NEAR_M:g}m", near)):
+                    for method in METHODS:
+                        prediction_rows.append({"scene": scene, "likelihood": likelihood, "subset": subset,
+                                                "method": method, "samples": int(mask.sum()),
+                                                **errors(observed[mask], np.array(base.predicted[method])[mask])})
+                scene_rows.append({"scene": scene, "likelihood": likelihood, **scene_row(base, at_025, with_robot)})
+                print(f"{scene} ({likelihood} likelihood): {scene_rows[-1]['people_scored']} people scored, "
+                      f"{base.ticks} model steps, runs {base.seconds:.0f} / {at_025.seconds:.0f} / "
+                      f"{with_robot.seconds:.0f} s", flush=True)
     _common.print_table(prediction_rows)
     print()
     _common.print_table(scene_rows)
@@ -212,6 +238,7 @@ def main() -> None:
         "import": {"step_s": NATIVE_STEP_S, "velocities": "causal (backward difference)", "confirm_steps": 2,
                    "resampled_step_s": RESAMPLED_STEP_S},
         "estimator": dataclasses.asdict(EstimatorConfig(scenario="open")),
+        "source_calibration": calibrations,
         "model_belief": "belief-weighted mean of the M per-personality predictions (estimator.predictions())",
         "model_fixed": "the grid point nearest the prior's mean PEN",
         "cv3_steps": SMOOTHING_STEPS, "moving_mps": MOVING_MPS, "near_m": NEAR_M,

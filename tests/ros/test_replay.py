@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import yaml
 import pytest
 
 pytest.importorskip("rclpy")
@@ -80,3 +81,43 @@ def test_a_bag_without_the_tracks_topic_says_which_topics_it_has(tmp_path):
     result = run_replay(str(tmp_path / "in"), "--out", str(tmp_path / "out"))
     assert result.returncode == NO_USABLE_TRACKS_EXIT
     assert "has no 'tracked_agents' topic (topics: /people)" in result.stderr
+
+
+def walkers_file(path: Path, noise_m: float, people: int = 8, frames: int = 60) -> Path:
+    """`frame id x y` lines: people walking straight at 1.2 m/s, positions with Gaussian noise, 0.4 s apart."""
+    rng = np.random.default_rng(5)
+    lines = []
+    for person in range(people):
+        heading = rng.uniform(-np.pi, np.pi)
+        start = rng.uniform(-8.0, 8.0, 2)
+        for frame in range(frames):
+            x, y = start + 1.2 * 0.4 * frame * np.array([np.cos(heading), np.sin(heading)]) + rng.normal(0, noise_m, 2)
+            lines.append(f"{frame} {person} {x:.4f} {y:.4f}")
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_a_source_calibration_from_a_bag_sets_the_replays_likelihood(tmp_path):
+    from crowd_bags.import_tracks import import_tracks
+    from crowd_tools import calibrate
+
+    found = {}
+    for noise in (0.01, 0.2):
+        bag_path = tmp_path / f"tracks_{noise}"
+        import_tracks(walkers_file(tmp_path / f"walkers_{noise}.txt", noise), bag_path, progress=False)
+        out = tmp_path / f"source_{noise}.yaml"
+        assert calibrate.main(["--bag", str(bag_path), "--out", str(out)]) == 0
+        parameters = yaml.safe_load(out.read_text())["estimator_node"]["ros__parameters"]
+        assert set(parameters) == {"sigma_mps", "alpha", "error_correlation_steps"}
+        assert all(np.isfinite(v) and v > 0 for v in parameters.values())
+        found[noise] = parameters
+    # noisier tracks: a wider speed term, a blunter heading term, errors less correlated
+    assert found[0.2]["sigma_mps"] > 1.3 * found[0.01]["sigma_mps"]
+    assert found[0.2]["alpha"] < found[0.01]["alpha"]
+    assert found[0.2]["error_correlation_steps"] < found[0.01]["error_correlation_steps"]
+    result = run_replay(str(tmp_path / "tracks_0.2"), "--out", str(tmp_path / "beliefs"),
+                        "--params-file", str(tmp_path / "source_0.2.yaml"))
+    assert result.returncode == 0, result.stderr
+    assert calibrate.main(["--bag", str(tmp_path / "tracks_0.2"), "--out", str(tmp_path / "x.yaml"),
+                           "--topic", "people"]) == 2         # no such topic: one line, nothing written
+    assert not (tmp_path / "x.yaml").exists()

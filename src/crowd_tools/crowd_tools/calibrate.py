@@ -1,6 +1,7 @@
 """Calibrate the likelihood scales of a trained model on held-out data, and measure its errors.
 
     python -m crowd_tools.calibrate --model models/behaviour.pt --data data/orca_heldout.npz
+    python -m crowd_tools.calibrate --bag BAG --out source.yaml [--model M] [--topic /people/tracks]
 
 Per step, the Gaussian likelihood's scale is the per-axis RMS of the velocity error and the
 cosine likelihood's sharpness the maximum-likelihood rate of an exponential law on the
@@ -15,17 +16,29 @@ tempered by weighting its log-density 1 / tau (the estimator reads tau from here
 model file's metadata ("calibration"), where the estimator finds it when its sigma_mps /
 alpha parameters are 0, with the velocity errors per category and heading source
 ("heldout_quality").
+
+`--bag` calibrates for one data source instead (a tracker, a recorded scene): it runs the
+estimator over the bag's `tracked_agents` (no robot) and takes each scored person's errors
+at the grid personality that explains their track best in hindsight, since a real person's
+personality is unknown. The errors left there are what the model cannot explain on this
+source; their robust speed scale, heading sharpness and correlation time go into a ROS
+parameters file (section `estimator_node`: `sigma_mps`, `alpha`, `error_correlation_steps`)
+for the estimator node or `replay --params-file`. The model file is not changed.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from collections import defaultdict
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 import torch
+import yaml
+from crowd_bags import bag
+from crowd_wiring import topics
 
 from personality_estimator import personality
 from personality_estimator.errors import EstimatorError
@@ -39,6 +52,7 @@ from personality_estimator.train import HEADING_SOURCE_NAMES, TrainingSet
 from crowd_sim_node.simulation import SimConfig, Simulation
 
 CORRELATION_MAX_LAG_STEPS = 60
+SOURCE_MIN_STEPS = 8   # a person scored on fewer steps says little about the errors' correlation
 
 
 @torch.no_grad()
@@ -91,11 +105,18 @@ def error_correlation_steps(model: BehaviourModel, steps: int = 400, humans: int
             errors.append(obs.velocities - predicted)
         estimator.update(obs)
     series = np.array(errors)                                      # (T, N, 2)
-    series = series - series.mean(axis=0)
+    return integrated_autocorrelation([series[:, person] for person in range(humans)])
+
+
+def integrated_autocorrelation(tracks: Sequence[np.ndarray]) -> float:
+    """Median integrated autocorrelation time (steps, >= 1) of long per-track error series (T_i, 2), per
+    axis, over lags up to CORRELATION_MAX_LAG_STEPS."""
     taus = []
-    for person in range(humans):
-        for axis in range(2):
-            x = series[:, person, axis]
+    for errors in tracks:
+        errors = np.asarray(errors, dtype=float)
+        errors = errors - errors.mean(axis=0)
+        for axis in range(errors.shape[1]):
+            x = errors[:, axis]
             variance = float(np.mean(x * x))
             if variance < 1e-12:
                 continue
@@ -133,11 +154,86 @@ def calibrate(model: BehaviourModel, data: TrainingSet) -> dict[str, Any]:
     return {"calibration": calibration, "heldout_quality": quality}
 
 
+def pooled_autocorrelation_time(tracks: Sequence[np.ndarray]) -> float:
+    """Integrated autocorrelation time (steps, >= 1) of many short error series (T_i, 2) pooled: the
+    lag-k correlation summed over every track and axis, added up to the first lag where it is <= 0.
+    Per-track estimates on a real scene's tracks (often under 30 steps) are biased toward 1."""
+    centred = [np.asarray(e, dtype=float) - np.asarray(e, dtype=float).mean(axis=0) for e in tracks]
+    variance = sum(float(np.sum(e * e)) for e in centred)
+    if variance < 1e-12:
+        return 1.0
+    tau = 1.0
+    for lag in range(1, CORRELATION_MAX_LAG_STEPS):
+        rho = sum(float(np.sum(e[:-lag] * e[lag:])) for e in centred if len(e) > lag) / variance
+        if rho <= 0:
+            break
+        tau += 2.0 * rho
+    return tau
+
+
+def scored_tracks(bag_path: Path, estimator: PersonalityEstimator,
+                  tracks_topic: str = topics.TRACKS) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """Per person: (T, M, 2) predictions per personality and (T, 2) observed velocities on the steps
+    the estimator scored them, from the bag's tracks (malformed messages skipped, as the node does)."""
+    from personality_estimator import conversions   # decodes rosbags' messages: needs the workspace
+
+    predicted: dict[int, list[np.ndarray]] = defaultdict(list)
+    observed: dict[int, list[np.ndarray]] = defaultdict(list)
+    for _, _, msg in bag.read_messages(bag_path, [tracks_topic]):
+        try:
+            ticks = estimator.ticks(conversions.observation_from_msgs(msg, None))
+        except EstimatorError:
+            continue
+        for tick in ticks:
+            before = estimator.predictions()
+            report = estimator.update(tick)
+            for row in np.flatnonzero(report.scored):
+                person = int(report.ids[row])
+                predicted[person].append(before[person])
+                observed[person].append(np.asarray(tick.velocities, dtype=float)[row])
+    return {person: (np.array(predicted[person]), np.array(observed[person])) for person in predicted}
+
+
+def calibrate_source(tracks: dict[int, tuple[np.ndarray, np.ndarray]], min_steps: int = SOURCE_MIN_STEPS) -> dict[str, Any]:
+    """The estimator parameters for one source from `scored_tracks`: each person's errors at the grid
+    personality with the least squared velocity error over their track (people scored < min_steps skipped)."""
+    speed_errors, cosines, series = [], [], []
+    for predictions, velocities in tracks.values():
+        if len(velocities) < min_steps:
+            continue
+        best = int(np.argmin(np.sum((predictions - velocities[:, None]) ** 2, axis=(0, 2))))
+        error = predictions[:, best] - velocities
+        series.append(error)
+        speed_errors.append(np.linalg.norm(predictions[:, best], axis=1) - np.linalg.norm(velocities, axis=1))
+        moving = np.linalg.norm(velocities, axis=1) >= MIN_FACING_SPEED_MPS
+        norms = np.linalg.norm(predictions[moving, best], axis=1) * np.linalg.norm(velocities[moving], axis=1)
+        cosines.append(np.sum(predictions[moving, best] * velocities[moving], axis=1) / np.maximum(norms, 1e-12))
+    if not series:
+        raise EstimatorError(f"no person was scored on {min_steps} steps or more: nothing to calibrate on")
+    speed, cosine = np.concatenate(speed_errors), np.concatenate(cosines)
+    tau = pooled_autocorrelation_time(series)
+    rate = 1.0 / max(float(np.mean(1.0 - cosine)), 1e-6) if len(cosine) else 0.0
+    return {"sigma_mps": cauchy_scale(speed), "alpha": rate / tau, "error_correlation_steps": tau,
+            "people": len(series), "samples": int(len(speed)),
+            "speed_error_rms_mps": float(np.sqrt(np.mean(speed ** 2)))}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m crowd_tools.calibrate", description=__doc__.splitlines()[0])
-    parser.add_argument("--model", type=Path, required=True, help="weights file (.pt), updated in place")
-    parser.add_argument("--data", type=Path, required=True, help="held-out training set (.npz)")
+    parser.add_argument("--model", type=Path, help="weights file (.pt): updated in place with --data; "
+                        "with --bag the one to calibrate for (default: the shipped model)")
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--data", type=Path, help="held-out training set (.npz)")
+    source.add_argument("--bag", type=Path, help="a bag of tracked agents from one source (tracker, scene)")
+    parser.add_argument("--out", type=Path, help="with --bag: the ROS parameters file to write")
+    parser.add_argument("--topic", default=topics.TRACKS, help="with --bag: the tracks topic in the bag")
     args = parser.parse_args(argv)
+    if args.bag is not None:
+        if args.out is None:
+            parser.error("--bag needs --out (the parameters file to write)")
+        return _calibrate_bag(args.bag, args.out, args.model, args.topic)
+    if args.model is None:
+        parser.error("--data needs --model (the weights file to calibrate)")
     try:
         model, metadata = load_model(args.model)
         result = calibrate(model, TrainingSet.load(args.data))
@@ -154,6 +250,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     for key, q in result["heldout_quality"].items():
         print(f"  {key:22s} heading {q['heading_error_deg_mean']:6.2f} deg  speed {q['speed_error_mps_mean']:.3f} m/s"
               f"  rms {q['velocity_rms_mps']:.3f} m/s  n={q['count']}")
+    return 0
+
+
+def _calibrate_bag(bag_path: Path, out: Path, model_path: Path | None, tracks_topic: str) -> int:
+    from personality_estimator.replay import resolve_topic   # the bag's name for the topic, with or without "/"
+
+    try:
+        config = EstimatorConfig(scenario="open", model_path=str(model_path or ""), forget_after_s=0.0)
+        estimator = PersonalityEstimator(config)
+        topic = resolve_topic(list(bag.message_counts(bag_path)), tracks_topic)
+        if topic is None:
+            raise EstimatorError(f"{bag_path} has no {tracks_topic!r} topic; name it with --topic")
+        result = calibrate_source(scored_tracks(bag_path, estimator, topic))
+    except (EstimatorError, bag.BagError) as err:
+        print(f"calibrate: {err}", file=sys.stderr)
+        return 2
+    parameters = {name: result[name] for name in ("sigma_mps", "alpha", "error_correlation_steps")}
+    out.write_text(yaml.safe_dump({"estimator_node": {"ros__parameters": parameters}}, sort_keys=False))
+    model_scale = estimator.scales.get("robust_speed_scale_mps", float("nan"))
+    print(f"calibrated for {bag_path} on {result['people']} people, {result['samples']} steps: "
+          f"sigma_mps={result['sigma_mps']:.4f} (the model file's {model_scale:.4f}) alpha={result['alpha']:.3f} "
+          f"error_correlation_steps={result['error_correlation_steps']:.1f}; wrote {out}")
     return 0
 
 

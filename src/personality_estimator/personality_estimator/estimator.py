@@ -48,6 +48,7 @@ class EstimatorConfig:
     likelihood: str = param("robust", "'robust' (heavy-tailed speed term + heading term), 'speed_heading' (Gaussian speed term + heading term), 'gaussian' (on the velocity error) or 'cosine' (the paper's, heading only)")
     sigma_mps: float = param(0.0, "scale of the speed term (robust, speed_heading) or of the velocity error (gaussian), m/s; 0 = calibrated in the model file")
     alpha: float = param(0.0, "sharpness of the heading term (robust, speed_heading, cosine); 0 = calibrated in the model file")
+    error_correlation_steps: float = param(0.0, "robust: the model steps over which a person's errors stay correlated (their speed term counts 1 / this per step); 0 = calibrated in the model file")
     forgetting: float = param(0.0, "mix each belief toward uniform by this fraction before an update (0 = static personality)")
     min_log_prob: float = param(MIN_LOG_PROB, "floor of every log-probability after an update: keeps each personality reachable; a higher floor forgets the evidence beyond it")
     forget_after_s: float = param(60.0, "drop a track unseen for this long (s): a tracker reuses ids, and a reused id must not inherit a stranger's belief; 0 = keep every belief forever (a simulator's ids)")
@@ -66,7 +67,7 @@ class EstimatorConfig:
             raise ConfigError(f"max_agents: must be >= 1, got {self.max_agents}")
         if self.num_personalities < 1:
             raise ConfigError(f"num_personalities: must be >= 1, got {self.num_personalities}")
-        for name in ("sigma_mps", "alpha", "forget_after_s"):
+        for name in ("sigma_mps", "alpha", "error_correlation_steps", "forget_after_s"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ConfigError(f"{name}: must be finite and >= 0, got {getattr(self, name)}")
         if not self.max_gap_s > 0:
@@ -109,8 +110,9 @@ def likelihood_scales(config: EstimatorConfig, metadata: dict[str, Any]) -> dict
     calibration = metadata.get("calibration", {})
     scales = {}
     for name in LIKELIHOOD_SCALES[config.likelihood]:
-        if name == "weight":         # derived, never configured
-            scales[name] = 1.0 / max(float(calibration.get("error_correlation_steps", 1.0)), 1.0)
+        if name == "weight":         # 1 / the correlation time: configured, or the model file's
+            steps = config.error_correlation_steps or float(calibration.get("error_correlation_steps", 1.0))
+            scales[name] = 1.0 / max(steps, 1.0)
             continue
         configured = config.alpha if name == "alpha" else config.sigma_mps
         calibrated = calibration.get(name)
@@ -170,7 +172,12 @@ class PersonalityEstimator:
         Raises EstimatorError (nothing changes) for non-finite values, duplicate ids, bad
         shapes or a stamp not after the previous message.
         """
-        return [self.update(tick) for tick in self.resampler.add(self._nearest(obs))]
+        return [self.update(tick) for tick in self.ticks(obs)]
+
+    def ticks(self, obs: Observation) -> list[Observation]:
+        """The model steps a tracker's message completes (`observe` updates on each; a caller that
+        wants each step's `predictions` first calls `update` itself)."""
+        return self.resampler.add(self._nearest(obs))
 
     def _nearest(self, obs: Observation) -> Observation:
         """`obs` with at most max_agents people: the nearest to the robot (to the crowd's median without one)."""
