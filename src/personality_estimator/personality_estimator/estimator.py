@@ -48,6 +48,7 @@ class EstimatorConfig:
     likelihood: str = param("robust", "'robust' (heavy-tailed speed term + heading term), 'speed_heading' (Gaussian speed term + heading term), 'gaussian' (on the velocity error) or 'cosine' (the paper's, heading only)")
     sigma_mps: float = param(0.0, "scale of the speed term (robust, speed_heading) or of the velocity error (gaussian), m/s; 0 = calibrated in the model file")
     alpha: float = param(0.0, "sharpness of the heading term (robust, speed_heading, cosine); 0 = calibrated in the model file")
+    error_correlation_steps: float = param(0.0, "robust: the model steps over which a person's errors stay correlated (their speed term counts 1 / this per step); 0 = calibrated in the model file")
     forgetting: float = param(0.0, "mix each belief toward uniform by this fraction before an update (0 = static personality)")
     min_log_prob: float = param(MIN_LOG_PROB, "floor of every log-probability after an update: keeps each personality reachable; a higher floor forgets the evidence beyond it")
     forget_after_s: float = param(60.0, "drop a track unseen for this long (s): a tracker reuses ids, and a reused id must not inherit a stranger's belief; 0 = keep every belief forever (a simulator's ids)")
@@ -66,7 +67,7 @@ class EstimatorConfig:
             raise ConfigError(f"max_agents: must be >= 1, got {self.max_agents}")
         if self.num_personalities < 1:
             raise ConfigError(f"num_personalities: must be >= 1, got {self.num_personalities}")
-        for name in ("sigma_mps", "alpha", "forget_after_s"):
+        for name in ("sigma_mps", "alpha", "error_correlation_steps", "forget_after_s"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ConfigError(f"{name}: must be finite and >= 0, got {getattr(self, name)}")
         if not self.max_gap_s > 0:
@@ -109,8 +110,9 @@ def likelihood_scales(config: EstimatorConfig, metadata: dict[str, Any]) -> dict
     calibration = metadata.get("calibration", {})
     scales = {}
     for name in LIKELIHOOD_SCALES[config.likelihood]:
-        if name == "weight":         # derived, never configured
-            scales[name] = 1.0 / max(float(calibration.get("error_correlation_steps", 1.0)), 1.0)
+        if name == "weight":         # 1 / the correlation time: configured, or the model file's
+            steps = config.error_correlation_steps or float(calibration.get("error_correlation_steps", 1.0))
+            scales[name] = 1.0 / max(steps, 1.0)
             continue
         configured = config.alpha if name == "alpha" else config.sigma_mps
         calibrated = calibration.get(name)
@@ -149,6 +151,7 @@ class PersonalityEstimator:
         self.dropped_agents = 0          # people dropped beyond max_agents, over all messages
         self._predicted: dict[int, np.ndarray] = {}       # id -> (M, 2) map-frame velocity for the next update
         self._predicted_stamp = -math.inf
+        self._scorable: set[int] = set()                  # ids whose prediction came from a full, unpadded history
         self._stamp = -math.inf
 
     @property
@@ -169,7 +172,12 @@ class PersonalityEstimator:
         Raises EstimatorError (nothing changes) for non-finite values, duplicate ids, bad
         shapes or a stamp not after the previous message.
         """
-        return [self.update(tick) for tick in self.resampler.add(self._nearest(obs))]
+        return [self.update(tick) for tick in self.ticks(obs)]
+
+    def ticks(self, obs: Observation) -> list[Observation]:
+        """The model steps a tracker's message completes (`observe` updates on each; a caller that
+        wants each step's `predictions` first calls `update` itself)."""
+        return self.resampler.add(self._nearest(obs))
 
     def _nearest(self, obs: Observation) -> Observation:
         """`obs` with at most max_agents people: the nearest to the robot (to the crowd's median without one)."""
@@ -202,7 +210,7 @@ class PersonalityEstimator:
         """Log-likelihood rows (N, M); NaN rows (no prediction to compare) leave a belief unchanged."""
         log_likelihood = torch.full((len(ids), self.num_personalities), math.nan, dtype=torch.float64)
         consecutive = obs.stamp_s - self._predicted_stamp <= TICK_GAP_S
-        rows = np.array([consecutive and int(i) in self._predicted for i in ids], dtype=bool)
+        rows = np.array([consecutive and int(i) in self._scorable for i in ids], dtype=bool)
         if rows.any():
             predicted = torch.as_tensor(np.stack([self._predicted[int(i)] for i in ids[rows]]))
             observed = torch.as_tensor(np.asarray(obs.velocities, dtype=float)[rows])
@@ -215,7 +223,7 @@ class PersonalityEstimator:
         self._stamp = obs.stamp_s
 
     def _predict(self, ids: np.ndarray, obs: Observation) -> None:
-        self._predicted = {}
+        self._predicted, self._scorable = {}, set()
         self._predicted_stamp = obs.stamp_s
         if len(ids) == 0:
             return
@@ -225,6 +233,9 @@ class PersonalityEstimator:
             _, mu = self.model.predict_all(features, self.grid_t)                  # (N, M, 2) ego
         world = to_world(mu.double().numpy(), features.facing_yaw.astype(float)[:, None])
         self._predicted = {int(k): world[row] for row, k in enumerate(ids)}
+        # A track shorter than the history is padded as if the person had stood still before it began:
+        # its prediction (a start from rest) would score a walker as slow, so it is not scored.
+        self._scorable = set(np.asarray(ids)[self.histories.complete(ids)].tolist())
 
     def _report(self, ids: np.ndarray, stamp_s: float, scored: np.ndarray) -> BeliefReport:
         log_b = self.tracks.log_beliefs(ids)
@@ -248,6 +259,7 @@ class TrackHistories:
         self.max_gap_s = max_gap_s
         self.forget_after_s = forget_after_s
         self._tracks: dict[int, np.ndarray] = {}    # id -> (T_H+1, 2), oldest first, padded at the front
+        self._steps: dict[int, int] = {}            # id -> model steps its track really covers (no padding)
         self._last_seen: dict[int, float] = {}
         self._robot: np.ndarray | None = None
         self._stamp = -math.inf
@@ -271,6 +283,8 @@ class TrackHistories:
             if track is not None and elapsed > self.max_gap_s:
                 track = None  # back after a gap: its old path says nothing now
             self._tracks[key] = self._append(track, position, elapsed)
+            steps = 0 if track is None else min(max(1, round(elapsed / DT_S)), T_H + 1)
+            self._steps[key] = (0 if track is None else self._steps[key]) + steps
             self._last_seen[key] = stamp_s
         if robot_position is None:
             self._robot = None
@@ -280,13 +294,17 @@ class TrackHistories:
         self._stamp = stamp_s
         if self.forget_after_s > 0:
             for key in [k for k, t in self._last_seen.items() if stamp_s - t > self.forget_after_s]:
-                del self._tracks[key], self._last_seen[key]
+                del self._tracks[key], self._last_seen[key], self._steps[key]
+
+    def complete(self, ids: np.ndarray) -> np.ndarray:
+        """(N,) whether each track's T_H+1 positions are all observed (or interpolated), none padded."""
+        return np.array([self._steps.get(int(i), 0) >= T_H for i in ids], dtype=bool)
 
     def arrays(self, ids: np.ndarray, velocities: np.ndarray,
                robot_velocity: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         """(T_H+1, A, 2) positions and (A, 2) velocities of `ids` then the robot (when known).
 
-        Short tracks are padded with their first position (standing still before).
+        Short tracks are padded with their first position (standing still before); `complete` says which are not.
         """
         tracks = [self._tracks[int(i)] for i in ids]
         if robot_velocity is not None and self._robot is not None:
