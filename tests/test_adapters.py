@@ -368,6 +368,7 @@ def test_estimator_updates_beliefs_from_an_adapters_output(ros):
     from crowd_msgs.msg import PersonalityBeliefArray
     from leg_tracker.msg import Person, PersonArray
     from personality_estimator.estimator_node import EstimatorNode
+    from personality_estimator.units import T_H
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from ros_helpers import spin_until
@@ -383,14 +384,14 @@ def test_estimator_updates_beliefs_from_an_adapters_output(ros):
     try:
         assert spin_until(executor, lambda: publisher.get_subscription_count() > 0 and
                           estimator.count_publishers("personality/beliefs") > 0)
-        for k in range(8):
+        for k in range(8 + T_H):   # T_H more: a person is scored once their whole history is observed
             msg = _stamp(PersonArray(), 0.25 * (k + 1))
             msg.people = [Person(id=i) for i in (3, 8)]
             for i, person in enumerate(msg.people):
                 person.pose.position.x, person.pose.position.y = 1.0 + 0.3 * k, 2.0 * i
             publisher.publish(msg)
             spin_until(executor, lambda: False, timeout_s=0.05)
-        assert spin_until(executor, lambda: len(beliefs) >= 7)     # the first message held every person back
+        assert spin_until(executor, lambda: len(beliefs) >= 7 + T_H)   # the first message held every person back
         assert {b.track_id for b in beliefs[-1].beliefs} == {3, 8}
         assert all(b.num_updates > 0 for b in beliefs[-1].beliefs)
     finally:
