@@ -80,7 +80,7 @@ class CoverageMap:
         self.last_seen_s = np.full(len(self.centres), -np.inf)
         self.rotation_rad, self.rate_rps, self.density_per_m2 = 0.0, 0.0, 0.0
         self.stamp_s: float | None = None
-        self._last_met_s: dict[int, float] = {}    # track id -> when it was last in view
+        self._last_met_s: dict[int, float] = {}    # track id -> when it was last in view, within forget_s
 
     def cells_now(self, ahead_s: float = 0.0) -> np.ndarray:
         """World positions (C, 2) of the cells `ahead_s` from now (the crowd frame turns at the fitted rate)."""
@@ -107,12 +107,10 @@ class CoverageMap:
         self.last_seen_s[in_range] = stamp_s
         for person in np.asarray(ids, dtype=np.int64).reshape(-1).tolist():
             self._last_met_s[person] = stamp_s
+        # ids not met within forget_s count for nothing: drop them, so a tracker's endless ids cost nothing
+        self._last_met_s = {p: t for p, t in self._last_met_s.items() if stamp_s - t <= self.config.forget_s}
         looked_m2 = float(np.sum(stamp_s - self.last_seen_s <= self.config.forget_s)) * self.cell_area_m2
-        self.density_per_m2 = self._met_recently() / looked_m2 if looked_m2 > 0 else 0.0
-
-    def _met_recently(self) -> int:
-        assert self.stamp_s is not None
-        return sum(1 for seen_s in self._last_met_s.values() if self.stamp_s - seen_s <= self.config.forget_s)
+        self.density_per_m2 = len(self._last_met_s) / looked_m2 if looked_m2 > 0 else 0.0
 
     def unseen_information(self, num_personalities: int) -> np.ndarray:
         """(C,) nats expected from people in each cell whom the robot is not tracking now (M personalities)."""

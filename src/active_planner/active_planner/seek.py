@@ -64,7 +64,6 @@ class Seeker:
     def reset(self) -> None:
         self.sought: int | None = None
         self.exploring = False          # the carrot goes to the coverage map's best cell to look at
-        self._rate_of_sought = 0.0
         self._since_s = 0.0
         self._left_until_s: dict[int, float] = {}
 
@@ -82,8 +81,8 @@ class Seeker:
                robot_position: np.ndarray, explore_rate_nps: float = 0.0) -> int | None:
         """The row of the person to seek now, or None: exploring pays more (`exploring` is then set; its
         rate is `explore_rate_nps`, nats/s), or nothing is worth it (follow the goal)."""
-        row = self._best_person(stamp_s, np.asarray(ids, dtype=np.int64), positions, log_beliefs, robot_position)
-        person_rate = self._rate_of_sought if row is not None else 0.0
+        row, person_rate = self._best_person(stamp_s, np.asarray(ids, dtype=np.int64), positions, log_beliefs,
+                                             robot_position)
         ratio = self.config.seek_switch_ratio
         if self.exploring:
             self.exploring = explore_rate_nps > 0 and person_rate < ratio * explore_rate_nps
@@ -95,10 +94,9 @@ class Seeker:
         return row
 
     def _best_person(self, stamp_s: float, ids: np.ndarray, positions: np.ndarray, log_beliefs: np.ndarray,
-                     robot_position: np.ndarray) -> int | None:
-        """The row of the person most worth seeking (hysteresis, giving up), or None; sets `_rate_of_sought`."""
+                     robot_position: np.ndarray) -> tuple[int | None, float]:
+        """The row of the person most worth seeking (hysteresis, giving up) and their rate, or (None, 0)."""
         config = self.config
-        self._rate_of_sought = 0.0
         rate = self.rates(positions, log_beliefs, robot_position)
         for row, person in enumerate(ids.tolist()):
             if self._left_until_s.get(person, -math.inf) > stamp_s:
@@ -109,14 +107,13 @@ class Seeker:
             rate[current[0]] = 0.0
         if not len(rate) or float(rate.max()) <= 0.0:
             self.sought = None
-            return None
+            return None, 0.0
         best = int(np.argmax(rate))
         if len(current) and rate[current[0]] > 0 and rate[best] < config.seek_switch_ratio * rate[current[0]]:
             best = int(current[0])
         if self.sought != int(ids[best]):
             self.sought, self._since_s = int(ids[best]), stamp_s
-        self._rate_of_sought = float(rate[best])
-        return best
+        return best, float(rate[best])
 
     def target(self, position: np.ndarray, velocity: np.ndarray, robot_position: np.ndarray) -> np.ndarray:
         """Where to go for a person at `position` walking at `velocity`: `seek_standoff_m` ahead of them
