@@ -1,5 +1,5 @@
-"""The coarse layer: unseen cells are worth the prior's entropy per expected person, looked-at
-cells less, the frame turns with a circulating crowd, and the planner weighs it only when active."""
+"""The coarse layer: the people not met and the ones lost, over the cells not looked at lately; the
+frame turns with a circulating crowd only; and the planner weighs it only when active."""
 
 import math
 
@@ -20,38 +20,51 @@ def line(start, velocity, steps: int = 10) -> torch.Tensor:
     return torch.as_tensor(start, dtype=torch.float64) + times * torch.as_tensor(velocity, dtype=torch.float64)
 
 
-def test_unseen_cells_hold_the_prior_entropy_of_the_people_expected_there() -> None:
+STRANGER_NATS = math.log(27) - 1.0   # a stranger's entropy above the known level
+
+
+def test_the_people_not_met_are_the_density_over_the_ground_not_looked_at_and_the_lost_are_what_was_left() -> None:
     room = make_scenario("room")
     coverage = CoverageMap(room, CoverageConfig(cell_m=2.0, forget_s=60.0))
     people = np.array([[1.0, 1.0], [-2.0, 3.0], [4.0, -1.0]])
-    coverage.update(0.0, np.zeros(2), np.arange(3), people, np.zeros((3, 2)))
-    worth = coverage.unseen_information(27)
+    coverage.update(0.0, np.zeros(2), np.arange(3), people, np.zeros((3, 2)), np.array([1.0, 0.5, 0.0]))
+    worth = coverage.unseen_information(STRANGER_NATS)
     seen = np.linalg.norm(coverage.centres, axis=1) <= 12.0
     assert np.all(worth[seen] == 0.0)
-    density = coverage.density_per_m2
-    assert density == pytest.approx(3 / (seen.sum() * 4.0))          # 3 people over the ground looked at
-    np.testing.assert_allclose(worth[~seen], density * 4.0 * math.log(27))
-    coverage.update(30.0, np.array([15.0, 15.0]), np.arange(3), people, np.zeros((3, 2)))   # 30 s later, elsewhere
-    worth = coverage.unseen_information(27)
-    looked_at_early = seen & (np.linalg.norm(coverage.centres - [15.0, 15.0], axis=1) > 12.0)
-    ratio = worth[looked_at_early] / (coverage.density_per_m2 * 4.0 * math.log(27))
-    np.testing.assert_allclose(ratio, 1.0 - math.exp(-0.5))
+    assert coverage.density_per_m2 == pytest.approx(3 / (seen.sum() * 4.0))          # 3 people over the ground looked at
+    assert coverage.unmet_people == pytest.approx(3 * (~seen).sum() / seen.sum())      # the same density elsewhere
+    np.testing.assert_allclose(worth[~seen], coverage.unmet_people * STRANGER_NATS / (~seen).sum())
+    coverage.update(30.0, np.array([15.0, 15.0]), np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)))   # 30 s later, elsewhere
+    assert coverage.lost_nats == pytest.approx(1.5)                   # what was left about the people lost from view
+    worth = coverage.unseen_information(STRANGER_NATS)
+    assert float(worth.sum()) == pytest.approx(coverage.unmet_people * STRANGER_NATS + 1.5)
+    now = np.linalg.norm(coverage.centres - [15.0, 15.0], axis=1) <= 12.0
+    looked_at_early, never = seen & ~now, ~seen & ~now
+    np.testing.assert_allclose(worth[looked_at_early] / worth[never][0], 1.0 - math.exp(-0.5))
 
 
-def test_the_density_counts_each_person_met_once_over_the_ground_looked_at() -> None:
+def test_a_robot_that_has_looked_everywhere_looks_only_for_the_people_it_lost() -> None:
     room = make_scenario("room")
-    coverage = CoverageMap(room, CoverageConfig(forget_s=60.0))
+    coverage = CoverageMap(room, CoverageConfig(forget_s=60.0, density_memory_s=300.0))
     for step in range(40):                       # the robot stays with one person: still one person
         coverage.update(step * 0.25, np.zeros(2), np.array([7]), np.array([[1.0, 1.0]]), np.zeros((1, 2)))
     looked = np.linalg.norm(coverage.centres, axis=1) <= 12.0
     assert coverage.density_per_m2 == pytest.approx(1 / (looked.sum() * 4.0))
-    before = float(coverage.unseen_information(27).sum())
-    assert before == pytest.approx((~looked).sum() / looked.sum() * math.log(27))   # the people expected elsewhere
+    before = float(coverage.unseen_information(STRANGER_NATS).sum())
+    assert before == pytest.approx((~looked).sum() / looked.sum() * STRANGER_NATS)   # the people expected elsewhere
     for k, x in enumerate(np.linspace(-12.0, 12.0, 5)):   # it looks over the whole room and meets nobody else
         for y in (-12.0, 0.0, 12.0):
             coverage.update(20.0 + k + y / 100, np.array([x, y]), np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)))
     assert coverage.density_per_m2 == pytest.approx(1 / (len(coverage.centres) * 4.0))
-    assert float(coverage.unseen_information(27).sum()) < 0.1 * before
+    assert coverage.unmet_people == 0.0
+    assert float(coverage.unseen_information(STRANGER_NATS).sum()) == 0.0   # the one person was known: nobody to find
+    coverage.update(100.0, np.zeros(2), np.array([7]), np.array([[1.0, 1.0]]), np.zeros((1, 2)), np.array([2.0]))
+    coverage.update(200.0, np.zeros(2), np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)))
+    # past forget_s the ground is stale again, but within density_memory_s it still says who is in the crowd
+    assert coverage.unmet_people == 0.0
+    assert float(coverage.unseen_information(STRANGER_NATS).sum()) == pytest.approx(2.0)
+    coverage.update(401.0, np.zeros(2), np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)))
+    assert coverage.density_per_m2 == 0.0 and coverage.lost_nats == 0.0   # past density_memory_s: forgotten
 
 
 def test_heading_to_unexplored_ground_is_worth_more_and_each_cell_counts_once() -> None:
@@ -60,10 +73,10 @@ def test_heading_to_unexplored_ground_is_worth_more_and_each_cell_counts_once() 
     coverage.update(0.0, np.array([-10.0, 0.0]), np.array([0]), np.array([[-8.0, 1.0]]), np.zeros((1, 2)))
     coverage.update(0.25, np.array([-10.0, 0.0]), np.array([0]), np.array([[-8.0, 1.0]]), np.zeros((1, 2)))
     paths = torch.stack([line([-10.0, 0.0], [1.2, 0.0]), line([-10.0, 0.0], [-1.2, 0.0]), line([-10.0, 0.0], [0.0, 0.0])])
-    value = coverage.value(paths, 27)
+    value = coverage.value(paths, STRANGER_NATS)
     assert value[0] > value[1] > 0.0            # toward the unexplored east, then the west strip behind the robot
     assert float(value[2]) == 0.0               # standing still finds nobody new
-    total = float(coverage.unseen_information(27).sum())
+    total = float(coverage.unseen_information(STRANGER_NATS).sum())
     assert float(value.max()) <= total + 1e-9   # a cell is counted once however many looks
 
 
@@ -85,21 +98,34 @@ def test_the_map_turns_with_a_circulating_crowd() -> None:
     assert seen_share[True] < 0.6 < seen_share[False]             # with the flow, little new ground in the crowd's frame
 
 
+def test_the_map_stays_put_for_a_crowd_that_does_not_circulate() -> None:
+    room = make_scenario("room")
+    coverage = CoverageMap(room, CoverageConfig(flow_frame=True))
+    rng = np.random.default_rng(3)
+    for step in range(400):   # people walking every which way: the rotation fit is noise about 0
+        people = rng.uniform(-12.0, 12.0, (8, 2))
+        heading = rng.uniform(-math.pi, math.pi, 8)
+        coverage.update(step * DT_S, np.zeros(2), np.arange(8), people, 1.2 * np.stack([np.cos(heading), np.sin(heading)], 1))
+        assert coverage.rate_rps == 0.0
+    assert coverage.rotation_rad == 0.0
+    np.testing.assert_allclose(coverage.cells_now(), coverage.centres)
+
+
 def test_exploration_looks_where_nobody_has_looked_by_a_way_clear_of_walls() -> None:
     room = make_scenario("room")
     coverage = CoverageMap(room, CoverageConfig())
     robot = np.array([-10.0, 0.0])
     coverage.update(0.0, robot, np.array([0]), np.array([[-8.0, 1.0]]), np.zeros((1, 2)))
-    target, rate = coverage.exploration(robot, 27, 1.5, 10.0)
+    target, rate = coverage.exploration(robot, STRANGER_NATS, 1.5, 10.0)
     assert target[0] > 2.0                                          # east, past what the robot saw
     disc = np.linalg.norm(coverage.cells_now() - target, axis=1) <= coverage.sensing_range_m
     travel_s = float(np.linalg.norm(target - robot)) / 1.5
-    assert rate == pytest.approx(coverage.unseen_information(27)[disc].sum() / (travel_s + 10.0))
+    assert rate == pytest.approx(coverage.unseen_information(STRANGER_NATS)[disc].sum() / (travel_s + 10.0))
     ring = make_scenario("ring")
     coverage = CoverageMap(ring, CoverageConfig(flow_frame=False))
     robot = np.array([16.0, 0.0])
     coverage.update(0.0, robot, np.array([0]), np.array([[16.0, 2.0]]), np.zeros((1, 2)))
-    target, _ = coverage.exploration(robot, 27, 1.5, 10.0)
+    target, _ = coverage.exploration(robot, STRANGER_NATS, 1.5, 10.0)
     way = robot + np.linspace(0.0, 1.0, 200)[:, None] * (target - robot)
     assert ring.contains(way[1:], 0.3).all()                        # not through the ring's core
     assert np.linalg.norm(target - robot) > 12.0

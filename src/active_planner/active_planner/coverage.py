@@ -5,17 +5,24 @@ seen counts in BE and PE at the prior's entropy, so finding people is informatio
 only over tens of seconds. `CoverageMap` keeps, for cells of the map's free space, when the
 robot last had them in sensing range, in the crowd's frame: for a crowd that circulates (the
 ring) the cells turn with it, at the rotation rate fitted from the tracks, so walking with the
-flow does not look like new ground (in the room the fit stays near 0 and the frame is fixed).
+flow does not look like new ground. The frame turns only while that rotation explains most of
+the tracks' motion: in the room the fit is noise about 0, and integrated it had turned the map
+by 0.96 rad in 300 steps, carrying cells out through the walls where no robot could look.
 
-A cell's expected unseen information is density * area * log M * (1 - exp(-age / forget_s))
-(never seen: age infinite): the people per square metre, at the prior's entropy, discounted
-where the robot looked recently. The density is the people met within `forget_s` over the
-ground looked at within `forget_s`: each person counts once however long the robot stays
-with them (a running mean of the people in view read one sought person as a crowd and sent
-the robot looking for people who were not there). A candidate's value is the sum over the
-cells its robot would have in range along a coarse extension of its end (its velocity
-(mean velocity) held for `lookahead_s`, stopping at the walls), each cell counted once (diminishing returns:
-two looks at the same cell are worth one). Shapes: C cells, K candidates, S extension samples.
+What the people not in view are worth, in nats: the people not met yet, each at a stranger's
+worth, plus what is left to learn about the people met but lost from view (their entropy above
+the known level when last seen). The people not met yet are the crowd's density times the ground
+not looked at, the density being the people met over the ground looked at, both within
+`density_memory_s`: who is in a crowd changes more slowly than where they are, and with the
+short `forget_s` window the ground looked at shrank to the disc around a person the robot
+stayed with, so one person read as a crowd (ring, one human: the robot left the only person to
+look for others). Each person counts once however long the robot stays with them. That worth
+lies in the cells not in view now, spread by 1 - exp(-age / forget_s) (never seen: 1): people
+walk in and out, so a cell looked at long ago may hold someone again. A candidate's value is
+the sum over the cells its robot would have in range along a coarse extension of its end (its
+mean velocity held for `lookahead_s`, stopping at the walls), each cell counted once
+(diminishing returns: two looks at the same cell are worth one). Shapes: C cells, K candidates,
+S extension samples.
 
 `exploration` is the same quantity for the seeking layer (seek.py): the cell whose sensing disc
 holds the most unseen information per second of getting there and looking, reachable in a
@@ -36,6 +43,7 @@ from personality_estimator.units import BODY_RADIUS_M, D_R_M, DT_S
 from .errors import PlannerError, require_positive
 
 FLOW_SMOOTHING = 0.1     # weight of a step's rotation-rate fit in its running mean
+MIN_FLOW_SHARE = 0.5     # the map turns only while a rigid rotation explains this share of the tracks' motion
 REACH_STEP_M = 0.5       # spacing of the free-space checks along the straight way to an exploration cell
 REACH_TRIES = 8          # the best cells by rate tried for a free straight way, best first
 MIN_CLOSING_SHARE = 0.1  # a cell receding as fast as the robot walks is still reached, slowly
@@ -48,6 +56,7 @@ class CoverageConfig:
     w_coverage: float = param(0.0, "weight of C_cover (per nat of expected information about people not in view), times w_active; 0 = off (the default: in paired closed loops it slowed the robot and it saw less of the crowd)")
     cell_m: float = param(2.0, "cell size of the coverage map (m)")
     forget_s: float = param(60.0, "a cell looked at this long ago is worth 1 - 1/e of an unseen one again: people walk in and out (s)")
+    density_memory_s: float = param(300.0, "the people met and the ground looked at within this long give the crowd's density, hence how many people the robot has not met (s)")
     lookahead_s: float = param(20.0, "the coarse horizon: each candidate's mean velocity held this long past its end (s)")
     lookahead_samples: int = param(6, "points along the coarse extension at which the sensing disc is placed")
     flow_frame: bool = param(True, "keep the map in the crowd's rotating frame about the map centre (rate fitted from the tracks)")
@@ -55,7 +64,7 @@ class CoverageConfig:
     def validate(self) -> None:
         if not (math.isfinite(self.w_coverage) and self.w_coverage >= 0):
             raise PlannerError(f"w_coverage: must be finite and >= 0, got {self.w_coverage}")
-        require_positive(self, ("cell_m", "forget_s", "lookahead_s"))
+        require_positive(self, ("cell_m", "forget_s", "density_memory_s", "lookahead_s"))
         if self.lookahead_samples < 1:
             raise PlannerError(f"lookahead_samples: must be >= 1, got {self.lookahead_samples}")
 
@@ -79,8 +88,11 @@ class CoverageMap:
         """Nothing seen yet (a new run)."""
         self.last_seen_s = np.full(len(self.centres), -np.inf)
         self.rotation_rad, self.rate_rps, self.density_per_m2 = 0.0, 0.0, 0.0
+        self._fitted_rps, self._flow_share = 0.0, 0.0     # running means of the rotation fit and its explained share
+        self.unmet_people, self.lost_nats = 0.0, 0.0
         self.stamp_s: float | None = None
-        self._last_met_s: dict[int, float] = {}    # track id -> when it was last in view, within forget_s
+        # track id -> (when it was last in view, nats left to learn about it then), within density_memory_s
+        self._met: dict[int, tuple[float, float]] = {}
 
     def cells_now(self, ahead_s: float = 0.0) -> np.ndarray:
         """World positions (C, 2) of the cells `ahead_s` from now (the crowd frame turns at the fitted rate)."""
@@ -90,9 +102,9 @@ class CoverageMap:
         return cells
 
     def update(self, stamp_s: float, robot_position: np.ndarray, ids: np.ndarray, positions: np.ndarray,
-               velocities: np.ndarray) -> None:
-        """One observation: the tracked people's ids (N,), positions (N, 2) m and velocities (N, 2) m/s, and the
-        robot's position (2,)."""
+               velocities: np.ndarray, left_nats: np.ndarray | None = None) -> None:
+        """One observation: the tracked people's ids (N,), positions (N, 2) m, velocities (N, 2) m/s and the
+        information left to learn about each (N,) nats (None: nothing), and the robot's position (2,)."""
         if self.stamp_s is not None and self.config.flow_frame:
             self.rotation_rad += self.rate_rps * max(stamp_s - self.stamp_s, 0.0)
         self.stamp_s = stamp_s
@@ -102,31 +114,43 @@ class CoverageMap:
             radius_sq = np.square(positions).sum(axis=1)
             angular = positions[:, 0] * velocities[:, 1] - positions[:, 1] * velocities[:, 0]
             fit = float(angular.sum() / max(radius_sq.sum(), 1e-9))
-            self.rate_rps += FLOW_SMOOTHING * (fit - self.rate_rps)
+            explained = fit ** 2 * float(radius_sq.sum()) / max(float(np.square(velocities).sum()), 1e-9)
+            self._fitted_rps += FLOW_SMOOTHING * (fit - self._fitted_rps)
+            self._flow_share += FLOW_SMOOTHING * (explained - self._flow_share)
+            self.rate_rps = self._fitted_rps if self._flow_share >= MIN_FLOW_SHARE else 0.0
         in_range = np.linalg.norm(self.cells_now() - np.asarray(robot_position, float), axis=1) <= self.sensing_range_m
         self.last_seen_s[in_range] = stamp_s
-        for person in np.asarray(ids, dtype=np.int64).reshape(-1).tolist():
-            self._last_met_s[person] = stamp_s
-        # ids not met within forget_s count for nothing: drop them, so a tracker's endless ids cost nothing
-        self._last_met_s = {p: t for p, t in self._last_met_s.items() if stamp_s - t <= self.config.forget_s}
-        looked_m2 = float(np.sum(stamp_s - self.last_seen_s <= self.config.forget_s)) * self.cell_area_m2
-        self.density_per_m2 = len(self._last_met_s) / looked_m2 if looked_m2 > 0 else 0.0
+        ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+        left = np.zeros(len(ids)) if left_nats is None else np.asarray(left_nats, dtype=float).reshape(-1)
+        for person, nats in zip(ids.tolist(), left.tolist()):
+            self._met[person] = (stamp_s, nats)
+        # ids not met within density_memory_s count for nothing: drop them, so a tracker's endless ids cost nothing
+        memory = self.config.density_memory_s
+        self._met = {p: met for p, met in self._met.items() if stamp_s - met[0] <= memory}
+        looked = float(np.sum(stamp_s - self.last_seen_s <= memory))
+        self.density_per_m2 = len(self._met) / (looked * self.cell_area_m2) if looked else 0.0
+        self.unmet_people = self.density_per_m2 * (len(self.centres) - looked) * self.cell_area_m2
+        in_view = set(ids.tolist())
+        self.lost_nats = sum(nats for p, (_, nats) in self._met.items() if p not in in_view)
 
-    def unseen_information(self, num_personalities: int) -> np.ndarray:
-        """(C,) nats expected from people in each cell whom the robot is not tracking now (M personalities)."""
+    def unseen_information(self, stranger_nats: float) -> np.ndarray:
+        """(C,) nats expected from the people in each cell whom the robot is not tracking now: the people not
+        met at `stranger_nats` each and the lost ones at what was left, over the cells by staleness."""
         if self.stamp_s is None:
             return np.zeros(len(self.centres))
-        age = self.stamp_s - self.last_seen_s
-        stale = 1.0 - np.exp(-age / self.config.forget_s)                     # 1 for never seen (age inf)
-        worth: np.ndarray = self.density_per_m2 * self.cell_area_m2 * math.log(max(num_personalities, 1)) * stale
+        stale = 1.0 - np.exp(-(self.stamp_s - self.last_seen_s) / self.config.forget_s)   # 1 for never seen
+        total = float(stale.sum())
+        if total <= 0.0:
+            return np.zeros(len(self.centres))
+        worth: np.ndarray = (self.unmet_people * stranger_nats + self.lost_nats) * stale / total
         return worth
 
-    def exploration(self, robot_position: np.ndarray, num_personalities: int, speed_mps: float,
+    def exploration(self, robot_position: np.ndarray, stranger_nats: float, speed_mps: float,
                     look_time_s: float) -> tuple[np.ndarray, float] | None:
         """Where to look for people not in view: the cell (world position (2,)) whose sensing disc holds the
         most unseen information per second (travel at `speed_mps` plus `look_time_s`), and that rate (nats/s);
         None when nothing is worth it or no such cell is reachable in a straight line."""
-        disc_worth = self._disc @ self.unseen_information(num_personalities)
+        disc_worth = self._disc @ self.unseen_information(stranger_nats)
         if not disc_worth.any():
             return None
         robot = np.asarray(robot_position, dtype=float)
@@ -148,10 +172,10 @@ class CoverageMap:
                 return cells[cell], float(rate[cell])
         return None
 
-    def value(self, robot_paths: torch.Tensor, num_personalities: int) -> torch.Tensor:
+    def value(self, robot_paths: torch.Tensor, stranger_nats: float) -> torch.Tensor:
         """(K,) nats: the unseen information within sensing range along each candidate's coarse extension."""
         paths = robot_paths.detach().double().cpu().numpy()
-        worth = self.unseen_information(num_personalities)
+        worth = self.unseen_information(stranger_nats)
         if len(paths) == 0 or not worth.any():
             return torch.zeros(len(paths), dtype=torch.float64)
         # the candidate's mean velocity, not its last step's: a curve that starts slow and ends fast

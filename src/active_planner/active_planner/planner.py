@@ -245,7 +245,7 @@ class ActivePlanner:
         self._stamp = obs.stamp_s
         if self.coverage.config.w_coverage > 0 or self._explores():   # else no map work on the hot path
             self.coverage.update(obs.stamp_s, np.asarray(obs.robot_position, dtype=float), ids, obs.positions,
-                                 obs.velocities)
+                                 obs.velocities, self.seeker.information_left(np.asarray(obs.log_beliefs, dtype=float)))
         hist, velocities = self.histories.arrays(ids, np.asarray(obs.velocities, dtype=float).reshape(-1, 2),
                                                  np.asarray(obs.robot_velocity, dtype=float))
         world = CrowdWorld(torch.as_tensor(hist, dtype=torch.float32), torch.as_tensor(velocities, dtype=torch.float32),
@@ -319,7 +319,7 @@ class ActivePlanner:
         walking_on = world.hist[-1, :n].double() + offsets * world.velocities[:n].double()        # (T+1, N, 2)
         goal_t = torch.as_tensor(goal, dtype=torch.float64)
         terms = [self._weighted(t, w_active) for t in self.terms]
-        unseen = (self.coverage.value(robot_paths, world.log_beliefs.shape[-1])
+        unseen = (self.coverage.value(robot_paths, self.seeker.stranger_nats(world.log_beliefs.shape[-1]))
                   if w_active > 0 and self.coverage.config.w_coverage > 0 else None)
         mark = time.perf_counter()
         model_free, rows = self.finalist_rows(world, robot_paths, goal_t, walking_on, w_active, unseen)
@@ -458,7 +458,7 @@ class ActivePlanner:
             return goal, -1
         positions, velocities = np.asarray(obs.positions, dtype=float), np.asarray(obs.velocities, dtype=float)
         log_beliefs = np.asarray(obs.log_beliefs, dtype=float)   # (N, M), checked
-        look = (self.coverage.exploration(position, log_beliefs.shape[1], self.config.max_speed_mps,
+        look = (self.coverage.exploration(position, self.seeker.stranger_nats(log_beliefs.shape[1]), self.config.max_speed_mps,
                                           self.seeker.config.seek_probe_time_s) if self._explores() else None)
         row = self.seeker.choose(obs.stamp_s, ids, positions, log_beliefs, position, look[1] if look else 0.0)
         if self.seeker.exploring and look is not None:

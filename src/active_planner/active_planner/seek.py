@@ -67,14 +67,22 @@ class Seeker:
         self._since_s = 0.0
         self._left_until_s: dict[int, float] = {}
 
+    def information_left(self, log_beliefs: np.ndarray) -> np.ndarray:
+        """(N,) nats: each person's belief entropy above `seek_known_entropy_nats` (0 for the known)."""
+        entropy = belief.entropy(torch.as_tensor(np.asarray(log_beliefs, dtype=float))).numpy()
+        left: np.ndarray = np.maximum(entropy - self.config.seek_known_entropy_nats, 0.0)
+        return left
+
+    def stranger_nats(self, num_personalities: int) -> float:
+        """What is left to learn about a person never met (the prior's entropy above the known level)."""
+        return max(math.log(max(num_personalities, 1)) - self.config.seek_known_entropy_nats, 0.0)
+
     def rates(self, positions: np.ndarray, log_beliefs: np.ndarray,
               robot_position: np.ndarray) -> np.ndarray:
         """Information per second (nats/s) of seeking each person (N,); 0 for the known and the far."""
         config = self.config
         distance = np.linalg.norm(np.asarray(positions, dtype=float).reshape(-1, 2) - robot_position, axis=1)
-        entropy = belief.entropy(torch.as_tensor(np.asarray(log_beliefs, dtype=float))).numpy()
-        left = np.maximum(entropy - config.seek_known_entropy_nats, 0.0)
-        rate = left / (distance / self.robot_speed_mps + config.seek_probe_time_s)
+        rate = self.information_left(log_beliefs) / (distance / self.robot_speed_mps + config.seek_probe_time_s)
         return np.where(distance <= config.seek_radius_m, rate, 0.0)
 
     def choose(self, stamp_s: float, ids: np.ndarray, positions: np.ndarray, log_beliefs: np.ndarray,
