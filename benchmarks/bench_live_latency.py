@@ -21,7 +21,7 @@ sys.path.insert(0, str(_common.REPO_ROOT / "tests"))
 
 import rclpy  # noqa: E402
 from active_planner.planner_node import PlannerNode  # noqa: E402
-from crowd_tools.orchestrate import allocate_domain_id  # noqa: E402
+from crowd_tools.orchestrate_processes import allocate_domain_id  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from ros_helpers import LiveRobot, latency_summary, spin_until  # noqa: E402
 

@@ -4,7 +4,7 @@ import os
 
 import pytest
 
-from crowd_tools.orchestrate import allocate_domain_id
+from crowd_tools.orchestrate_processes import allocate_domain_id
 
 # Tests that spin nodes in-process get a ROS domain of their own, so two suites running at
 # once (or a run of `make run` beside `make test`) never see each other's topics. The lease

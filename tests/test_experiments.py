@@ -14,48 +14,50 @@ import yaml
 
 from crowd_bags import bag
 from crowd_bags.bag import BagWriter, TopicSpec
-from crowd_tools import experiments, orchestrate, sweep
-from crowd_tools.experiments import RunSpec, Status
+from crowd_tools import (experiment_plan, experiment_report, experiment_runs, experiment_tables, experiments, orchestrate,
+                         orchestrate_config, sweep)
+from crowd_tools.experiment_plan import RunSpec
+from crowd_tools.experiment_runs import Status
 
 TS = bag.make_typestore()
-PATROL = experiments.CONTROLLERS['patrol']
-PLANNER = experiments.CONTROLLERS['planner']
-TINY = experiments.Preset('tiny', steps=4, seeds=(0, 1, 2), grid_humans=(1, 5), side_humans=3, side_seeds=(0,),
+PATROL = experiment_plan.CONTROLLERS['patrol']
+PLANNER = experiment_plan.CONTROLLERS['planner']
+TINY = experiment_plan.Preset('tiny', steps=4, seeds=(0, 1, 2), grid_humans=(1, 5), side_humans=3, side_seeds=(0,),
                           crowd_humans=6, timeout_s=60.0, lockstep_timeout_s=1.0, scenarios=('ring',))
 
 
-@pytest.mark.parametrize('name', sorted(experiments.PRESETS))
+@pytest.mark.parametrize('name', sorted(experiment_plan.PRESETS))
 def test_every_grid_cell_has_the_same_seeds_in_both_modes(name: str) -> None:
-    preset = experiments.PRESETS[name]
-    specs = experiments.plan_runs(preset)
+    preset = experiment_plan.PRESETS[name]
+    specs = experiment_plan.plan_runs(preset)
     assert len({s.name for s in specs}) == len(specs)
-    cells = experiments.paired([s for s in specs if s.experiment == 'grid'])
+    cells = experiment_tables.paired([s for s in specs if s.experiment == 'grid'])
     assert len(cells) == len(preset.scenarios) * len(preset.grid_humans)
     for modes in cells.values():
         assert set(modes) == {'active', 'inactive'}
-        seeds = [[s.seed for s in modes[m]] for m in experiments.MODES]
+        seeds = [[s.seed for s in modes[m]] for m in experiment_plan.MODES]
         assert seeds[0] == seeds[1] and len(seeds[0]) >= 3
     assert {s.scenario for s in specs if s.experiment == 'grid'} == {'ring', 'room'}
     noise = sorted(s.heading_noise_rad for s in specs if s.experiment == 'noise' and s.seed == preset.side_seeds[0])
     assert noise == pytest.approx([0.0, math.pi / 6, math.pi / 3, math.pi / 2])
     mismatch = [s for s in specs if s.experiment == 'mismatch']
-    assert mismatch and all(s.motion_model == 'orca' and s.crowd == experiments.THREE_CATEGORIES for s in mismatch)
+    assert mismatch and all(s.motion_model == 'orca' and s.crowd == experiment_plan.THREE_CATEGORIES for s in mismatch)
     assert [s.crowd_level for s in specs if s.experiment == 'privacy'] == [True]
     assert {s.mode for s in specs if s.experiment == 'ring3x'} == {'active', 'inactive'}
 
 
 def test_full_preset_covers_the_paper_grid() -> None:
-    full = experiments.PRESETS['full']
+    full = experiment_plan.PRESETS['full']
     assert full.grid_humans == (1, 5, 10, 30, 100)
-    assert max(experiments.PRESETS['quick'].grid_humans) < max(full.grid_humans)
-    assert experiments.PRESETS['quick'].steps < full.steps
+    assert max(experiment_plan.PRESETS['quick'].grid_humans) < max(full.grid_humans)
+    assert experiment_plan.PRESETS['quick'].steps < full.steps
 
 
 def test_run_configs_parse_and_carry_the_run() -> None:
-    specs = experiments.plan_runs(TINY)
+    specs = experiment_plan.plan_runs(TINY)
     for spec in specs:
-        config = experiments.run_config(spec, PLANNER, TINY)
-        parsed = orchestrate.parse_config(config)
+        config = experiment_plan.run_config(spec, PLANNER, TINY)
+        parsed = orchestrate_config.parse_config(config)
         assert (parsed.name, parsed.seed, parsed.humans, parsed.steps) == (spec.name, spec.seed, spec.humans, 4)
         assert config['planner_node']['ros__parameters']['mode'] == spec.mode
         sim = config['sim_node']['ros__parameters']
@@ -64,14 +66,14 @@ def test_run_configs_parse_and_carry_the_run() -> None:
         beliefs_recorded = any(t.name == 'personality/beliefs' for t in parsed.record)
         assert beliefs_recorded != spec.crowd_level  # a crowd-level estimator publishes none
         assert config['estimator_node']['ros__parameters']['crowd_level'] == spec.crowd_level
-    patrol = experiments.run_config(specs[0], PATROL, TINY, ['sim_node.model_path=/m.pt', 'run.graph_timeout_s=9'])
+    patrol = experiment_plan.run_config(specs[0], PATROL, TINY, ['sim_node.model_path=/m.pt', 'run.graph_timeout_s=9'])
     assert 'mode' not in patrol['patrol_node']['ros__parameters']
     assert patrol['sim_node']['ros__parameters']['model_path'] == '/m.pt' and patrol['run']['graph_timeout_s'] == 9
-    with pytest.raises(experiments.ExperimentError, match='--set'):
-        experiments.run_config(specs[0], PATROL, TINY, ['nonsense'])
-    with pytest.raises(experiments.ExperimentError, match='--controller'):
-        experiments.resolve_controller('joystick')
-    assert experiments.resolve_controller('patrol') is PATROL
+    with pytest.raises(experiment_plan.ExperimentError, match='--set'):
+        experiment_plan.run_config(specs[0], PATROL, TINY, ['nonsense'])
+    with pytest.raises(experiment_plan.ExperimentError, match='--controller'):
+        experiment_plan.resolve_controller('joystick')
+    assert experiment_plan.resolve_controller('patrol') is PATROL
 
 
 def test_names_tell_the_runs_apart() -> None:
@@ -99,24 +101,24 @@ def fake_run(run_dir: Path, config: dict[str, Any], exit_code: int = 0, last_ste
 
 
 def test_run_status(tmp_path: Path) -> None:
-    spec = experiments.plan_runs(TINY)[0]
-    config = experiments.run_config(spec, PATROL, TINY)
-    assert experiments.run_status(tmp_path / 'none', config)[0] is Status.MISSING
+    spec = experiment_plan.plan_runs(TINY)[0]
+    config = experiment_plan.run_config(spec, PATROL, TINY)
+    assert experiment_runs.run_status(tmp_path / 'none', config)[0] is Status.MISSING
     (tmp_path / 'empty').mkdir()
-    assert experiments.run_status(tmp_path / 'empty', config)[0] is Status.INCOMPLETE
+    assert experiment_runs.run_status(tmp_path / 'empty', config)[0] is Status.INCOMPLETE
     fake_run(tmp_path / 'ok', config)
-    assert experiments.run_status(tmp_path / 'ok', config) == (Status.COMPLETE, 'complete')
-    other = experiments.run_config(spec, PATROL, TINY, ['sim_node.lockstep_timeout_s=2.0'])
-    assert experiments.run_status(tmp_path / 'ok', other)[0] is Status.STALE
+    assert experiment_runs.run_status(tmp_path / 'ok', config) == (Status.COMPLETE, 'complete')
+    other = experiment_plan.run_config(spec, PATROL, TINY, ['sim_node.lockstep_timeout_s=2.0'])
+    assert experiment_runs.run_status(tmp_path / 'ok', other)[0] is Status.STALE
     fake_run(tmp_path / 'failed', config, exit_code=1)
-    assert experiments.run_status(tmp_path / 'failed', config) == (Status.INCOMPLETE, 'exit code 1')
+    assert experiment_runs.run_status(tmp_path / 'failed', config) == (Status.INCOMPLETE, 'exit code 1')
     fake_run(tmp_path / 'short', config, last_step=2)
-    status, why = experiments.run_status(tmp_path / 'short', config)
+    status, why = experiment_runs.run_status(tmp_path / 'short', config)
     assert status is Status.INCOMPLETE and 'ground truth holds 3 steps' in why
     fake_run(tmp_path / 'cut', config)
     mcap = tmp_path / 'cut' / 'bag' / 'bag.mcap'
     mcap.write_bytes(mcap.read_bytes()[:-200])
-    assert experiments.run_status(tmp_path / 'cut', config)[0] is Status.INCOMPLETE
+    assert experiment_runs.run_status(tmp_path / 'cut', config)[0] is Status.INCOMPLETE
 
 
 class FakeOrchestrator:
@@ -135,17 +137,17 @@ class FakeOrchestrator:
         return 1 if name in self.fail else 0
 
 
-def threads(jobs: int) -> experiments.EngineFactory:
+def threads(jobs: int) -> experiment_runs.EngineFactory:
     return lambda on_start: sweep.ThreadEngine(jobs, on_start)
 
 
 def test_execute_skips_complete_runs_and_redoes_the_others(tmp_path: Path) -> None:
-    specs = experiments.plan_runs(TINY)[:6]
-    configs = {s.name: experiments.run_config(s, PATROL, TINY) for s in specs}
-    space = experiments.Workspace(tmp_path, TINY)
+    specs = experiment_plan.plan_runs(TINY)[:6]
+    configs = {s.name: experiment_plan.run_config(s, PATROL, TINY) for s in specs}
+    space = experiment_runs.Workspace(tmp_path, TINY)
     broken = specs[1].name
     first = FakeOrchestrator(fail=frozenset({broken}))
-    outcomes = experiments.execute(specs, configs, space, launcher=first, progress=False, engine=threads(2))
+    outcomes = experiment_runs.execute(specs, configs, space, launcher=first, progress=False, engine=threads(2))
     assert sorted(first.launched) == sorted([*configs, broken])  # the failed run was retried once
     assert [o.spec.name for o in outcomes] == [s.name for s in specs]  # in plan order
     failed = [o for o in outcomes if o.status is not Status.COMPLETE]
@@ -162,24 +164,24 @@ def test_execute_skips_complete_runs_and_redoes_the_others(tmp_path: Path) -> No
     assert {r['name']: r['attempts'] for r in summary['per_run']}[broken] == 2
     # a second pass reruns only the failed run
     second = FakeOrchestrator()
-    outcomes = experiments.execute(specs, configs, space, launcher=second, progress=False, engine=threads(2))
+    outcomes = experiment_runs.execute(specs, configs, space, launcher=second, progress=False, engine=threads(2))
     assert second.launched == [broken]
     assert all(o.status is Status.COMPLETE for o in outcomes)
     assert [o.launched for o in outcomes].count(False) == 5
     # a changed config makes every run stale: all rerun
-    changed = {n: experiments.run_config(s, PATROL, TINY, ['sim_node.lockstep_timeout_s=3.0'])
+    changed = {n: experiment_plan.run_config(s, PATROL, TINY, ['sim_node.lockstep_timeout_s=3.0'])
                for n, s in zip(configs, specs)}
     third = FakeOrchestrator()
-    experiments.execute(specs, changed, space, launcher=third, progress=False, engine=threads(1))
+    experiment_runs.execute(specs, changed, space, launcher=third, progress=False, engine=threads(1))
     assert sorted(third.launched) == sorted(configs)
-    with pytest.raises(experiments.ExperimentError, match='--jobs'):
-        experiments.execute(specs, configs, space, launcher=third, jobs=0, progress=False, engine=threads(1))
+    with pytest.raises(experiment_plan.ExperimentError, match='--jobs'):
+        experiment_runs.execute(specs, configs, space, launcher=third, jobs=0, progress=False, engine=threads(1))
 
 
 def test_a_run_appears_only_when_complete_and_a_held_run_is_left_alone(tmp_path: Path) -> None:
-    specs = experiments.plan_runs(TINY)[:2]
-    configs = {s.name: experiments.run_config(s, PATROL, TINY) for s in specs}
-    space = experiments.Workspace(tmp_path, TINY)
+    specs = experiment_plan.plan_runs(TINY)[:2]
+    configs = {s.name: experiment_plan.run_config(s, PATROL, TINY) for s in specs}
+    space = experiment_runs.Workspace(tmp_path, TINY)
     seen: list[bool] = []
 
     class Watching(FakeOrchestrator):
@@ -194,7 +196,7 @@ def test_a_run_appears_only_when_complete_and_a_held_run_is_left_alone(tmp_path:
     assert held.acquire()  # another sweep is running specs[1]
     try:
         launcher = Watching()
-        outcomes = experiments.execute(specs, configs, space, launcher=launcher, progress=False, engine=threads(1))
+        outcomes = experiment_runs.execute(specs, configs, space, launcher=launcher, progress=False, engine=threads(1))
     finally:
         held.release()
     assert seen == [False]  # while its orchestrator ran, the run was not in place yet
@@ -202,7 +204,7 @@ def test_a_run_appears_only_when_complete_and_a_held_run_is_left_alone(tmp_path:
     assert [o.status for o in outcomes] == [Status.COMPLETE, Status.ELSEWHERE]
     assert outcomes[1].attempts == 1 and not outcomes[1].launched  # not retried
     assert not list(space.runs.glob('.*'))  # no staging left
-    assert experiments.run_status(space.run_dir(specs[0]), configs[specs[0].name])[0] is Status.COMPLETE
+    assert experiment_runs.run_status(space.run_dir(specs[0]), configs[specs[0].name])[0] is Status.COMPLETE
 
 
 def test_a_run_lock_excludes_other_processes_and_dies_with_its_holder(tmp_path: Path) -> None:
@@ -233,28 +235,28 @@ def _fake_evaluations(specs: list[RunSpec], pe: dict[str, float]) -> dict[str, A
 
 
 def test_reductions_pair_seeds_and_tables_follow_the_paper_layout() -> None:
-    specs = [s for s in experiments.plan_runs(TINY) if s.experiment == 'grid']
+    specs = [s for s in experiment_plan.plan_runs(TINY) if s.experiment == 'grid']
     evaluations = _fake_evaluations(specs, {'active': 0.5, 'inactive': 2.0})
-    reductions = experiments.reductions(specs, evaluations, 'pe')
+    reductions = experiment_tables.reductions(specs, evaluations, 'pe')
     assert set(reductions) == {('ring', 1), ('ring', 5)}
     assert reductions[('ring', 1)][0] == pytest.approx(0.75) and reductions[('ring', 1)][3] == 3
-    table = experiments.reduction_table(specs, evaluations)
+    table = experiment_tables.reduction_table(specs, evaluations)
     # differences 1.5, 3, 4.5 (mean 3, sd 1.5) over the inactive mean 4: 75% +- t(0.975, 2) 1.5 / sqrt(3) / 4
     assert '| ring | 1 | 75.0% [-18.2, 168.2] (n=3) | 0.0% [0.0, 0.0] (n=3) |' in table
     assert table[-2] == '| mean over cells | | 75.0% [75.0, 75.0] (n=2) | 0.0% [0.0, 0.0] (n=2) |'
-    grid = experiments.grid_tables(specs, evaluations)
+    grid = experiment_tables.grid_tables(specs, evaluations)
     assert grid[2] == ('| N | PE active | PE inactive | BE active | BE inactive | #Itr active | #Itr inactive | '
                        'collisions active | collisions inactive |')
     assert grid[4].startswith('| 1 | 1.000 ± 0.500 | 4.000 ± 2.000 | 1.000 ± 0.000 |')
     missing_inactive = [s for s in specs if not (s.mode == 'inactive' and s.seed == 2)]
-    with pytest.raises(experiments.ExperimentError, match='active seeds'):
-        experiments.reductions(missing_inactive, evaluations, 'pe')
-    assert np.isfinite(experiments._values(evaluations, specs, 'pe')).all()
+    with pytest.raises(experiment_plan.ExperimentError, match='active seeds'):
+        experiment_tables.reductions(missing_inactive, evaluations, 'pe')
+    assert np.isfinite(experiment_tables._values(evaluations, specs, 'pe')).all()
 
 
 def test_throughput_fit_and_preset_estimates(tmp_path: Path) -> None:
-    space = experiments.Workspace(tmp_path, TINY)
-    specs = [s for s in experiments.plan_runs(TINY) if s.experiment == 'grid']
+    space = experiment_runs.Workspace(tmp_path, TINY)
+    specs = [s for s in experiment_plan.plan_runs(TINY) if s.experiment == 'grid']
     timings = {}
     for spec in specs:  # 0.1 s + 0.02 s x N per step, 10 s around the stepping
         stepping = spec.steps * (0.1 + 0.02 * spec.humans)
@@ -262,14 +264,14 @@ def test_throughput_fit_and_preset_estimates(tmp_path: Path) -> None:
         (space.run_dir(spec) / 'run.yaml').write_text(yaml.safe_dump({'wall_s': stepping}))
         timings[spec.name] = stepping + 10.0
     space.timings.write_text(json.dumps(timings))
-    fit = experiments.measure_throughput(specs, space)
+    fit = experiment_report.measure_throughput(specs, space)
     assert fit is not None and fit.samples == len(specs)
     assert (fit.step_base_s, fit.step_per_human_s, fit.overhead_s) == (
         pytest.approx(0.1), pytest.approx(0.02), pytest.approx(10.0))
     assert fit.run_s(RunSpec('grid', 'room', 100, 'active', 0, 1000)) == pytest.approx(10.0 + 1000 * 2.1)
-    table = experiments.presets_table(fit, TINY, 12, 2, '3.0 min (measured)')
+    table = experiment_report.presets_table(fit, TINY, 12, 2, '3.0 min (measured)')
     assert '| full | 83 | 2000 | [1, 5, 10, 30, 100] | ~' in '\n'.join(table)
-    assert experiments.measure_throughput(specs[:1], space) is None  # one N: no line to fit
+    assert experiment_report.measure_throughput(specs[:1], space) is None  # one N: no line to fit
 
 
 def test_results_markdown_has_the_paper_tables_and_small_plots(tmp_path: Path) -> None:
@@ -277,15 +279,15 @@ def test_results_markdown_has_the_paper_tables_and_small_plots(tmp_path: Path) -
 
     from crowd_tools import evaluate
 
-    specs = experiments.plan_runs(TINY)
+    specs = experiment_plan.plan_runs(TINY)
     per_person = evaluate.evaluate_bag(write_bag(tmp_path / 'a', scene_messages(categories=('aggressive', 'shy'))))
     crowd_level = evaluate.evaluate_bag(write_bag(tmp_path / 'b', scene_messages(categories=('aggressive', 'shy'),
                                                                                  crowd_level=True)))
     evaluations = {s.name: crowd_level if s.crowd_level else per_person for s in specs}
-    outcomes = [experiments.Outcome(s, Status.COMPLETE, 'complete', True, 2.0) for s in specs]
-    context = experiments.Context(TINY, PATROL, 2, 'python -m crowd_tools.experiments --preset tiny', 60.0,
+    outcomes = [experiment_runs.Outcome(s, Status.COMPLETE, 'complete', True, 2.0) for s in specs]
+    context = experiment_report.Context(TINY, PATROL, 2, 'python -m crowd_tools.experiments --preset tiny', 60.0,
                                   {s.name: 2.0 for s in specs}, outcomes, None, 180.0)
-    md = experiments.write_results(context, specs, evaluations, tmp_path / 'RESULTS.md', tmp_path / 'results')
+    md = experiment_report.write_results(context, specs, evaluations, tmp_path / 'RESULTS.md', tmp_path / 'results')
     text = md.read_text()
     assert 'patrol controller drives the robot in both modes' in text
     assert '### ring' in text and '| mean over cells |' in text
@@ -308,19 +310,19 @@ def test_the_report_is_refused_from_a_dirty_tree(monkeypatch, tmp_path: Path, ca
     err = capsys.readouterr().err
     assert 'uncommitted changes' in err and '--allow-dirty' in err
     assert not started and not results.exists()
-    experiments.refuse_dirty_tree(allow_dirty=True)  # the development override
+    experiment_report.refuse_dirty_tree(allow_dirty=True)  # the development override
     monkeypatch.setattr(orchestrate, 'git_commit', lambda where: '0123abc')
-    experiments.refuse_dirty_tree(allow_dirty=False)
+    experiment_report.refuse_dirty_tree(allow_dirty=False)
 
 
 def test_every_run_is_an_overlay_of_the_one_graph_definition() -> None:
     """A run's config is config/default.yaml with only what the run changes: every node section of
     default.yaml but the replaced controller keeps its parameters unless the run sets them."""
-    base = orchestrate.load_config(orchestrate.REPO_CONFIG)
-    preset = experiments.PRESETS['quick']
-    for spec in experiments.plan_runs(preset)[:3]:
+    base = orchestrate_config.load_config(orchestrate.REPO_CONFIG)
+    preset = experiment_plan.PRESETS['quick']
+    for spec in experiment_plan.plan_runs(preset)[:3]:
         for controller in (PATROL, PLANNER):
-            config = experiments.run_config(spec, controller, preset)
+            config = experiment_plan.run_config(spec, controller, preset)
             assert 'planner_node' not in config or controller.name == 'planner_node'
             assert config['estimator_node']['ros__parameters']['grid'] == base['estimator_node']['ros__parameters']['grid']
             assert config['sim_node']['ros__parameters']['clock_mode'] == base['sim_node']['ros__parameters']['clock_mode']

@@ -14,15 +14,17 @@ import yaml
 
 from crowd_bags import bag
 from crowd_tools import orchestrate as orch
-from crowd_tools.orchestrate import NodeDied, OrchestrationError
+from crowd_tools import orchestrate_config, orchestrate_processes
+from crowd_tools.orchestrate_config import OrchestrationError
+from crowd_tools.orchestrate_processes import NodeDied
 
 REPO = Path(__file__).resolve().parents[1]
 TESTS = Path(__file__).resolve().parent
-DEFAULT = orch.load_config(REPO / 'config' / 'patrol.yaml')
+DEFAULT = orchestrate_config.load_config(REPO / 'config' / 'patrol.yaml')
 
 
 def _config(**run: object) -> dict:
-    raw = orch.apply_overrides(DEFAULT, {})
+    raw = orchestrate_config.apply_overrides(DEFAULT, {})
     raw['run'].update(run)
     return raw
 
@@ -30,9 +32,9 @@ def _config(**run: object) -> dict:
 # ---- config -------------------------------------------------------------------------------
 
 def test_main_config_runs_the_planner_on_learned_model_humans() -> None:
-    config = orch.parse_config(orch.load_config(REPO / 'config' / 'default.yaml'))
+    config = orchestrate_config.parse_config(orchestrate_config.load_config(REPO / 'config' / 'default.yaml'))
     assert [n.name for n in config.nodes] == ['recorder', 'sim_node', 'estimator_node', 'planner_node']
-    params = orch.node_parameters(config, Path('/tmp/bag'))
+    params = orchestrate_config.node_parameters(config, Path('/tmp/bag'))
     assert params['sim_node']['motion_model'] == 'learned'
     assert abs(params['sim_node']['heading_noise_rad'] - 3.141592653589793 / 6) < 1e-9
 
@@ -41,28 +43,28 @@ def test_patrol_and_game_are_overlays_of_the_one_graph_definition() -> None:
     """config/default.yaml is the only full graph; patrol.yaml and game.yaml say what differs."""
     for name in ('patrol.yaml', 'game.yaml'):
         assert yaml.safe_load((REPO / 'config' / name).read_text())['extends'] == 'default.yaml'
-    patrol = orch.parse_config(orch.load_config(REPO / 'config' / 'patrol.yaml'))
+    patrol = orchestrate_config.parse_config(orchestrate_config.load_config(REPO / 'config' / 'patrol.yaml'))
     assert [n.name for n in patrol.nodes] == ['recorder', 'sim_node', 'estimator_node', 'patrol_node']
-    params = orch.node_parameters(patrol, Path('/tmp/bag'))
+    params = orchestrate_config.node_parameters(patrol, Path('/tmp/bag'))
     assert 'planner_node' not in params and 'motion_model' not in params['sim_node']   # ORCA humans, the default
-    assert params['estimator_node'] == orch.node_parameters(
-        orch.parse_config(orch.load_config(REPO / 'config' / 'default.yaml')), Path('/tmp/bag'))['estimator_node']
+    default = orchestrate_config.parse_config(orchestrate_config.load_config(REPO / 'config' / 'default.yaml'))
+    assert params['estimator_node'] == orchestrate_config.node_parameters(default, Path('/tmp/bag'))['estimator_node']
 
 
 def test_an_overlay_merges_mappings_replaces_the_rest_and_null_removes(tmp_path: Path) -> None:
     (tmp_path / 'base.yaml').write_text('run: {steps: 10, nodes: [a, b]}\nsim: {p: {x: 1, y: 2}}\nplanner: {p: {z: 3}}\n')
     (tmp_path / 'top.yaml').write_text('extends: base.yaml\nrun: {nodes: [c]}\nsim: {p: {y: null, w: 4}}\nplanner: null\n')
-    assert orch.load_config(tmp_path / 'top.yaml') == {'run': {'steps': 10, 'nodes': ['c']}, 'sim': {'p': {'x': 1, 'w': 4}}}
+    assert orchestrate_config.load_config(tmp_path / 'top.yaml') == {'run': {'steps': 10, 'nodes': ['c']}, 'sim': {'p': {'x': 1, 'w': 4}}}
     (tmp_path / 'loop.yaml').write_text('extends: loop.yaml\nrun: {}\n')
     with pytest.raises(OrchestrationError, match='extends itself'):
-        orch.load_config(tmp_path / 'loop.yaml')
+        orchestrate_config.load_config(tmp_path / 'loop.yaml')
     (tmp_path / 'orphan.yaml').write_text('extends: missing.yaml\nrun: {}\n')
     with pytest.raises(OrchestrationError, match='missing.yaml'):
-        orch.load_config(tmp_path / 'orphan.yaml')
+        orchestrate_config.load_config(tmp_path / 'orphan.yaml')
 
 
 def test_default_config_is_valid() -> None:
-    config = orch.parse_config(DEFAULT)
+    config = orchestrate_config.parse_config(DEFAULT)
     assert [n.name for n in config.nodes] == ['recorder', 'sim_node', 'estimator_node', 'patrol_node']
     assert config.sim == 'sim_node' and config.recorder == 'recorder'
     assert bag.TopicSpec('/clock', 'rosgraph_msgs/msg/Clock') in config.record
@@ -85,36 +87,36 @@ def test_default_config_is_valid() -> None:
 ])
 def test_config_errors_name_the_bad_key(change: dict, bad_key: str) -> None:
     with pytest.raises(OrchestrationError, match=bad_key):
-        orch.parse_config(_config(**change))
+        orchestrate_config.parse_config(_config(**change))
 
 
 def test_node_section_errors_name_the_section() -> None:
     raw = _config()
     raw['mapper_node'] = {'ros__parameters': {'x': 1}}
     with pytest.raises(OrchestrationError, match='mapper_node: .*not in run.nodes'):
-        orch.parse_config(raw)
+        orchestrate_config.parse_config(raw)
     raw = _config()
     raw['sim_node'] = {'parameters': {}}
     with pytest.raises(OrchestrationError, match='sim_node: expected only a ros__parameters'):
-        orch.parse_config(raw)
+        orchestrate_config.parse_config(raw)
     raw = _config()
     raw['sim_node']['ros__parameters']['nested'] = {'a': 1}
     with pytest.raises(OrchestrationError, match='sim_node.nested'):
-        orch.parse_config(raw)
+        orchestrate_config.parse_config(raw)
     with pytest.raises(OrchestrationError, match='run: missing'):
-        orch.parse_config({'sim_node': {}})
+        orchestrate_config.parse_config({'sim_node': {}})
 
 
 def test_overrides_and_node_parameters(tmp_path: Path) -> None:
-    raw = orch.apply_overrides(DEFAULT, {'steps': 7, 'seed': 3, 'scenario': 'ring',
+    raw = orchestrate_config.apply_overrides(DEFAULT, {'steps': 7, 'seed': 3, 'scenario': 'ring',
                                          'humans': None},
                                ['sim_node.lockstep_timeout_s=2.5', 'patrol_node.gain=[1, 2]',
                                 'run.stop_grace_s=1', 'recorder.flag=true'])
     assert DEFAULT['run']['steps'] == 300  # the loaded config is not changed
-    config = orch.parse_config(raw)
+    config = orchestrate_config.parse_config(raw)
     assert (config.steps, config.seed, config.scenario, config.humans) == (7, 3, 'ring', 10)
     assert config.stop_grace_s == 1.0
-    params = orch.node_parameters(config, tmp_path / 'bag')
+    params = orchestrate_config.node_parameters(config, tmp_path / 'bag')
     sim = params['sim_node']
     assert sim['max_steps'] == 7 and sim['autostart'] is False and sim['seed'] == 3
     assert sim['scenario'] == 'ring' and sim['num_humans'] == 10
@@ -125,28 +127,28 @@ def test_overrides_and_node_parameters(tmp_path: Path) -> None:
     recorder = params['recorder']
     assert recorder['bag_path'] == str(tmp_path / 'bag') and recorder['flag'] is True
     assert recorder['topics'][0] == '/clock:rosgraph_msgs/msg/Clock'
-    text = orch.params_file_text(params)
+    text = orchestrate_config.params_file_text(params)
     assert yaml.safe_load(text)['sim_node']['ros__parameters'] == sim
     for bad in ('sim_node.x', 'nodot=1', '.x=1', 'sim_node.=1'):
         with pytest.raises(OrchestrationError, match='--set'):
-            orch.apply_overrides(DEFAULT, {}, [bad])
+            orchestrate_config.apply_overrides(DEFAULT, {}, [bad])
 
 
 def test_unknown_parameters_stop_the_run_before_anything_starts(tmp_path: Path) -> None:
-    raw = orch.apply_overrides(DEFAULT, {}, ['sim_node.dt_s=1', 'recorder.use_sim_time=true'])
-    config = orch.parse_config(raw)
-    params = orch.checked_parameters(config, orch.node_parameters(config, tmp_path / 'bag'))
+    raw = orchestrate_config.apply_overrides(DEFAULT, {}, ['sim_node.dt_s=1', 'recorder.use_sim_time=true'])
+    config = orchestrate_config.parse_config(raw)
+    params = orchestrate_config.checked_parameters(config, orchestrate_config.node_parameters(config, tmp_path / 'bag'))
     assert params['sim_node']['dt_s'] == 1.0 and isinstance(params['sim_node']['dt_s'], float)  # so its range is checked
-    misspelt = orch.parse_config(orch.apply_overrides(DEFAULT, {}, ['sim_node.lockstep_timout_s=2']))
+    misspelt = orchestrate_config.parse_config(orchestrate_config.apply_overrides(DEFAULT, {}, ['sim_node.lockstep_timout_s=2']))
     with pytest.raises(OrchestrationError, match="sim_node.lockstep_timout_s: unknown parameter of sim_node; "
                                                  "did you mean 'lockstep_timeout_s'"):
-        orch.checked_parameters(misspelt, orch.node_parameters(misspelt, tmp_path / 'bag'))
+        orchestrate_config.checked_parameters(misspelt, orchestrate_config.node_parameters(misspelt, tmp_path / 'bag'))
 
 
 def test_privacy_mode_by_set_alone_drops_the_per_person_topic_from_the_record() -> None:
-    raw = orch.load_config(REPO / 'config' / 'default.yaml')
-    assert 'personality/beliefs' in [t.name for t in orch.parse_config(raw).record]
-    private = orch.parse_config(orch.apply_overrides(raw, {}, ['estimator_node.crowd_level=true']))
+    raw = orchestrate_config.load_config(REPO / 'config' / 'default.yaml')
+    assert 'personality/beliefs' in [t.name for t in orchestrate_config.parse_config(raw).record]
+    private = orchestrate_config.parse_config(orchestrate_config.apply_overrides(raw, {}, ['estimator_node.crowd_level=true']))
     assert 'personality/beliefs' not in [t.name for t in private.record]
     assert 'personality/crowd_proportions' in [t.name for t in private.record]
 
@@ -154,25 +156,25 @@ def test_privacy_mode_by_set_alone_drops_the_per_person_topic_from_the_record() 
 def test_run_name_template() -> None:
     import datetime
 
-    config = orch.parse_config(_config(seed=4, humans=30))
+    config = orchestrate_config.parse_config(_config(seed=4, humans=30))
     now = datetime.datetime(2026, 1, 2, 3, 4, 5)
-    assert orch.run_name(config, now) == 'room-n30-seed4-20260102-030405'
+    assert orchestrate_config.run_name(config, now) == 'room-n30-seed4-20260102-030405'
     for bad in ('{nope}', '../up', ''):
         with pytest.raises(OrchestrationError, match='run.name'):
-            orch.run_name(orch.parse_config(_config(name=bad)), now)
+            orchestrate_config.run_name(orchestrate_config.parse_config(_config(name=bad)), now)
 
 
 # ---- domain ids ---------------------------------------------------------------------------
 
 def test_domain_ids_are_never_shared_in_one_process(tmp_path: Path) -> None:
     ids = range(40, 43)
-    leases = [orch.allocate_domain_id(ids, tmp_path) for _ in ids]
+    leases = [orchestrate_processes.allocate_domain_id(ids, tmp_path) for _ in ids]
     assert sorted(lease.domain_id for lease in leases) == list(ids)
     with pytest.raises(OrchestrationError, match='no free ROS domain id in 40..42'):
-        orch.allocate_domain_id(ids, tmp_path)
+        orchestrate_processes.allocate_domain_id(ids, tmp_path)
     freed = leases[1].domain_id
     leases[1].release()
-    with orch.allocate_domain_id(ids, tmp_path) as again:
+    with orchestrate_processes.allocate_domain_id(ids, tmp_path) as again:
         assert again.domain_id == freed
     for lease in leases:
         lease.release()
@@ -181,7 +183,7 @@ def test_domain_ids_are_never_shared_in_one_process(tmp_path: Path) -> None:
 def _hold_domain(lock_dir: str, barrier: multiprocessing.synchronize.Barrier,
                  results: multiprocessing.Queue) -> None:
     try:
-        lease = orch.allocate_domain_id(range(60, 64), Path(lock_dir))
+        lease = orchestrate_processes.allocate_domain_id(range(60, 64), Path(lock_dir))
     except OrchestrationError:
         results.put(None)
         barrier.wait()
@@ -212,24 +214,24 @@ def _pythonpath_env() -> dict[str, str]:
 
 def test_a_node_keeps_the_domain_after_the_orchestrator_lets_go(tmp_path: Path) -> None:
     ids = range(70, 71)
-    lease = orch.allocate_domain_id(ids, tmp_path / 'locks')
-    node = orch.start_node('holder', [sys.executable, '-m', 'nodes.stubborn'],
+    lease = orchestrate_processes.allocate_domain_id(ids, tmp_path / 'locks')
+    node = orchestrate_processes.start_node('holder', [sys.executable, '-m', 'nodes.stubborn'],
                            tmp_path / 'holder.log', _pythonpath_env(),
                            keep_fds=[lease.fileno()])
     lease.release()
     with pytest.raises(OrchestrationError, match='no free ROS domain id'):
-        orch.allocate_domain_id(ids, tmp_path / 'locks')
-    assert orch.stop_node(node, 2.0) == 'SIGINT'
-    orch.allocate_domain_id(ids, tmp_path / 'locks').release()
+        orchestrate_processes.allocate_domain_id(ids, tmp_path / 'locks')
+    assert orchestrate_processes.stop_node(node, 2.0) == 'SIGINT'
+    orchestrate_processes.allocate_domain_id(ids, tmp_path / 'locks').release()
 
 
 # ---- processes ----------------------------------------------------------------------------
 
-def _start_stubborn(tmp_path: Path, ignore: str) -> orch.NodeProcess:
+def _start_stubborn(tmp_path: Path, ignore: str) -> orchestrate_processes.NodeProcess:
     log = tmp_path / f'stubborn-{ignore or "none"}.log'
-    node = orch.start_node('stubborn', [sys.executable, '-m', 'nodes.stubborn', ignore], log,
+    node = orchestrate_processes.start_node('stubborn', [sys.executable, '-m', 'nodes.stubborn', ignore], log,
                            _pythonpath_env())
-    orch.wait_until(lambda: 'ready' in log.read_text(), [node], 20.0, 'the dummy to start')
+    orchestrate_processes.wait_until(lambda: 'ready' in log.read_text(), [node], 20.0, 'the dummy to start')
     return node
 
 
@@ -238,21 +240,21 @@ def _start_stubborn(tmp_path: Path, ignore: str) -> orch.NodeProcess:
 def test_stop_escalates_sigint_sigterm_sigkill(tmp_path: Path, ignore: str, needed: str) -> None:
     node = _start_stubborn(tmp_path, ignore)
     start = time.monotonic()
-    assert orch.stop_node(node, 0.3) == needed
+    assert orchestrate_processes.stop_node(node, 0.3) == needed
     assert node.process.returncode is not None
     assert time.monotonic() - start < 5.0
-    assert orch.stop_node(node, 0.3) == 'exited'
+    assert orchestrate_processes.stop_node(node, 0.3) == 'exited'
 
 
 def test_early_death_names_the_node_and_its_log_tail(tmp_path: Path) -> None:
-    crasher = orch.start_node('crasher', [sys.executable, '-m', 'nodes.crasher'],
+    crasher = orchestrate_processes.start_node('crasher', [sys.executable, '-m', 'nodes.crasher'],
                               tmp_path / 'crasher.log', _pythonpath_env())
     alive = _start_stubborn(tmp_path, '')
     try:
         with pytest.raises(NodeDied) as died:
-            orch.wait_until(lambda: False, [alive, crasher], 20.0, 'nothing')
+            orchestrate_processes.wait_until(lambda: False, [alive, crasher], 20.0, 'nothing')
     finally:
-        orch.stop_node(alive, 1.0)
+        orchestrate_processes.stop_node(alive, 1.0)
     assert died.value.name == 'crasher' and died.value.returncode == 3
     text = str(died.value)
     assert 'node crasher exited early with code 3' in text
@@ -263,7 +265,7 @@ def test_early_death_names_the_node_and_its_log_tail(tmp_path: Path) -> None:
 def test_wait_until_times_out_with_a_fresh_reason() -> None:
     reasons = iter(['first', 'second'])
     with pytest.raises(OrchestrationError, match='after 0 s waiting for first'):
-        orch.wait_until(lambda: False, [], 0.1, lambda: next(reasons))
+        orchestrate_processes.wait_until(lambda: False, [], 0.1, lambda: next(reasons))
 
 
 # ---- the bag after a run ------------------------------------------------------------------
@@ -316,7 +318,7 @@ def test_a_failing_summary_fails_the_run(tmp_path: Path, monkeypatch: pytest.Mon
 
 # ---- whole runs of stand-in nodes ---------------------------------------------------------
 
-def _talker_config(steps: int, extra_nodes: list[dict] | None = None) -> orch.RunConfig:
+def _talker_config(steps: int, extra_nodes: list[dict] | None = None) -> orchestrate_config.RunConfig:
     raw = _config(
         name='talk-{seed}', steps=steps, sim='talker', graph_timeout_s=30.0,
         timeout_s=60.0, stop_grace_s=3.0,
@@ -325,7 +327,7 @@ def _talker_config(steps: int, extra_nodes: list[dict] | None = None) -> orch.Ru
         record=['/clock:rosgraph_msgs/msg/Clock', 'chatter:std_msgs/msg/String'])
     for section in ('sim_node', 'estimator_node', 'patrol_node'):
         del raw[section]
-    return orch.parse_config(raw)
+    return orchestrate_config.parse_config(raw)
 
 
 @pytest.mark.ros

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from crowd_tools import experiments
+from crowd_tools import experiment_plan
 from crowd_wiring import topics
 
 REPO = Path(__file__).resolve().parents[1]
@@ -42,7 +42,7 @@ def test_every_recorded_topic_is_a_topic_of_the_graph(config: Path):
 
 
 def test_the_experiments_record_topics_of_the_graph():
-    assert {spec.split(":")[0] for spec in experiments.RECORD} <= NAMES
+    assert {spec.split(":")[0] for spec in experiment_plan.RECORD} <= NAMES
 
 
 @pytest.mark.ros

@@ -17,7 +17,7 @@ import yaml
 
 pytest.importorskip('distributed')
 
-from crowd_tools import evaluate, experiments  # noqa: E402
+from crowd_tools import evaluate, experiment_runs  # noqa: E402
 
 # Two sweeps over real processes take about 4.5 minutes on two idle cores: the hang guard must be
 # well above that (it also times the cluster's teardown).
@@ -91,7 +91,7 @@ def _complete_runs(out: Path, seed: int) -> list[Path]:
                   and p.name.endswith(f'-s{seed}'))
     for run in runs:
         config = yaml.safe_load((root / 'configs' / f'{run.name}.yaml').read_text())
-        assert experiments.run_status(run, config) == (experiments.Status.COMPLETE, 'complete'), run.name
+        assert experiment_runs.run_status(run, config) == (experiment_runs.Status.COMPLETE, 'complete'), run.name
     return runs
 
 

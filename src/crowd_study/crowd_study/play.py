@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import yaml
-from crowd_tools import orchestrate
+from crowd_tools import orchestrate, orchestrate_config
 from crowd_wiring.config import replace_checked
 
 from .game import GameConfig, GameError
@@ -85,13 +85,13 @@ def session_sets(participant: Participant, robot: str, humans: int, session_file
 
 def game_rules(raw: dict[str, Any]) -> GameConfig:
     """The game's rules as the config sets them (game_node's parameters)."""
-    values = (raw.get("game_node") or {}).get(orchestrate.PARAMS_KEY) or {}
+    values = (raw.get("game_node") or {}).get(orchestrate_config.PARAMS_KEY) or {}
     known = {k: v for k, v in values.items() if k in GameConfig.__dataclass_fields__}
     try:
         rules = replace_checked(GameConfig(), known)
         rules.validate()
     except (ValueError, GameError) as err:
-        raise orchestrate.OrchestrationError(f"game_node.{err}") from None
+        raise orchestrate_config.OrchestrationError(f"game_node.{err}") from None
     return rules
 
 
@@ -100,19 +100,19 @@ def run_session(participant: Participant, *, out: Path, robot: str = "active", h
                 extra: dict[str, Any] | None = None, say: Any = print) -> tuple[int, Path]:
     """Run one session through the orchestrator; returns (exit code, session folder)."""
     if robot not in ROBOT_MODES:
-        raise orchestrate.OrchestrationError(f"--robot: {robot!r} is not one of {', '.join(ROBOT_MODES)}")
+        raise orchestrate_config.OrchestrationError(f"--robot: {robot!r} is not one of {', '.join(ROBOT_MODES)}")
     now = datetime.datetime.now(datetime.timezone.utc)
     name = f"{participant.participant_id}-{now:%Y%m%d-%H%M%S}"
     folder = out / name
     session_file = (folder / SESSION_FILE).resolve()
-    base = orchestrate.load_config(config_path)
-    raw = orchestrate.apply_overrides(base, {"name": name, "humans": humans, "seed": seed},
+    base = orchestrate_config.load_config(config_path)
+    raw = orchestrate_config.apply_overrides(base, {"name": name, "humans": humans, "seed": seed},
                                       [*session_sets(participant, robot, humans, session_file, port), *sets])
     rules = game_rules(raw)
-    dt_s = float(((raw.get("sim_node") or {}).get(orchestrate.PARAMS_KEY) or {}).get(DT_KEY, 0.25))
+    dt_s = float(((raw.get("sim_node") or {}).get(orchestrate_config.PARAMS_KEY) or {}).get(DT_KEY, 0.25))
     steps = math.ceil(rules.total_s / dt_s - 1e-9)
     raw["run"].update(steps=steps, timeout_s=max(float(raw["run"].get("timeout_s", 0)), 3.0 * rules.total_s + 120.0))
-    config = orchestrate.parse_config(raw)
+    config = orchestrate_config.parse_config(raw)
     info = {"config_file": str(config_path), "config": raw, "git_commit": orchestrate.git_commit(config_path.parent),
             "command": list(sys.argv)}
     code = orchestrate.run(config, out, info, say=say)
@@ -167,7 +167,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if (folder / SESSION_FILE).exists():
             print("\n".join(summary_lines(folder)))
         return code
-    except (SessionError, orchestrate.OrchestrationError, yaml.YAMLError) as err:
+    except (SessionError, orchestrate_config.OrchestrationError, yaml.YAMLError) as err:
         print(f"game: {err}", file=sys.stderr)
         return orchestrate.EXIT_CONFIG
     except OSError as err:   # the port is taken, or the output folder cannot be written

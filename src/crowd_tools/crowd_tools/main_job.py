@@ -18,7 +18,7 @@ from pathlib import Path
 from collections.abc import Mapping
 from typing import Any, Sequence
 
-from . import evaluate, orchestrate
+from . import evaluate, orchestrate, orchestrate_config
 
 CONTROLLER = "planner_node"
 ROWS = (  # (summary key, label, format)
@@ -67,22 +67,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     summaries: dict[str, Mapping[str, Any]] = {}
     start = time.perf_counter()
     try:
-        base = orchestrate.load_config(config_path)
+        base = orchestrate_config.load_config(config_path)
         for mode in [m.strip() for m in args.modes.split(",") if m.strip()]:
-            raw = orchestrate.apply_overrides(base, {
+            raw = orchestrate_config.apply_overrides(base, {
                 "steps": args.steps, "seed": args.seed, "scenario": args.scenario, "humans": args.humans,
                 "name": f"{{scenario}}-n{{humans}}-seed{{seed}}-{stamp}-{mode}"}, [*args.sets, f"{CONTROLLER}.mode={mode}"])
-            config = orchestrate.parse_config(raw)
+            config = orchestrate_config.parse_config(raw)
             print(f"== {mode}")
             info = {"config_file": str(config_path), "config": raw, "git_commit": orchestrate.git_commit(config_path.parent),
                     "command": ["main_job", *(argv or sys.argv[1:])]}
-            run_dir = args.out_dir / orchestrate.run_name(config, datetime.datetime.now(datetime.timezone.utc))
+            run_dir = args.out_dir / orchestrate_config.run_name(config, datetime.datetime.now(datetime.timezone.utc))
             code = orchestrate.run(config, args.out_dir, info)
             if code != 0:
                 print(f"main_job: the {mode} run failed (exit {code})", file=sys.stderr)
                 return code
             summaries[mode] = evaluate.evaluate_bag(run_dir / "bag").summary
-    except (orchestrate.OrchestrationError, evaluate.EvaluationError) as err:
+    except (orchestrate_config.OrchestrationError, evaluate.EvaluationError) as err:
         print(f"main_job: {err}", file=sys.stderr)
         return orchestrate.EXIT_CONFIG
     print(f"\n== active vs inactive, same seed and crowd ({time.perf_counter() - start:.0f} s wall)")
