@@ -6,6 +6,7 @@ loads none of them.
 """
 
 __all__ = [
-    "calibrate", "dataset", "errors", "evaluate", "experiments", "main_job", "metrics",
-    "orchestrate", "plots", "run_summary", "sweep"
+    "calibrate", "dataset", "errors", "evaluate", "experiment_plan", "experiment_report", "experiment_runs",
+    "experiment_tables", "experiments", "main_job", "metrics", "orchestrate", "orchestrate_config",
+    "orchestrate_processes", "plots", "run_summary", "sweep"
 ]
