@@ -19,7 +19,7 @@ import yaml
 from rosbags.interfaces import Nodetype
 
 from crowd_bags import bag
-from crowd_tools import evaluate
+from crowd_tools import evaluate, run_data
 from crowd_bags.bag import BagWriter, TopicSpec
 
 TS = bag.make_typestore()
@@ -241,10 +241,10 @@ def test_run_yaml_and_missing_steps_mark_truncation(tmp_path: Path) -> None:
 
 def test_a_bag_without_ground_truth_is_refused(tmp_path: Path) -> None:
     path = write_bag(tmp_path / 'bag', [m for m in scene_messages() if m[0] != 'crowd/ground_truth'])
-    with pytest.raises(evaluate.EvaluationError, match='no crowd/ground_truth'):
+    with pytest.raises(run_data.EvaluationError, match='no crowd/ground_truth'):
         evaluate.evaluate_bag(path)
     (tmp_path / 'empty').mkdir()
-    with pytest.raises(evaluate.EvaluationError, match='neither a bag'):
+    with pytest.raises(run_data.EvaluationError, match='neither a bag'):
         evaluate.evaluate_bag(tmp_path / 'empty')
 
 

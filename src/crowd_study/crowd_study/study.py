@@ -38,7 +38,8 @@ from crowd_bags import bag
 from crowd_tools import plots
 from scipy.stats import mannwhitneyu, spearmanr
 from sklearn.metrics import accuracy_score, confusion_matrix, f1_score
-from crowd_tools.evaluate import BELIEFS, write_csv
+from crowd_tools.evaluate import write_csv
+from crowd_tools.run_data import BELIEFS
 from personality_estimator import personality
 from personality_estimator.units import DT_S
 

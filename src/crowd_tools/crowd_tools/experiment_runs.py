@@ -26,7 +26,7 @@ from tqdm import tqdm
 
 from crowd_bags import bag
 
-from . import evaluate, orchestrate_processes, sweep
+from . import orchestrate_processes, run_data, sweep
 from .experiment_plan import ExperimentError, Preset, RunSpec
 
 
@@ -55,7 +55,7 @@ def run_status(run_dir: Path, config: Mapping[str, Any]) -> tuple[Status, str]:
     if info.get('exit_code') != 0:
         return Status.INCOMPLETE, f'exit code {info.get("exit_code")}'
     try:
-        steps = [m.step for _, _, m in bag.read_messages(run_dir / 'bag', [evaluate.GROUND_TRUTH])]
+        steps = [m.step for _, _, m in bag.read_messages(run_dir / 'bag', [run_data.GROUND_TRUTH])]
     except bag.BagError as err:
         return Status.INCOMPLETE, str(err)
     last = config['run']['steps']

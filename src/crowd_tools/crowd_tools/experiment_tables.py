@@ -13,7 +13,7 @@ import numpy as np
 from crowd_bags import bag
 from personality_estimator import personality
 
-from . import evaluate, metrics
+from . import evaluate, metrics, run_data
 from .experiment_plan import MODES, ExperimentError, RunSpec
 from .experiment_runs import Workspace
 
@@ -33,7 +33,7 @@ def evaluate_runs(specs: Sequence[RunSpec], space: Workspace, jobs: int) -> dict
             spec = futures[future]
             try:
                 result = future.result()
-            except (evaluate.EvaluationError, bag.BagError) as err:
+            except (run_data.EvaluationError, bag.BagError) as err:
                 print(f'experiments: {spec.name}: not evaluated: {err}', file=sys.stderr)
                 continue
             evaluate.write_evaluation(result, space.evaluations / spec.name, with_plots=False)

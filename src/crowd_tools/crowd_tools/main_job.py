@@ -18,7 +18,7 @@ from pathlib import Path
 from collections.abc import Mapping
 from typing import Any, Sequence
 
-from . import evaluate, orchestrate, orchestrate_config
+from . import evaluate, orchestrate, orchestrate_config, run_data
 
 CONTROLLER = "planner_node"
 ROWS = (  # (summary key, label, format)
@@ -82,7 +82,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"main_job: the {mode} run failed (exit {code})", file=sys.stderr)
                 return code
             summaries[mode] = evaluate.evaluate_bag(run_dir / "bag").summary
-    except (orchestrate_config.OrchestrationError, evaluate.EvaluationError) as err:
+    except (orchestrate_config.OrchestrationError, run_data.EvaluationError) as err:
         print(f"main_job: {err}", file=sys.stderr)
         return orchestrate.EXIT_CONFIG
     print(f"\n== active vs inactive, same seed and crowd ({time.perf_counter() - start:.0f} s wall)")

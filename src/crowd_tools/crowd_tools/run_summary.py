@@ -7,15 +7,15 @@ from pathlib import Path
 
 from crowd_bags import bag
 
-from . import evaluate
+from . import evaluate, run_data
 
 
 def estimation_summary(bag_path: Path) -> list[str]:
     """Category accuracy, PE and mean belief entropy of everyone believed about, against ground truth."""
     counts = bag.message_counts(bag_path)
-    if not counts.get(evaluate.BELIEFS) or not counts.get(evaluate.GROUND_TRUTH):
+    if not counts.get(run_data.BELIEFS) or not counts.get(run_data.GROUND_TRUTH):
         return ["estimation: no personality beliefs and ground truth in the bag"]
-    data = evaluate.load_run(bag_path)
+    data = run_data.load_run(bag_path)
     s = evaluate.summarize(data, evaluate.step_metrics(data))
     if not s['num_believed']:
         return [f"estimation: nobody was seen in {len(data.steps)} steps, so no one has a belief"]
