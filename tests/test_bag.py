@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import yaml
 
-from crowd_bags import bag
+from crowd_bags import bag, recovery
 from crowd_bags.bag import BagError, BagWriter, TopicQos, TopicSpec
 
 TYPESTORE = bag.make_typestore()
@@ -189,7 +189,7 @@ def test_writer_rejects_bad_topics(tmp_path: Path) -> None:
 def test_recover_leaves_a_clean_bag_alone(tmp_path: Path) -> None:
     counts = _write_steps(tmp_path / 'run', 10)
     before = (tmp_path / 'run' / 'run.mcap').read_bytes()
-    report = bag.recover_bag(tmp_path / 'run')
+    report = recovery.recover_bag(tmp_path / 'run')
     assert report.was_complete and report.dropped_bytes == 0
     assert dict(report.counts) == counts
     assert (tmp_path / 'run' / 'run.mcap').read_bytes() == before
@@ -205,9 +205,9 @@ def test_truncated_bag_recovers_a_prefix(tmp_path: Path) -> None:
         cut = tmp_path / f'cut{int(fraction * 100)}'
         shutil.copytree(tmp_path / 'full', cut)
         (cut / 'full.mcap').write_bytes(full[:int(len(full) * fraction)])
-        with pytest.raises(BagError, match='recover_bag'):
+        with pytest.raises(BagError, match='crowd_bags.recovery'):
             bag.message_counts(cut)
-        report = bag.recover_bag(cut)
+        report = recovery.recover_bag(cut)
         assert not report.was_complete and report.dropped_bytes > 0
         assert bag.message_counts(cut) == dict(report.counts)
         stamps = [t for topic, t, _ in bag.read_messages(cut, ['/clock'])]
@@ -257,7 +257,7 @@ def test_sigkilled_writer_keeps_all_but_its_last_second(tmp_path: Path) -> None:
     child.wait()
     assert time.monotonic() - started < 30
     rate_hz = written / (time.monotonic() - first_write_s)
-    report = bag.recover_bag(tmp_path / 'run')
+    report = recovery.recover_bag(tmp_path / 'run')
     kept = report.counts['/clock']
     assert written - 1.5 * rate_hz <= kept <= written, (written, kept, rate_hz)
     stamps = [msg.clock.sec for _, _, msg in bag.read_messages(tmp_path / 'run')]
@@ -268,7 +268,7 @@ def test_missing_and_corrupt_bags_give_clear_errors(tmp_path: Path) -> None:
     with pytest.raises(BagError, match='nowhere.*does not exist'):
         bag.message_counts(tmp_path / 'nowhere')
     with pytest.raises(BagError, match='nowhere.*does not exist'):
-        bag.recover_bag(tmp_path / 'nowhere')
+        recovery.recover_bag(tmp_path / 'nowhere')
     (tmp_path / 'empty').mkdir()
     with pytest.raises(BagError, match='exactly one .mcap'):
         list(bag.read_messages(tmp_path / 'empty'))
@@ -278,7 +278,7 @@ def test_missing_and_corrupt_bags_give_clear_errors(tmp_path: Path) -> None:
     with pytest.raises(BagError, match='cannot read bag'):
         bag.message_counts(junk)
     with pytest.raises(BagError, match='not an MCAP file'):
-        bag.recover_bag(junk)
+        recovery.recover_bag(junk)
 
 
 def _pymcap_cli() -> str:

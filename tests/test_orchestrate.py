@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from crowd_bags import bag
+from crowd_bags import bag, recovery
 from crowd_tools import orchestrate as orch
 from crowd_tools import orchestrate_config, orchestrate_processes
 from crowd_tools.orchestrate_config import OrchestrationError
@@ -301,10 +301,10 @@ def test_a_bag_nobody_closed_is_recovered_from_the_command_line(tmp_path: Path,
     _killed_recording(tmp_path / 'bag', 5)
     with pytest.raises(bag.BagError):
         bag.message_counts(tmp_path / 'bag')              # no summary: unreadable as it is
-    assert bag.main(['recover', str(tmp_path / 'bag')]) == 0
+    assert recovery.main([str(tmp_path / 'bag')]) == 0
     assert 'recovered, dropped the last 0 bytes; 5 messages' in capsys.readouterr().out
     assert sum(bag.message_counts(tmp_path / 'bag').values()) == 5
-    assert bag.main(['recover', str(tmp_path / 'missing')]) == 2
+    assert recovery.main([str(tmp_path / 'missing')]) == 2
 
 
 def test_a_failing_summary_fails_the_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -312,7 +312,7 @@ def test_a_failing_summary_fails_the_run(tmp_path: Path, monkeypatch: pytest.Mon
     lines: list[str] = []
     # The recorder stopped on SIGINT, so nobody recovers the bag: reading it fails.
     assert orch.finish_bag(tmp_path / 'bag', 'SIGINT', 0, lines.append) == orch.EXIT_FAILED
-    assert 'recover_bag' in lines[-1]
+    assert 'crowd_bags.recovery' in lines[-1]
     assert orch.finish_bag(tmp_path / 'none', 'SIGINT', 0, lines.append) == orch.EXIT_FAILED
 
 

@@ -7,7 +7,7 @@ the workspace.
 
 Crash safety: ``BagWriter`` closes the open MCAP chunk, flushes the file and rewrites
 ``metadata.yaml`` at least every ``flush_period_s`` (1 s), so a process killed with SIGKILL
-loses at most about its last second. Such a file has no summary section; ``recover_bag``
+loses at most about its last second. Such a file has no summary section; ``recovery.recover_bag``
 rebuilds a complete, indexed bag with true counts from what reached the disk.
 
 Log times (see ``LogTimeSource``): a message whose type starts with a stamp (a
@@ -21,24 +21,18 @@ from __future__ import annotations
 
 import os
 import struct
-import sys
-import tempfile
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
 from typing import Any, Final, NamedTuple, cast
 
 import yaml
 from mcap.exceptions import McapError
-from mcap.records import Channel, Message, Schema
-from mcap.stream_reader import StreamReader
 from rosbags.highlevel import AnyReader, AnyReaderError
-from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability
-from rosbags.interfaces import Nodetype, QosTime
+from rosbags.interfaces import Nodetype, Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import ReaderError, StoragePlugin, Writer, WriterError
-from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
+from rosbags.rosbag2.metadata import dump_qos_v9
 from rosbags.rosbag2.storage_mcap import McapWriter
 from rosbags.typesys import Stores, TypesysError, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
@@ -369,22 +363,8 @@ class BagWriter:
             writer.close()
 
 
-@dataclass(frozen=True)
-class RecoveryReport:
-    """What ``recover_bag`` found and kept."""
-
-    path: Path
-    was_complete: bool  # the bag was closed cleanly; nothing was rewritten
-    counts: Mapping[str, int]  # messages per topic in the bag now
-    dropped_bytes: int  # bytes of the unreadable tail that were discarded
-
-    @property
-    def total(self) -> int:
-        """Messages in the bag now."""
-        return sum(self.counts.values())
-
-
-def _mcap_file(path: Path) -> Path:
+def mcap_file(path: Path) -> Path:
+    """The one .mcap file of the rosbag2 directory ``path`` (BagError: missing, or not one)."""
     if not path.is_dir():
         msg = f'bag {path} does not exist (expected a rosbag2 directory)'
         raise BagError(msg)
@@ -396,13 +376,13 @@ def _mcap_file(path: Path) -> Path:
 
 
 def _open_reader(path: Path) -> AnyReader:
-    _mcap_file(path)
+    mcap_file(path)
     try:
         reader = AnyReader([path])
         reader.open()
     except (AnyReaderError, ReaderError, TypesysError, McapError, OSError, KeyError,
             ValueError, struct.error) as err:
-        msg = f'cannot read bag {path}: {err} (a killed recording needs recover_bag)'
+        msg = f'cannot read bag {path}: {err} (a killed recording needs crowd_bags.recovery)'
         raise BagError(msg) from err
     return reader
 
@@ -434,108 +414,3 @@ def message_counts(path: Path | str) -> dict[str, int]:
         return counts
     finally:
         reader.close()
-
-
-def _qos_of(channel: Channel) -> list[Qos]:
-    text = channel.metadata.get('offered_qos_profiles', '')
-    try:
-        return parse_qos(text)
-    except (ReaderError, KeyError, TypeError):
-        return []
-
-
-def _copy_records(mcap_path: Path, writer: Writer) -> tuple[dict[str, int], int]:
-    """Copy every complete message of a possibly truncated MCAP into ``writer``.
-
-    Returns the messages per topic and the size of the unreadable tail that was dropped.
-    """
-    schemas: dict[int, Schema] = {}
-    conns = {}
-    counts: dict[str, int] = {}
-    good_end = 0
-    with mcap_path.open('rb') as stream:
-        try:
-            # Channels precede their messages in MCAP, so one pass suffices; the summary
-            # section repeats schemas and channels.
-            for record in StreamReader(stream).records:
-                if isinstance(record, Schema):
-                    schemas[record.id] = record
-                elif (isinstance(record, Channel) and record.schema_id in schemas
-                      and record.id not in conns):
-                    schema = schemas[record.schema_id]
-                    msgdef = schema.data.decode()
-                    typestore = get_typestore(Stores.EMPTY)
-                    typestore.register(get_types_from_msg(msgdef, schema.name))
-                    conns[record.id] = writer.add_connection(
-                        record.topic, schema.name, msgdef=msgdef,
-                        rihs01=typestore.hash_rihs01(schema.name),
-                        serialization_format=record.message_encoding,
-                        offered_qos_profiles=_qos_of(record),
-                    )
-                    counts[record.topic] = 0
-                elif isinstance(record, Message) and record.channel_id in conns:
-                    conn = conns[record.channel_id]
-                    writer.write(conn, record.log_time, record.data)
-                    counts[conn.topic] += 1
-                good_end = stream.tell()
-        except McapError as err:
-            if good_end == 0:
-                msg = f'{mcap_path} is not an MCAP file: {err}'
-                raise BagError(msg) from err
-        except (struct.error, ValueError):
-            pass  # a record cut off by the kill: everything before it is kept
-    return counts, mcap_path.stat().st_size - good_end
-
-
-def recover_bag(path: Path | str) -> RecoveryReport:
-    """Make the bag at ``path`` complete and indexed, keeping every message that reached the
-    disk, and rewrite metadata.yaml with the true counts. A clean bag is left as it is."""
-    path = Path(path)
-    mcap_path = _mcap_file(path)
-    try:
-        return RecoveryReport(path, True, message_counts(path), 0)
-    except BagError:
-        pass
-    with tempfile.TemporaryDirectory(dir=path.parent, prefix=f'.{path.name}.recover-') as tmp:
-        # rosbags names the file after its directory: build under the same name.
-        new_path = Path(tmp) / path.name
-        writer = Writer(new_path, version=ROSBAG2_VERSION, storage_plugin=StoragePlugin.MCAP)
-        writer.open()
-        try:
-            counts, dropped = _copy_records(mcap_path, writer)
-        finally:
-            writer.close()
-        new_mcap = new_path / f'{path.name}.mcap'
-        os.replace(new_mcap, path / new_mcap.name)
-        if mcap_path.name != new_mcap.name:
-            mcap_path.unlink()
-        os.replace(new_path / 'metadata.yaml', path / 'metadata.yaml')
-    return RecoveryReport(path, False, counts, dropped)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """`python -m crowd_bags.bag recover BAG...`: close bags whose recorder died (and whose
-    orchestrator could not recover them), keeping every message that reached the disk."""
-    import argparse
-
-    parser = argparse.ArgumentParser(prog='python -m crowd_bags.bag', description=(main.__doc__ or '').split('\n')[0])
-    sub = parser.add_subparsers(dest='command', required=True)
-    recover = sub.add_parser('recover', help='make bags complete and indexed, rewrite metadata.yaml')
-    recover.add_argument('bags', type=Path, nargs='+')
-    args = parser.parse_args(argv)
-    code = 0
-    for path in args.bags:
-        try:
-            report = recover_bag(path)
-        except BagError as err:
-            print(f'{path}: {err}', file=sys.stderr)
-            code = 2
-            continue
-        state = ('already complete' if report.was_complete else
-                 f'recovered, dropped the last {report.dropped_bytes} bytes')
-        print(f'{path}: {state}; {report.total} messages')
-    return code
-
-
-if __name__ == '__main__':
-    sys.exit(main())

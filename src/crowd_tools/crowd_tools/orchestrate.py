@@ -33,7 +33,7 @@ from typing import Any
 
 import yaml
 
-from crowd_bags import bag
+from crowd_bags import bag, recovery
 from crowd_wiring import topics
 
 from .errors import CrowdToolsError
@@ -305,7 +305,7 @@ def finish_bag(bag_path: Path, recorder_stop: str | None, code: int,
         return code or EXIT_FAILED
     if recorder_stop in ('SIGKILL', 'exited'):
         try:
-            report = bag.recover_bag(bag_path)
+            report = recovery.recover_bag(bag_path)
         except bag.BagError as err:
             say(f'bag: {err}')
             return code or EXIT_FAILED

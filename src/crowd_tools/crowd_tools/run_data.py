@@ -2,7 +2,7 @@
 evaluate.py.
 
 Truncation (a run cut short still evaluates; its report says so and why), any of:
-the bag was not closed (no MCAP summary: it is read through ``bag.recover_bag`` on a
+the bag was not closed (no MCAP summary: it is read through ``recovery.recover_bag`` on a
 temporary copy, the original is left as it is); ``metadata.yaml`` lists more messages on a
 topic than the bag holds (a cut last chunk); ground-truth steps are missing between the
 first and the last; and, from ``run.yaml`` when present: a non-zero exit code, a recorder
@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from crowd_bags import bag
+from crowd_bags import bag, recovery
 from crowd_wiring import topics
 from personality_estimator import personality
 
@@ -103,7 +103,7 @@ def run_name(bag_path: Path) -> str:
     return bag_path.parent.name if bag_path.name == 'bag' else bag_path.name
 
 
-def _readable(bag_path: Path, scratch: Path) -> tuple[Path, bag.RecoveryReport | None]:
+def _readable(bag_path: Path, scratch: Path) -> tuple[Path, recovery.RecoveryReport | None]:
     """The bag itself when it is complete, else a recovered copy in ``scratch``."""
     try:
         bag.message_counts(bag_path)
@@ -112,7 +112,7 @@ def _readable(bag_path: Path, scratch: Path) -> tuple[Path, bag.RecoveryReport |
         copy = scratch / bag_path.name
         shutil.copytree(bag_path, copy)
         try:
-            return copy, bag.recover_bag(copy)
+            return copy, recovery.recover_bag(copy)
         except bag.BagError as err:
             msg = f'{bag_path}: unreadable even after recovery: {err}'
             raise EvaluationError(msg) from err
@@ -136,7 +136,7 @@ def _run_info(bag_path: Path) -> dict[str, Any]:
     return info if isinstance(info, dict) else {}
 
 
-def truncation_reasons(bag_path: Path, recovery: bag.RecoveryReport | None, counts: Mapping[str, int],
+def truncation_reasons(bag_path: Path, recovery: recovery.RecoveryReport | None, counts: Mapping[str, int],
                        steps: np.ndarray) -> list[str]:
     """Why a run is judged truncated (see the module docstring); empty when it is complete."""
     reasons = []
