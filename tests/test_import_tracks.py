@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from crowd_bags import bag
-from crowd_bags.import_tracks import (ImportOptions, TrackImportError, convert, detect_format, main,
-                                          parse_columns)
+from crowd_bags.import_tracks import ImportOptions, convert, main
+from crowd_bags.track_files import TrackImportError, detect_format, parse_columns
 
 HOTEL_OBSMAT = Path("/work/shared/data/pedestrians/hotel_obsmat.txt")
 # Two people, positions in 1/8 m and 0.25 s steps so that every expected value is exact in binary.

@@ -5,4 +5,4 @@ The modules are imported one by one (`from crowd_bags import bag`); importing th
 loads none of them.
 """
 
-__all__ = ["bag", "errors", "import_tracks", "recorder_node", "recovery"]
+__all__ = ["bag", "errors", "import_tracks", "recorder_node", "recovery", "track_files"]
