@@ -29,7 +29,7 @@ import numpy as np
 import torch
 from _common import print_table, write_result
 from active_planner.coverage import CoverageConfig
-from active_planner.planner import CostConfig, PlannerConfig
+from active_planner.planner_io import CostConfig, PlannerConfig
 from active_planner.rollout import RolloutConfig
 from active_planner.seek import SeekConfig
 from bench_planner import Loop, shipped

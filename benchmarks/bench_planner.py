@@ -25,7 +25,8 @@ from _common import print_table, write_sections
 from active_planner.comfort import ComfortConfig
 from active_planner.coverage import CoverageConfig
 from active_planner.seek import SeekConfig
-from active_planner.planner import ActivePlanner, CostConfig, PlannerConfig, PlannerObservation, body_command
+from active_planner.planner import ActivePlanner
+from active_planner.planner_io import CostConfig, PlannerConfig, PlannerObservation, body_command
 from active_planner.rollout import CrowdWorld, RolloutConfig, make_learned_crowd
 from crowd_sim_node.motion import LearnedMotion
 from crowd_sim_node.simulation import SimConfig, Simulation

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from active_planner.comfort import ComfortConfig, ComfortSchedule
 from active_planner.errors import PlannerError
-from active_planner.planner import ActivePlanner, CostConfig, PlannerConfig, PlannerObservation
+from active_planner.planner import ActivePlanner
+from active_planner.planner_io import CostConfig, PlannerConfig, PlannerObservation
 from active_planner.rollout import ConstantVelocityCrowd
 from personality_estimator.scenarios import make_scenario
 from personality_estimator.units import D_H_M

@@ -8,7 +8,7 @@ import torch
 from active_planner.costs import (CollisionCost, CostInputs, GoalCost, InformationGainCost, WallCost,
                                   evaluate_terms)
 from active_planner.errors import PlannerError
-from active_planner.planner import CostConfig
+from active_planner.planner_io import CostConfig
 from personality_estimator.belief import uniform
 from personality_estimator.scenarios import make_scenario
 from personality_estimator.units import paper_sq_to_m2

@@ -9,7 +9,8 @@ import torch
 from active_planner.comfort import ComfortConfig
 from active_planner.coverage import CoverageConfig, CoverageMap
 from active_planner.errors import PlannerError
-from active_planner.planner import ActivePlanner, CostConfig, PlannerConfig, PlannerObservation
+from active_planner.planner import ActivePlanner
+from active_planner.planner_io import CostConfig, PlannerConfig, PlannerObservation
 from active_planner.rollout import ConstantVelocityCrowd, CrowdWorld
 from personality_estimator.scenarios import make_scenario
 from personality_estimator.units import DT_S

@@ -8,7 +8,8 @@ import pytest
 from active_planner.comfort import ComfortConfig
 from active_planner.errors import PlannerError
 from active_planner.goals import GoalConfig, PathCarrot
-from active_planner.planner import ActivePlanner, CostConfig, PlannerConfig
+from active_planner.planner import ActivePlanner
+from active_planner.planner_io import CostConfig, PlannerConfig
 from active_planner.rollout import ConstantVelocityCrowd
 from personality_estimator.scenarios import make_scenario
 

@@ -11,7 +11,8 @@ from personality_estimator.maps import OccupancyMap, load_map_yaml
 from personality_estimator.scenarios import ScenarioError, make_world, map_world, open_world
 from active_planner.comfort import ComfortConfig
 from active_planner.errors import PlannerError
-from active_planner.planner import ActivePlanner, CostConfig, PlannerConfig, PlannerObservation
+from active_planner.planner import ActivePlanner
+from active_planner.planner_io import CostConfig, PlannerConfig, PlannerObservation
 from active_planner.rollout import ConstantVelocityCrowd
 
 

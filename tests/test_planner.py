@@ -14,8 +14,9 @@ from active_planner.costs import CostInputs
 from active_planner.crowd_features import FeatureBuilder, WallSet
 from active_planner.errors import PlannerError
 from active_planner.model_ops import JACOBIAN_STEP, ModelOps
-from active_planner.planner import (ActivePlanner, CostConfig, LoopCarrot, PlannerConfig, PlannerObservation,
-                                    body_command)
+from active_planner.planner import ActivePlanner
+from active_planner.goals import LoopCarrot
+from active_planner.planner_io import CostConfig, PlannerConfig, PlannerObservation, body_command
 from active_planner.rollout import ConstantVelocityCrowd, CrowdWorld, RolloutConfig, make_learned_crowd
 from personality_estimator import personality
 from personality_estimator.belief import entropy, expected_personality, uniform, update

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from active_planner.comfort import ComfortConfig
 from active_planner.errors import PlannerError
-from active_planner.planner import ActivePlanner, CostConfig, PlannerConfig, PlannerObservation
+from active_planner.planner import ActivePlanner
+from active_planner.planner_io import CostConfig, PlannerConfig, PlannerObservation
 from active_planner.rollout import ConstantVelocityCrowd
 from active_planner.seek import Seeker, SeekConfig
 import torch

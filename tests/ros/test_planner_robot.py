@@ -249,7 +249,7 @@ def test_the_example_robot_parameters_file_loads(model_file) -> None:
 
 
 def test_beyond_max_agents_the_farthest_people_are_dropped() -> None:
-    from active_planner.planner import PlannerObservation, nearest_people
+    from active_planner.planner_io import PlannerObservation, nearest_people
 
     positions = np.array([[10.0, 0.0], [1.0, 0.0], [5.0, 0.0], [2.0, 0.0]])
     obs = PlannerObservation(0.0, np.zeros(2), np.zeros(2), 0.0, np.array([4, 5, 6, 7]), positions, np.zeros((4, 2)),

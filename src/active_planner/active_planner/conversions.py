@@ -17,7 +17,7 @@ from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from .errors import PlannerError
-from .planner import PlannerObservation, PlanResult
+from .planner_io import PlanResult, PlannerObservation
 from .rollout import uniform_log_beliefs
 
 MIN_PROBABILITY = 1e-300   # log of a zero probability from a float32 message

@@ -62,7 +62,8 @@ from .coverage import CoverageConfig
 from .drive import DriveConfig, limit_command
 from .errors import PlannerError
 from .goals import GoalConfig
-from .planner import ActivePlanner, CostConfig, PlannerConfig, PlanResult, nearest_people
+from .planner import ActivePlanner
+from .planner_io import CostConfig, PlanResult, PlannerConfig, nearest_people
 from .rollout import ConstantVelocityCrowd, RolloutConfig, make_learned_crowd
 from .seek import SeekConfig
 
