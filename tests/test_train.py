@@ -10,15 +10,8 @@ import torch
 from personality_estimator.errors import ConfigError, DatasetError
 from personality_estimator.features import NEIGHBOUR_CHANNELS, STATE_SIZE, Features
 from personality_estimator.model import ModelConfig, load_model
-from personality_estimator.train import (
-    HEADING_ESTIMATED,
-    HEADING_FROM_GOAL,
-    TrainConfig,
-    TrainingSet,
-    main,
-    split_by_episode,
-    train,
-)
+from personality_estimator.train import TrainConfig, main, split_by_episode, train
+from personality_estimator.training_set import HEADING_ESTIMATED, HEADING_FROM_GOAL, TrainingSet
 from personality_estimator.units import MAX_NEIGHBOURS, NUM_RAYS, T_H
 
 TINY_MODEL = ModelConfig(state_hidden=16, ray_channels=4, ray_code_size=16, neighbour_hidden=8,

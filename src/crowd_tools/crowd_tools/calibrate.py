@@ -47,7 +47,7 @@ from personality_estimator.observation import Observation
 from personality_estimator.features import MIN_FACING_SPEED_MPS
 from personality_estimator.likelihood import cauchy_scale
 from personality_estimator.model import BehaviourModel, load_model, save_model
-from personality_estimator.train import HEADING_SOURCE_NAMES, TrainingSet
+from personality_estimator.training_set import HEADING_SOURCE_NAMES, TrainingSet
 
 from crowd_sim_node.simulation import SimConfig, Simulation
 

@@ -41,7 +41,7 @@ import dataclasses
 import numpy as np
 from personality_estimator import personality
 from personality_estimator.features import build_features, estimate_heading, facing_yaw, to_ego, to_world
-from personality_estimator.train import HEADING_ESTIMATED, HEADING_FROM_GOAL, TrainingSet
+from personality_estimator.training_set import HEADING_ESTIMATED, HEADING_FROM_GOAL, TrainingSet
 from personality_estimator.units import D_H_M, D_R_M, T_H
 from tqdm import tqdm
 

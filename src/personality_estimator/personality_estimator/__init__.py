@@ -8,5 +8,5 @@ loads none of them.
 __all__ = [
     "belief", "conversions", "errors", "estimator", "estimator_node", "features",
     "geometry", "likelihood", "maps", "model", "observation", "pairing", "personality",
-    "replay", "resample", "scenarios", "tracks", "train", "units"
+    "replay", "resample", "scenarios", "tracks", "train", "training_set", "units"
 ]
