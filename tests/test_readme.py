@@ -20,7 +20,7 @@ def node_configs():
     from active_planner.patrol import PatrolConfig
     from active_planner.patrol_node import PatrolNodeConfig
     from active_planner.planner_io import CostConfig, PlannerConfig
-    from active_planner.planner_node import PlannerNodeConfig
+    from active_planner.planner_node_config import PlannerNodeConfig
     from active_planner.rollout import RolloutConfig
     from active_planner.seek import SeekConfig
     from crowd_sim_node.sim_node import SimNodeConfig

@@ -28,25 +28,19 @@ import signal
 import sys
 import time
 from collections import OrderedDict, deque
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import rclpy
 import rclpy.utilities
 import torch
-from crowd_msgs.msg import PersonalityBeliefArray, PersonalityGrid, PlannerDiagnostics, TrackedAgentArray
+from crowd_wiring.ros_params import declare_config, refuse_unknown_parameters
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped, Twist, TwistStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
-from crowd_wiring import topics
-from crowd_wiring.config import param, parameter_defaults
-from personality_estimator.errors import EstimatorError
+from personality_estimator.conversions import stamp_ahead
+from personality_estimator.errors import ConfigError, EstimatorError
 from personality_estimator.estimator import SHIPPED_MODEL
 from personality_estimator.model import load_model
-from personality_estimator import conversions as estimator_conversions
-from personality_estimator.conversions import stamp_ahead
-from crowd_wiring.ros_params import declare_config, refuse_unknown_parameters
-from personality_estimator.errors import ConfigError
 from personality_estimator.scenarios import ScenarioError, make_world, map_world, open_world
 from personality_estimator.units import DT_S
 from rclpy.executors import ExternalShutdownException
@@ -56,6 +50,10 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Bool, Header
 from visualization_msgs.msg import MarkerArray
 
+from crowd_msgs.msg import PersonalityBeliefArray, PersonalityGrid, PlannerDiagnostics, TrackedAgentArray
+from crowd_wiring import topics
+from personality_estimator import conversions as estimator_conversions
+
 from . import conversions
 from .comfort import ComfortConfig
 from .coverage import CoverageConfig
@@ -63,13 +61,12 @@ from .drive import DriveConfig, limit_command
 from .errors import PlannerError
 from .goals import GoalConfig
 from .planner import ActivePlanner
-from .planner_io import CostConfig, PlanResult, PlannerConfig, nearest_people
+from .planner_io import CostConfig, PlannerConfig, PlanResult, nearest_people
 from .rollout import ConstantVelocityCrowd, RolloutConfig, make_learned_crowd
 from .seek import SeekConfig
+from .planner_node_config import PARAMETERS as PARAMETERS  # what the orchestrator checks a run against
+from .planner_node_config import PlannerNodeConfig
 
-SYNCS = ("lockstep", "latest")
-COMMAND_TYPES = ("twist", "twist_stamped")
-ROBOT_POSE_SOURCES = ("odometry", "pose")
 LOCKSTEP_QOS = topics.profile(topics.Qos.LOCKSTEP)
 # latest: room for the odometries of one plan (20 Hz and more), so the node itself drops and counts the older ones
 LATEST_ODOMETRY_QOS = topics.profile(topics.Qos.LATEST, depth=10)
@@ -83,44 +80,6 @@ LIVE_TIMER_PERIOD_S = 0.005   # latest: an odometry is planned about one tick af
 TAIL_WINDOW = 20              # latest: plans whose run past the deadline is reserved from the next budget
 LOG_THROTTLE_S = 5.0
 DROP_LOG_PERIOD_S = 10.0
-
-
-@dataclass(frozen=True)
-class PlannerNodeConfig:
-    scenario: str = param("room", "the built-in world whose waypoint loop and walls are used (room, ring, ring3x), or open (no walls, no loop)")
-    map_yaml: str = param("", "a map_server map (YAML + PGM) whose occupied cells are the walls; replaces scenario")
-    map_topic: str = param("", "a latched nav_msgs/OccupancyGrid topic (e.g. /map) whose occupied cells are the walls; no walls until it comes; replaces scenario")
-    model_path: str = param("", "behaviour-model weights (.pt); empty = the model shipped with personality_estimator")
-    time_budget_s: float = param(0.25, "latest: a plan is cut short (the best so far is commanded) this long after its odometry arrived (wall s); lockstep plans are never cut, so results do not depend on compute speed")
-    beliefs_wait_s: float = param(0.5, "lockstep: wait this long for the tracks and beliefs of an odometry's stamp (wall s)")
-    torch_threads: int = param(1, "torch intra-op threads (the graph shares few cores)")
-    planning_frame: str = param("map", "frame every input must be in (the odometry with robot_pose_source odometry, the tracks, goal_pose, goal_path, the robot pose); others are refused")
-    base_frame_id: str = param("base_link", "the robot's body frame: frame_id of a twist_stamped command, and the odometry's child frame with robot_pose_source pose")
-    command_type: str = param("twist", "cmd_vel type: twist (geometry_msgs/Twist) or twist_stamped (geometry_msgs/TwistStamped, stamped with its odometry's stamp)")
-    robot_pose_source: str = param("odometry", "odometry (its pose is in planning_frame) or pose (position and yaw from the latest geometry_msgs/PoseWithCovarianceStamped on amcl_pose, velocity from the odometry's twist)")
-    sync: str = param("lockstep", "lockstep: answer every odometry in order on the tracks and beliefs of its stamp (the simulator); latest: plan only the newest odometry on the newest tracks and beliefs, dropping and counting older odometries (a live robot)")
-    max_clock_skew_s: float = param(5.0, "refuse robot/odom and tracked_agents stamped more than this ahead of the node's clock (s): such a stamp would move the node's notion of now for good; 0 = no check")
-    max_agents: int = param(200, "people per step beyond this, farthest from the robot first, are dropped and counted (bounds the step time)")
-    stale_after_s: float = param(0.5, "latest: command a stop while robot/odom or tracked_agents are older than this on the node's clock (s); 0 = off")
-
-    def validate(self) -> None:
-        if not (self.time_budget_s > 0 and self.beliefs_wait_s >= 0 and self.torch_threads >= 1):
-            raise PlannerError(f"need time_budget_s > 0, beliefs_wait_s >= 0, torch_threads >= 1, got "
-                               f"{self.time_budget_s}, {self.beliefs_wait_s}, {self.torch_threads}")
-        for name, allowed in (("sync", SYNCS), ("command_type", COMMAND_TYPES), ("robot_pose_source", ROBOT_POSE_SOURCES)):
-            if getattr(self, name) not in allowed:
-                raise PlannerError(f"{name}: {getattr(self, name)!r} is not one of {', '.join(allowed)}")
-        for name in ("stale_after_s", "max_clock_skew_s"):
-            if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
-                raise PlannerError(f"{name}: must be finite and >= 0, got {getattr(self, name)}")
-        if self.max_agents < 1:
-            raise PlannerError(f"max_agents: must be >= 1, got {self.max_agents}")
-        if not (self.planning_frame and self.base_frame_id):
-            raise PlannerError("planning_frame and base_frame_id: must not be empty")
-
-
-PARAMETERS = parameter_defaults(PlannerNodeConfig, RolloutConfig, PlannerConfig, CostConfig, ComfortConfig,
-                                CoverageConfig, GoalConfig, DriveConfig, SeekConfig)   # what the orchestrator checks a run against
 
 
 def _keep(store: OrderedDict[float, Any], stamp: float, value: Any, kept: int) -> None:
