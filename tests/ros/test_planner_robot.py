@@ -228,11 +228,11 @@ def test_live_rate_inputs_keep_the_command_latency_bounded(ros, model_file) -> N
         executor.shutdown()
         planner.destroy_node()
     summary = latency_summary(live.latencies, WINDOW_S)
-    print(summary, "dropped", planner.dropped_odometries, "of", live.odometries)
+    print(summary, "dropped", planner.inputs.dropped_odometries, "of", live.odometries)
     # The host's speed is not asserted (bench_live_latency.py measures the latency); what a user
     # depends on is that nothing queues: old odometries are dropped and the latency does not grow.
     assert summary["p95_last_s"] <= 1.5 * summary["p95_first_s"] + 0.05, summary
-    assert planner.dropped_odometries > 0 and summary["commands"] > 0
+    assert planner.inputs.dropped_odometries > 0 and summary["commands"] > 0
 
 
 def test_the_example_robot_parameters_file_loads(model_file) -> None:

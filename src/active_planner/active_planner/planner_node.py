@@ -27,7 +27,7 @@ import re
 import signal
 import sys
 import time
-from collections import OrderedDict, deque
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -65,6 +65,7 @@ from .planner_io import CostConfig, PlannerConfig, PlanResult, nearest_people
 from .rollout import ConstantVelocityCrowd, RolloutConfig, make_learned_crowd
 from .seek import SeekConfig
 from .planner_node_config import PARAMETERS as PARAMETERS  # what the orchestrator checks a run against
+from .input_pairing import PlannerInputs
 from .planner_node_config import PlannerNodeConfig
 
 LOCKSTEP_QOS = topics.profile(topics.Qos.LOCKSTEP)
@@ -74,30 +75,11 @@ LATEST_QOS = topics.profile(topics.Qos.LATEST)  # latest: only the newest tracks
 OUTPUT_QOS = topics.profile(topics.Qos.STATE)
 MARKER_QOS = topics.profile(topics.Qos.LATEST)
 LATCHED_QOS = topics.profile(topics.Qos.LATCHED)
-KEPT_STAMPS = 200
 TIMER_PERIOD_S = 0.01
 LIVE_TIMER_PERIOD_S = 0.005   # latest: an odometry is planned about one tick after the queue is drained
 TAIL_WINDOW = 20              # latest: plans whose run past the deadline is reserved from the next budget
 LOG_THROTTLE_S = 5.0
 DROP_LOG_PERIOD_S = 10.0
-
-
-def _keep(store: OrderedDict[float, Any], stamp: float, value: Any, kept: int) -> None:
-    store[stamp] = value
-    while len(store) > kept:
-        store.popitem(last=False)
-
-
-def _latest(store: OrderedDict[float, Any], stamp: float) -> Any:
-    """The value of `stamp`, else of the latest earlier stamp, else None."""
-    if stamp in store:
-        return store[stamp]
-    earlier = [s for s in store if s < stamp]
-    return store[max(earlier)] if earlier else None
-
-
-def _newest(store: OrderedDict[float, Any]) -> Any:
-    return next(reversed(store.values())) if store else None
 
 
 class PlannerNode(Node):
@@ -125,15 +107,10 @@ class PlannerNode(Node):
         self.live = self.settings.sync == "latest"
         self.num_personalities = 1
         self.grid: np.ndarray | None = None      # the estimator's, once it came
-        self.pending: OrderedDict[float, tuple[Odometry, float]] = OrderedDict()   # lockstep: stamp -> (odometry, wall arrival)
-        self.newest_odometry: tuple[Odometry, float] | None = None                 # latest: the one to plan next
+        self.inputs = PlannerInputs(self.live)
         self.odometry_since_tick = False     # latest: an odometry was taken since the last timer tick
-        self.dropped_odometries = 0        # latest: older odometries never planned
         self.tails_s: deque[float] = deque(maxlen=TAIL_WINDOW)   # latest: how long recent cut plans ran past their deadline
         self._dropped_logged = 0
-        self.tracks: OrderedDict[float, TrackedAgentArray] = OrderedDict()
-        self.beliefs: OrderedDict[float, dict[int, np.ndarray]] = OrderedDict()
-        self.kept_stamps = 1 if self.live else KEPT_STAMPS
         self.robot_pose: PoseWithCovarianceStamped | None = None
         self.has_goal = self.goal_config.goal_source == "patrol"
         self.arrival_reported = False
@@ -237,13 +214,10 @@ class PlannerNode(Node):
         if not self._in_time("robot/odom", msg.header):
             return                                           # its stamp is not "now": it answers nothing
         self.received_s["robot/odom"] = self._now_s()
+        self.inputs.add_odometry(conversions.stamp_to_seconds(msg.header.stamp), msg, time.perf_counter())
         if self.live:
-            if self.newest_odometry is not None:
-                self.dropped_odometries += 1
-            self.newest_odometry = (msg, time.perf_counter())
             self.odometry_since_tick = True
             return
-        self.pending[conversions.stamp_to_seconds(msg.header.stamp)] = (msg, time.perf_counter())
         self.plan_ready(waited_out=False)
 
     def on_tracks(self, msg: TrackedAgentArray) -> None:
@@ -252,7 +226,7 @@ class PlannerNode(Node):
         # A track in another frame is kept all the same: its step is then answered with a stop.
         if self._in_frame("tracked_agents", msg.header.frame_id, self.settings.planning_frame):
             self.received_s["tracked_agents"] = self._now_s()
-        _keep(self.tracks, conversions.stamp_to_seconds(msg.header.stamp), msg, self.kept_stamps)
+        self.inputs.tracks.add(conversions.stamp_to_seconds(msg.header.stamp), msg)
         if not self.live:
             self.plan_ready(waited_out=False)
 
@@ -262,7 +236,7 @@ class PlannerNode(Node):
         except (ValueError, TypeError) as err:
             self.get_logger().warning(f"personality/beliefs skipped: {err}", throttle_duration_sec=LOG_THROTTLE_S)
             return
-        _keep(self.beliefs, conversions.stamp_to_seconds(msg.header.stamp), beliefs, self.kept_stamps)
+        self.inputs.beliefs.add(conversions.stamp_to_seconds(msg.header.stamp), beliefs)
         if not self.live:
             self.plan_ready(waited_out=False)
 
@@ -309,10 +283,9 @@ class PlannerNode(Node):
         # once a tick has gone by without a new odometry, so the queue that built up during a plan is
         # drained (and its older odometries dropped) first.
         drained, self.odometry_since_tick = not self.odometry_since_tick, False
-        if drained and self.newest_odometry is not None:
-            odometry, arrived = self.newest_odometry
-            self.newest_odometry = None
-            self.step(conversions.stamp_to_seconds(odometry.header.stamp), odometry, arrived)
+        newest = self.inputs.take_newest() if drained else None
+        if newest is not None:
+            self.step(newest.stamp_s, newest.odometry, newest.arrived_s)
 
     def input_age_s(self) -> float:
         """Age (node clock) of the older of the last good odometry and tracks (since start when none came)."""
@@ -333,11 +306,11 @@ class PlannerNode(Node):
         self.stale_stopped = stale
 
     def log_drops(self) -> None:
-        if self.dropped_odometries > self._dropped_logged:
-            self.get_logger().info(f"dropped {self.dropped_odometries - self._dropped_logged} older odometries in the "
-                                   f"last {DROP_LOG_PERIOD_S:.0f} s ({self.dropped_odometries} in all): each plan "
-                                   "takes the newest")
-            self._dropped_logged = self.dropped_odometries
+        dropped = self.inputs.dropped_odometries
+        if dropped > self._dropped_logged:
+            self.get_logger().info(f"dropped {dropped - self._dropped_logged} older odometries in the "
+                                   f"last {DROP_LOG_PERIOD_S:.0f} s ({dropped} in all): each plan takes the newest")
+            self._dropped_logged = dropped
 
     # ---- commands ----------------------------------------------------------------------------
     def publish_command(self, desired: np.ndarray | None, stamp: Any | None) -> None:
@@ -366,18 +339,14 @@ class PlannerNode(Node):
     # ---- planning ----------------------------------------------------------------------------
     def plan_ready(self, waited_out: bool) -> None:
         """lockstep: plan every pending odometry, in order, whose inputs are there (or whose wait is over)."""
-        while self.pending:
-            stamp, (odometry, arrived) = next(iter(self.pending.items()))
-            # Without any beliefs yet (no estimator, or crowd-level mode) there is nothing to wait for.
-            complete = stamp in self.tracks and (stamp in self.beliefs or not self.beliefs)
-            if not complete and not (waited_out and time.perf_counter() - arrived > self.settings.beliefs_wait_s):
-                return
-            del self.pending[stamp]
-            if not complete:
+        # Without any beliefs yet (no estimator, or crowd-level mode) there is nothing to wait for.
+        while (ready := self.inputs.next_ready(time.perf_counter() if waited_out else None,
+                                               self.settings.beliefs_wait_s)) is not None:
+            if not ready.complete:
                 self.get_logger().warning(
-                    f"step {stamp:.3f} s: tracks or beliefs of this stamp missing after "
+                    f"step {ready.stamp_s:.3f} s: tracks or beliefs of this stamp missing after "
                     f"{self.settings.beliefs_wait_s:.2f} s; planning with the latest", throttle_duration_sec=LOG_THROTTLE_S)
-            self.step(stamp, odometry, arrived, inputs_late=not complete)
+            self.step(ready.stamp_s, ready.odometry, ready.arrived_s, inputs_late=not ready.complete)
 
     def stop_reason(self) -> str | None:
         """Why this step is answered with a stop instead of a plan (None: plan)."""
@@ -397,9 +366,8 @@ class PlannerNode(Node):
         # deadline (finishing a rollout step, selection, NN_f), so the command's latency stays within it.
         deadline = (arrived + self.settings.time_budget_s - max(self.tails_s, default=0.0) if self.live
                     else None)
-        tracks = ((_newest(self.tracks) if self.live else _latest(self.tracks, stamp))
-                  or TrackedAgentArray(header=Header(frame_id=self.settings.planning_frame)))
-        beliefs = _newest(self.beliefs) if self.live else _latest(self.beliefs, stamp)
+        tracks, beliefs = self.inputs.for_stamp(stamp)
+        tracks = tracks or TrackedAgentArray(header=Header(frame_id=self.settings.planning_frame))
         result: PlanResult | None = None
         desired: np.ndarray | None = None
         reason = self.stop_reason()
