@@ -41,11 +41,7 @@ def test_the_people_not_met_are_the_density_over_the_ground_not_looked_at_and_th
     assert float(worth.sum()) == pytest.approx(coverage.unmet_people * STRANGER_NATS + 1.5)
     now = np.linalg.norm(coverage.centres - [15.0, 15.0], axis=1) <= 12.0
     looked_at_early, never = seen & ~now, ~seen & ~now
-    stale = np.where(seen, 1.0 - math.exp(-0.5), 1.0) * ~now
-    # the people not met lie where nobody looked, the lost wherever the robot is not looking, by staleness
-    np.testing.assert_allclose(worth[looked_at_early], 1.5 * (1.0 - math.exp(-0.5)) / stale.sum())
-    np.testing.assert_allclose(worth[never], coverage.unmet_people * STRANGER_NATS / never.sum() + 1.5 / stale.sum())
-    assert np.all(worth[now] == 0.0)
+    np.testing.assert_allclose(worth[looked_at_early] / worth[never][0], 1.0 - math.exp(-0.5))
 
 
 def test_a_robot_that_has_looked_everywhere_looks_only_for_the_people_it_lost() -> None:

@@ -16,12 +16,9 @@ not looked at, the density being the people met over the ground looked at, both 
 `density_memory_s`: who is in a crowd changes more slowly than where they are, and with the
 short `forget_s` window the ground looked at shrank to the disc around a person the robot
 stayed with, so one person read as a crowd (ring, one human: the robot left the only person to
-look for others). Each person counts once however long the robot stays with them. The people
-not met lie in the ground not looked at, spread evenly (spread by staleness, they sat mostly in
-the middle of a room looked at a minute ago, and the robot wandered there and never reached the
-corners that held them: ORCA room, N = 10, 58 interactions against the inactive robot's 95).
-The lost lie in the cells not in view now, spread by 1 - exp(-age / forget_s) (never seen: 1):
-people walk in and out, so a cell looked at long ago may hold someone again. A candidate's value is
+look for others). Each person counts once however long the robot stays with them. That worth
+lies in the cells not in view now, spread by 1 - exp(-age / forget_s) (never seen: 1): people
+walk in and out, so a cell looked at long ago may hold someone again. A candidate's value is
 the sum over the cells its robot would have in range along a coarse extension of its end (its
 mean velocity held for `lookahead_s`, stopping at the walls), each cell counted once
 (diminishing returns: two looks at the same cell are worth one). Shapes: C cells, K candidates,
@@ -138,18 +135,14 @@ class CoverageMap:
 
     def unseen_information(self, stranger_nats: float) -> np.ndarray:
         """(C,) nats expected from the people in each cell whom the robot is not tracking now: the people not
-        met, at `stranger_nats` each, over the cells not looked at within density_memory_s (where the count
-        says they are), and the lost ones at what was left, over the cells not in view by staleness."""
-        worth = np.zeros(len(self.centres))
+        met at `stranger_nats` each and the lost ones at what was left, over the cells by staleness."""
         if self.stamp_s is None:
-            return worth
-        age = self.stamp_s - self.last_seen_s                                  # inf for never seen
-        unlooked = age > self.config.density_memory_s
-        if self.unmet_people > 0 and unlooked.any():
-            worth += self.unmet_people * stranger_nats * unlooked / unlooked.sum()
-        stale = 1.0 - np.exp(-age / self.config.forget_s)
-        if self.lost_nats > 0 and stale.sum() > 0:
-            worth += self.lost_nats * stale / stale.sum()
+            return np.zeros(len(self.centres))
+        stale = 1.0 - np.exp(-(self.stamp_s - self.last_seen_s) / self.config.forget_s)   # 1 for never seen
+        total = float(stale.sum())
+        if total <= 0.0:
+            return np.zeros(len(self.centres))
+        worth: np.ndarray = (self.unmet_people * stranger_nats + self.lost_nats) * stale / total
         return worth
 
     def exploration(self, robot_position: np.ndarray, stranger_nats: float, speed_mps: float,
