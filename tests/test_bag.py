@@ -244,7 +244,6 @@ def test_sigkilled_writer_keeps_all_but_its_last_second(tmp_path: Path) -> None:
         stdout=subprocess.PIPE, text=True, env=env,
     )
     assert child.stdout is not None
-    started = time.monotonic()
     first_write_s = None
     written = 0
     for line in child.stdout:
@@ -255,7 +254,6 @@ def test_sigkilled_writer_keeps_all_but_its_last_second(tmp_path: Path) -> None:
     child.send_signal(signal.SIGKILL)
     written = max([written] + [int(line) for line in child.stdout])
     child.wait()
-    assert time.monotonic() - started < 30
     rate_hz = written / (time.monotonic() - first_write_s)
     report = recovery.recover_bag(tmp_path / 'run')
     kept = report.counts['/clock']

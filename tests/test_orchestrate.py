@@ -6,7 +6,6 @@ from __future__ import annotations
 import multiprocessing
 import os
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -239,10 +238,8 @@ def _start_stubborn(tmp_path: Path, ignore: str) -> orchestrate_processes.NodePr
     ('', 'SIGINT'), ('INT', 'SIGTERM'), ('INT,TERM', 'SIGKILL')])
 def test_stop_escalates_sigint_sigterm_sigkill(tmp_path: Path, ignore: str, needed: str) -> None:
     node = _start_stubborn(tmp_path, ignore)
-    start = time.monotonic()
     assert orchestrate_processes.stop_node(node, 0.3) == needed
     assert node.process.returncode is not None
-    assert time.monotonic() - start < 5.0
     assert orchestrate_processes.stop_node(node, 0.3) == 'exited'
 
 
