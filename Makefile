@@ -12,7 +12,7 @@ ARGS ?=
 PYTEST_ARGS ?=
 IN_ENV := source tools/env.sh &&
 
-.PHONY: setup lint test run bench train experiments faults game bots clean distclean
+.PHONY: setup lint test run bench train train-walkers experiments faults game bots clean distclean
 
 setup:
 	@bash tools/setup.sh
@@ -74,6 +74,22 @@ train: setup
 	    --init $(DATA_DIR)/behaviour_l1.pt --loss l1 --max-epochs 8 --patience-epochs 3 --batch-size 1024 \
 	    --learning-rate 1e-3 --num-threads 2 $(ARGS) && \
 	  python -m crowd_tools.calibrate --model $(MODEL) --data $(DATA_DIR)/orca_heldout.npz
+
+# The model for real pedestrians (estimator model_path 'walkers'): the simulation model fine-tuned
+# with the L1 loss on crowds in the walkers' personality space (preferred speeds re-fitted to
+# real walking, 0.5-2.1 m/s) whose people stop to stand a while (once a minute on average, 1-20 s),
+# with the probing robot, counterfactual labels and heading noise of the last stage above; then
+# the likelihood calibration on a held-out walkers' crowd. About 20 minutes on 2 cores.
+WALKERS_MODEL ?= src/personality_estimator/personality_estimator/models/walkers.pt
+WALKERS_CROWD = --personality-space walkers --stop-rate-per-min 1
+train-walkers: setup
+	@$(IN_ENV) python -m crowd_tools.dataset --out $(DATA_DIR)/walkers_train.npz --episodes 160 --seed 5 $(WALKERS_CROWD) \
+	    --probing-share 0.5 --near-robot-first --counterfactuals 2 --heading-noise-share 0.5 && \
+	  python -m crowd_tools.dataset --out $(DATA_DIR)/walkers_heldout.npz --episodes 30 --seed 6 $(WALKERS_CROWD) && \
+	  python -m personality_estimator.train --data $(DATA_DIR)/walkers_train.npz --out $(WALKERS_MODEL) \
+	    --init $(MODEL) --loss l1 --max-epochs 8 --patience-epochs 3 --batch-size 1024 \
+	    --learning-rate 1e-3 --num-threads 2 $(ARGS) && \
+	  python -m crowd_tools.calibrate --model $(WALKERS_MODEL) --data $(DATA_DIR)/walkers_heldout.npz
 
 # The paper's simulation experiments through the orchestrator, evaluated from the bags into
 # RESULTS.md and results/$(PRESET)/; complete runs under bags/experiments/ are skipped (resume).

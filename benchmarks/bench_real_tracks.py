@@ -1,6 +1,10 @@
-"""The shipped model and estimator on the two recorded ETH scenes (real people, not simulated).
+"""The shipped models and the estimator on the two recorded ETH scenes (real people, not simulated).
 
-    source tools/env.sh && python benchmarks/bench_real_tracks.py [--scenes eth,hotel]
+    source tools/env.sh && python benchmarks/bench_real_tracks.py [--scenes eth,hotel] [--models sim,walkers]
+
+Two models: "sim", the simulation default (the paper's personality space), and "walkers", trained
+on crowds in the walkers' space with people who stop (estimator model_path 'walkers'). Every
+figure below is given for each (column `model`); each model's PENs are read in its own space.
 
 Each scene's obsmat file (/work/shared/data/pedestrians/, positions only: the file's own
 velocities are not used) is imported with import_tracks at its native 0.4 s step (causal
@@ -52,7 +56,7 @@ from crowd_tools import metrics
 from crowd_tools.calibrate import calibrate_source, scored_tracks
 from personality_estimator import personality
 from personality_estimator.conversions import observation_from_msgs
-from personality_estimator.estimator import EstimatorConfig, PersonalityEstimator
+from personality_estimator.estimator import SHIPPED_MODELS, EstimatorConfig, PersonalityEstimator
 from personality_estimator.observation import Observation
 from personality_estimator.units import DT_S
 from scipy.stats import spearmanr
@@ -66,6 +70,7 @@ NEAR_M = 2.0
 SMOOTHING_STEPS = 3
 METHODS = ("model_belief", "model_fixed", "cv", "cv3")
 PRIOR_SAMPLES = 20000
+MODELS = {"sim": "", "walkers": "walkers"}     # name in the results -> estimator model_path
 
 
 @dataclasses.dataclass
@@ -77,6 +82,7 @@ class Run:
     near: list[bool]                           # someone within NEAR_M when the prediction was made
     speeds: dict[int, list[float]]             # id -> observed speeds on its steps
     final_pen: dict[int, np.ndarray]           # scored id -> expected PEN of its last belief
+    space: personality.ParameterSpace          # the model's: what its PENs mean in ORCA terms
     ticks: int = 0
     seconds: float = 0.0
 
@@ -92,15 +98,14 @@ def scene_centre(bag_path: Path) -> np.ndarray:
     return np.mean(positions, axis=0)
 
 
-def fixed_index(grid: np.ndarray) -> int:
+def fixed_index(grid: np.ndarray, space: personality.ParameterSpace) -> int:
     """The grid point nearest the prior's mean PEN."""
-    prior_mean = personality.sample_prior_pen(PRIOR_SAMPLES, np.random.default_rng(0)).mean(axis=0)
+    prior_mean = space.sample_prior_pen(PRIOR_SAMPLES, np.random.default_rng(0)).mean(axis=0)
     return int(metrics.nearest_grid_index(grid, prior_mean))
 
 
-def source_config(bag_path: Path) -> EstimatorConfig:
-    """The estimator with the likelihood scales `calibrate --bag` gives on `bag_path`."""
-    base = EstimatorConfig(scenario="open")
+def source_config(bag_path: Path, base: EstimatorConfig) -> EstimatorConfig:
+    """`base` with the likelihood scales `calibrate --bag` gives on `bag_path`."""
     found = calibrate_source(scored_tracks(bag_path, PersonalityEstimator(dataclasses.replace(base, forget_after_s=0.0))))
     return dataclasses.replace(base, sigma_mps=found["sigma_mps"], alpha=found["alpha"],
                                error_correlation_steps=found["error_correlation_steps"])
@@ -109,8 +114,8 @@ def source_config(bag_path: Path) -> EstimatorConfig:
 def run_scene(bag_path: Path, config: EstimatorConfig, robot_at: np.ndarray | None = None) -> Run:
     """Feed the bag's tracks to a fresh estimator; collect the one-step predictions and the final beliefs."""
     estimator = PersonalityEstimator(config)
-    fixed = fixed_index(estimator.grid)
-    run = Run([], {m: [] for m in METHODS}, [], {}, {})
+    fixed = fixed_index(estimator.grid, estimator.space)
+    run = Run([], {m: [] for m in METHODS}, [], {}, {}, estimator.space)
     beliefs: dict[int, np.ndarray] = {}            # id -> belief of the previous step
     history: dict[int, list[np.ndarray]] = {}      # id -> its last velocities on consecutive steps
     previous: Observation | None = None
@@ -181,7 +186,7 @@ def scene_row(base: Run, at_025: Run, with_robot: Run) -> dict[str, float | int]
     cats = categories(base)
     scored = sorted(cats)
     mean_speed = [float(np.mean(base.speeds[k])) for k in scored]
-    preferred = [float(personality.express(base.final_pen[k]).parameters[4]) for k in scored]
+    preferred = [float(base.space.express(base.final_pen[k]).parameters[4]) for k in scored]
     rho, p_value = spearmanr(mean_speed, preferred)
     shares = metrics.category_proportions(np.array([cats[k] for k in scored]))
     changed_resampling, n_resampling = changed_share(cats, categories(at_025))
@@ -195,10 +200,30 @@ def scene_row(base: Run, at_025: Run, with_robot: Run) -> dict[str, float | int]
             "estimator_s": round(base.seconds, 1)}
 
 
+def _measure(scene: str, model: str, likelihood: str, config: EstimatorConfig, native: Path, resampled: Path,
+             centre: np.ndarray, prediction_rows: list[dict[str, object]], scene_rows: list[dict[str, object]]) -> None:
+    """One scene, model and likelihood: the three runs, their prediction and scene rows."""
+    base, at_025 = run_scene(native, config), run_scene(resampled, config)
+    with_robot = run_scene(native, config, centre)
+    observed = np.array(base.observed)
+    near = np.array(base.near)
+    for subset, mask in (("all", np.ones(len(near), bool)), (f"near<{NEAR_M:g}m", near)):
+        for method in METHODS:
+            prediction_rows.append({"scene": scene, "model": model, "likelihood": likelihood, "subset": subset,
+                                    "method": method, "samples": int(mask.sum()),
+                                    **errors(observed[mask], np.array(base.predicted[method])[mask])})
+    scene_rows.append({"scene": scene, "model": model, "likelihood": likelihood, **scene_row(base, at_025, with_robot)})
+    print(f"{scene} ({model} model, {likelihood} likelihood): {scene_rows[-1]['people_scored']} people scored, "
+          f"{base.ticks} model steps, runs {base.seconds:.0f} / {at_025.seconds:.0f} / "
+          f"{with_robot.seconds:.0f} s", flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenes", default=",".join(SCENES), help=f"comma-separated, of {', '.join(SCENES)}")
+    parser.add_argument("--models", default=",".join(MODELS), help=f"comma-separated, of {', '.join(MODELS)}")
     args = parser.parse_args()
+    models = args.models.split(",")
     torch.set_num_threads(1)
     start = time.perf_counter()
     prediction_rows, scene_rows = [], []
@@ -211,23 +236,13 @@ def main() -> None:
             resampled = import_scene(DATA_DIR / SCENES[scene], Path(tmp) / f"{scene}_resampled", RESAMPLED_STEP_S)
             centre = scene_centre(native)
             other = next(s for s in SCENES if s != scene)
-            configs = {"model": EstimatorConfig(scenario="open"), "source": source_config(natives[other])}
-            calibrations[scene] = {"calibrated_on": other, **{name: getattr(configs["source"], name) for name in
-                                                             ("sigma_mps", "alpha", "error_correlation_steps")}}
-            for likelihood, config in configs.items():
-                base, at_025 = run_scene(native, config), run_scene(resampled, config)
-                with_robot = run_scene(native, config, centre)
-                observed = np.array(base.observed)
-                near = np.array(base.near)
-                for subset, mask in (("all", np.ones(len(near), bool)), (f"near<{NEAR_M:g}m", near)):
-                    for method in METHODS:
-                        prediction_rows.append({"scene": scene, "likelihood": likelihood, "subset": subset,
-                                                "method": method, "samples": int(mask.sum()),
-                                                **errors(observed[mask], np.array(base.predicted[method])[mask])})
-                scene_rows.append({"scene": scene, "likelihood": likelihood, **scene_row(base, at_025, with_robot)})
-                print(f"{scene} ({likelihood} likelihood): {scene_rows[-1]['people_scored']} people scored, "
-                      f"{base.ticks} model steps, runs {base.seconds:.0f} / {at_025.seconds:.0f} / "
-                      f"{with_robot.seconds:.0f} s", flush=True)
+            for model in models:
+                base_config = EstimatorConfig(scenario="open", model_path=MODELS[model])
+                configs = {"model": base_config, "source": source_config(natives[other], base_config)}
+                calibrations[f"{scene}/{model}"] = {"calibrated_on": other, **{
+                    name: getattr(configs["source"], name) for name in ("sigma_mps", "alpha", "error_correlation_steps")}}
+                for likelihood, config in configs.items():
+                    _measure(scene, model, likelihood, config, native, resampled, centre, prediction_rows, scene_rows)
     _common.print_table(prediction_rows)
     print()
     _common.print_table(scene_rows)
@@ -238,6 +253,7 @@ def main() -> None:
         "import": {"step_s": NATIVE_STEP_S, "velocities": "causal (backward difference)", "confirm_steps": 2,
                    "resampled_step_s": RESAMPLED_STEP_S},
         "estimator": dataclasses.asdict(EstimatorConfig(scenario="open")),
+        "models": {name: str(SHIPPED_MODELS[path]) for name, path in MODELS.items() if name in models},
         "source_calibration": calibrations,
         "model_belief": "belief-weighted mean of the M per-personality predictions (estimator.predictions())",
         "model_fixed": "the grid point nearest the prior's mean PEN",

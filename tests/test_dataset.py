@@ -96,3 +96,17 @@ def test_noisy_episodes_walk_a_noisy_heading_and_keep_the_intended_label() -> No
     assert len(noisy) == len(plain) and not np.allclose(noisy.state, plain.state)
     with pytest.raises(CrowdToolsError, match="heading_noise_share"):
         DatasetConfig(heading_noise_share=1.5).validate()
+
+
+def test_a_walkers_set_holds_slow_walkers_and_standing_people() -> None:
+    config = DatasetConfig(episodes=2, steps_per_episode=120, min_humans=8, max_humans=8, seed=3, scenarios=("room",),
+                           personality_space="walkers", stop_rate_per_min=4.0)
+    data = generate(config, progress=False)
+    walkers = personality.parameter_space("walkers")
+    preferred = np.array([walkers.express(pen).parameters[4] for pen in np.unique(data.phi, axis=0)])
+    assert preferred.min() < 1.1                    # below the paper's box (1.2 m/s)
+    speed = np.linalg.norm(data.target_velocity_ego, axis=1)
+    assert 0.05 < np.mean(speed < 0.05) < 0.6       # people standing, not everybody
+    assert data.metadata["config"]["personality_space"] == "walkers"
+    with pytest.raises(CrowdToolsError, match="personality_space"):
+        generate(dataclasses.replace(config, personality_space="martian"), progress=False)

@@ -174,3 +174,15 @@ def test_the_crowd_level_rule_infers_over_the_categories_and_counts_only_crowds(
     private, min_people = crowd_level_rule(config, True, 5)
     assert private.grid == "categories" and min_people == 5
     assert private == EstimatorConfig(**{**config.__dict__, "grid": "categories"})
+
+
+def test_the_grid_comes_from_the_prior_of_the_space_the_model_was_trained_in(tiny_estimator):
+    walkers_metadata = {"dataset_metadata": {"config": {"personality_space": "walkers"}}}
+    config = EstimatorConfig(num_personalities=5, likelihood="gaussian", sigma_mps=0.3)
+    walkers = PersonalityEstimator(config, model=tiny_estimator.model, metadata=walkers_metadata)
+    assert tiny_estimator.space.name == "paper" and walkers.space.name == "walkers"
+    np.testing.assert_allclose(walkers.grid, personality.parameter_space("walkers").representative_grid(5, 0))
+    assert not np.allclose(walkers.grid, tiny_estimator.grid)
+    with pytest.raises(ModelLoadError, match="unknown personality space 'martian'"):
+        PersonalityEstimator(config, model=tiny_estimator.model,
+                             metadata={"dataset_metadata": {"config": {"personality_space": "martian"}}})

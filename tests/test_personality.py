@@ -78,3 +78,29 @@ def test_representative_grid_is_deterministic_and_covers_the_prior():
     assert nearest.mean() < 0.3 * spread
     with pytest.raises(pm.PersonalityError):
         pm.representative_grid(0)
+
+
+def test_the_module_functions_are_the_papers_space():
+    pen = np.array([0.1, -0.2, 0.05])
+    np.testing.assert_array_equal(pm.express(pen).parameters, pm.PAPER_SPACE.express(pen).parameters)
+    np.testing.assert_array_equal(pm.representative_grid(9, 1), pm.PAPER_SPACE.representative_grid(9, 1))
+
+
+def test_the_walkers_space_refits_only_the_speed_axis_to_real_walking():
+    walkers, paper = pm.parameter_space("walkers"), pm.PAPER_SPACE
+    assert walkers.express(pm.category_pen("normal")).parameters[4] == pytest.approx(1.3)   # the average walker
+    shy, aggressive = (walkers.express(pm.category_pen(c)).parameters[4] for c in ("shy", "aggressive"))
+    assert 0.9 < shy < 1.3 < aggressive < 1.7
+    np.testing.assert_array_equal(walkers.express(pm.category_pen("shy")).parameters[:4],
+                                  paper.express(pm.category_pen("shy")).parameters[:4])
+    speeds = np.array([walkers.express(p).parameters[4] for p in walkers.sample_prior_pen(2000, np.random.default_rng(2))])
+    assert speeds.min() < 0.7 and speeds.max() > 1.9        # slow and fast walkers are in the prior
+    assert np.all((speeds >= 0.5) & (speeds <= 2.1))
+    # the box keeps the paper's width in normalised units, so the PEN prior's spread stays
+    spread = [s.sample_prior_pen(4000, np.random.default_rng(3)).std(axis=0) for s in (walkers, paper)]
+    np.testing.assert_allclose(spread[0], spread[1], rtol=0.1)
+
+
+def test_an_unknown_space_is_named_in_the_error():
+    with pytest.raises(pm.PersonalityError, match="unknown personality space 'martian'"):
+        pm.parameter_space("martian")

@@ -92,6 +92,8 @@ def test_crowd_mix_rounds_to_exact_counts():
     ("robot_max_speed_mps", float("nan"), "robot_max_speed_mps"),
     ("crowd", "aggressive=lots", "crowd"),
     ("crowd", "grumpy=1", "crowd"),
+    ("personality_space", "martian", "personality_space"),
+    ("stop_rate_per_min", -1.0, "stop_rate_per_min"),
 ])
 def test_invalid_configuration_names_the_parameter(field, value, match):
     with pytest.raises(CrowdSimError, match=match):
@@ -136,3 +138,32 @@ def test_an_overflowing_command_is_clipped_to_the_robots_speed_not_turned_into_a
     start = sim.robot_position.copy()
     sim.step(np.array([1e308, 1e308]), 0.0)
     assert np.linalg.norm(sim.robot_position - start) == pytest.approx(sim.config.robot_max_speed_mps * sim.config.dt_s)
+
+
+def test_walkers_space_humans_walk_at_real_walking_speeds():
+    sim = Simulation(SimConfig(num_humans=40, seed=2, personality_space="walkers"))
+    speeds = np.array([h.expression.parameters[4] for h in sim.humans])
+    assert speeds.min() < 1.0 and np.all(speeds >= 0.5)      # the paper's box starts at 1.2 m/s
+
+
+def test_people_stop_and_stand_a_while_then_walk_on():
+    sim = Simulation(SimConfig(num_humans=12, seed=4, stop_rate_per_min=6.0, stop_max_s=8.0))
+    standing_steps = np.zeros(12, dtype=int)
+    walked_after_standing = np.zeros(12, dtype=bool)
+    for _ in range(480):
+        was_standing = sim.standing().copy()
+        sim.step(STILL, 0.0)
+        speed = np.linalg.norm(sim.velocities[:12], axis=1)
+        standing_steps += was_standing & (speed < 0.05)
+        walked_after_standing |= ~sim.standing() & (standing_steps > 0) & (speed > 0.3)
+    assert (standing_steps > 4).sum() >= 8          # most people stood still for more than a second
+    assert walked_after_standing.sum() >= 8         # and set off again
+    assert sim.standing().mean() < 0.6
+
+
+def test_without_stops_a_seeded_world_is_the_same_as_before():
+    a, b = Simulation(SimConfig(num_humans=6, seed=3)), Simulation(SimConfig(num_humans=6, seed=3, stop_max_s=5.0))
+    run(a, 40)
+    run(b, 40)
+    np.testing.assert_array_equal(a.positions, b.positions)
+    assert not a.standing().any()

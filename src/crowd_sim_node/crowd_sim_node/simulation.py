@@ -36,6 +36,9 @@ class SimConfig:
     scenario: str = param("room", "world: room, ring or ring3x")
     num_humans: int = param(10, "number of simulated humans N (0..500)")
     crowd: str = param("random", "'random' (prior) or a mix 'aggressive=0.33,normal=0.33,shy=0.34'")
+    personality_space: str = param("paper", "PEN <-> ORCA mapping the humans walk by: 'paper' (the study's box, preferred speeds 1.2-2.2 m/s) or 'walkers' (the speed axis re-fitted to real walkers, 0.5-2.1 m/s)")
+    stop_rate_per_min: float = param(0.0, "how often a walking person stops to stand a while (stops per minute of walking; 0 = never, the paper's crowd)")
+    stop_max_s: float = param(20.0, "a stop lasts uniformly 1 s to this long (s)")
     seed: int = param(0, "seed of every random choice (crowd, spawn, goals, noise)")
     dt_s: float = param(DT_S, "simulation step (s)")
     motion_model: str = param("orca", "'orca' (ground truth) or 'learned'")
@@ -76,6 +79,12 @@ class SimConfig:
             raise CrowdSimError(f"max_speed_ratio: must be >= 1 (max speed >= preferred speed), got {self.max_speed_ratio}")
         if self.heading_noise_rad < 0 or self.pref_velocity_jitter_mps < 0:
             raise CrowdSimError("heading_noise_rad and pref_velocity_jitter_mps must be >= 0")
+        if self.personality_space not in personality.PARAMETER_SPACES:
+            raise CrowdSimError(f"personality_space: {self.personality_space!r} is not one of "
+                                f"{', '.join(personality.PARAMETER_SPACES)}")
+        if self.stop_rate_per_min < 0 or self.stop_max_s < 1.0:
+            raise CrowdSimError(f"stop_rate_per_min must be >= 0 and stop_max_s >= 1, got "
+                                f"{self.stop_rate_per_min}, {self.stop_max_s}")
         parse_crowd(self.crowd, self.num_humans)
 
 
@@ -163,17 +172,19 @@ class Simulation:
         self.robot_yaw_rate = 0.0
         self.step_index = 0
         self.arrivals = np.zeros(n, dtype=np.int64)
+        self.standing_until_s = np.zeros(n)  # a stopped person stands until then
         self.contacts_separated = 0  # human pairs pushed apart after ORCA let their bodies touch
         self.history = np.repeat(self.positions[None], T_H + 1, axis=0)  # oldest first
 
     # ---- construction -------------------------------------------------------------
     def _make_humans(self) -> list[Human]:
         categories = parse_crowd(self.config.crowd, self.config.num_humans)
-        prior = personality.sample_prior_pen(len(categories), self.rng)
+        space = personality.parameter_space(self.config.personality_space)
+        prior = space.sample_prior_pen(len(categories), self.rng)
         humans = []
         for i, category in enumerate(categories):
             pen = prior[i] if category == "random" else personality.category_pen(category)
-            humans.append(Human(i, category, personality.express(pen)))
+            humans.append(Human(i, category, space.express(pen)))
         return humans
 
     def _make_agent_arrays(self) -> AgentArrays:
@@ -261,6 +272,7 @@ class Simulation:
         max_speed = self.orca_agents.max_speed_mps[:n] if max_speed_mps is None else max_speed_mps[:n]
         speed = max_speed[:, None] / self.config.max_speed_ratio
         pref: np.ndarray = to_goal * np.minimum(speed / np.maximum(dist, 1e-9), 1.0 / self.config.dt_s)
+        pref[self.standing()] = 0.0
         if not jitter:
             return pref
         angle = self.rng.uniform(0, 2 * np.pi, n)
@@ -304,6 +316,25 @@ class Simulation:
         self._update_goals()
         self.history = np.concatenate([self.history[1:], self.positions[None]])
         self.step_index += 1
+        self._start_stops()
+
+    def standing(self) -> np.ndarray:
+        """(N,) bool: the people who stopped to stand a while (`stop_rate_per_min`)."""
+        standing: np.ndarray = self.standing_until_s > self.time_s
+        return standing
+
+    def _start_stops(self) -> None:
+        """Walking people stop at `stop_rate_per_min` (a Poisson process) for 1 s to `stop_max_s`.
+
+        Real crowds hold people who stand (waiting, talking, looking); standing is a state, not
+        a personality, so anyone may stop. No random draw without stops (seeded runs unchanged).
+        """
+        c = self.config
+        if c.stop_rate_per_min <= 0 or not self.num_humans:
+            return
+        walking = ~self.standing()
+        stop = walking & (self.rng.uniform(size=self.num_humans) < c.stop_rate_per_min / 60.0 * c.dt_s)
+        self.standing_until_s[stop] = self.time_s + self.rng.uniform(1.0, c.stop_max_s, int(stop.sum()))
 
     def _move_player(self, velocity: np.ndarray) -> None:
         """The player's velocity, stopped along each axis that would take its body into a wall."""

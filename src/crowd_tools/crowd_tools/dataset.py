@@ -23,7 +23,9 @@ learned-model humans under the paper's sigma = pi/6 slowed from 1.1 to 0.3 m/s w
 and their personality no longer showed in how they walked. At every sampled step, each
 subject's model inputs are built exactly as the estimator builds them, with the intended
 heading either from the goal or estimated from the track (half each), and the label is the
-velocity ORCA gives it in the next step, in its ego frame.
+velocity ORCA gives it in the next step, in its ego frame. `personality_space` "walkers" draws
+the crowd from the walkers' personality space (real walking speeds) and `stop_rate_per_min` makes
+walking people stop to stand a while: the crowds of the model for real pedestrians.
 """
 
 from __future__ import annotations
@@ -68,6 +70,8 @@ class DatasetConfig:
     counterfactuals: int = 0           # extra labels per subject: ORCA's velocity with another personality
     heading_noise_share: float = 0.0   # share of episodes whose humans walk ORCA's velocity with heading noise
     heading_noise_rad: float = np.pi / 6   # its sigma (the paper's simulator noise)
+    personality_space: str = "paper"   # the PEN <-> ORCA mapping the crowd walks by (personality.PARAMETER_SPACES)
+    stop_rate_per_min: float = 0.0     # walking people stop to stand a while this often (SimConfig)
 
     def validate(self) -> None:
         if self.episodes < 1 or self.steps_per_episode <= T_H or self.sample_every_steps < 1:
@@ -81,6 +85,11 @@ class DatasetConfig:
         if not 0.0 <= self.heading_noise_share <= 1.0 or not self.heading_noise_rad >= 0.0:
             raise CrowdToolsError(f"heading_noise_share must be in [0, 1] and heading_noise_rad >= 0, got "
                                   f"{self.heading_noise_share}, {self.heading_noise_rad}")
+        if self.personality_space not in personality.PARAMETER_SPACES:
+            raise CrowdToolsError(f"personality_space: {self.personality_space!r} is not one of "
+                                  f"{', '.join(personality.PARAMETER_SPACES)}")
+        if self.stop_rate_per_min < 0:
+            raise CrowdToolsError(f"stop_rate_per_min: must be >= 0, got {self.stop_rate_per_min}")
 
 
 class NoisyOrcaMotion(OrcaMotion):
@@ -204,7 +213,10 @@ def sample_episode(episode: int, config: DatasetConfig, rng: np.random.Generator
     scenario = str(rng.choice(config.scenarios))
     noisy = rng.uniform() < config.heading_noise_share if config.heading_noise_share > 0 else False
     motion = NoisyOrcaMotion(config.heading_noise_rad, rng) if noisy else None
-    sim = Simulation(SimConfig(scenario=scenario, num_humans=num_humans, seed=int(rng.integers(2**31))), motion)
+    sim = Simulation(SimConfig(scenario=scenario, num_humans=num_humans, seed=int(rng.integers(2**31)),
+                               personality_space=config.personality_space,
+                               stop_rate_per_min=config.stop_rate_per_min), motion)
+    space = personality.parameter_space(config.personality_space)
     probing = rng.uniform() < config.probing_share if config.probing_share > 0 else False
     robot = ProbingRobot(sim, rng) if probing else RandomGoalRobot(sim, rng)
     phi_all = np.array([h.expression.pen_expressed for h in sim.humans])
@@ -223,7 +235,7 @@ def sample_episode(episode: int, config: DatasetConfig, rng: np.random.Generator
             features = build_features(sim.history, sim.velocities, headings, subjects, rays)
             sources = np.where(source, HEADING_ESTIMATED, HEADING_FROM_GOAL)
             for _ in range(config.counterfactuals):
-                expressions = [personality.express(pen) for pen in personality.sample_prior_pen(count, rng)]
+                expressions = [space.express(pen) for pen in space.sample_prior_pen(count, rng)]
                 velocity = counterfactual_velocities(sim, subjects, np.array([e.parameters for e in expressions]),
                                                      np.array([e.max_neighbors for e in expressions]))
                 parts.append(TrainingSet.from_features(
@@ -271,12 +283,17 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="share of episodes whose humans walk ORCA's velocity with Gaussian heading noise")
     parser.add_argument("--heading-noise-rad", type=float, default=defaults.heading_noise_rad,
                         help="sigma of that noise (rad)")
+    parser.add_argument("--personality-space", choices=tuple(personality.PARAMETER_SPACES), default=defaults.personality_space,
+                        help="PEN <-> ORCA mapping of the crowd: 'paper' (the simulation default) or 'walkers' (real walking speeds)")
+    parser.add_argument("--stop-rate-per-min", type=float, default=defaults.stop_rate_per_min,
+                        help="walking people stop to stand 1-20 s this often (per minute of walking)")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     config = DatasetConfig(episodes=args.episodes, steps_per_episode=args.steps_per_episode, seed=args.seed,
                            probing_share=args.probing_share, near_robot_first=args.near_robot_first,
                            counterfactuals=args.counterfactuals, heading_noise_share=args.heading_noise_share,
-                           heading_noise_rad=args.heading_noise_rad)
+                           heading_noise_rad=args.heading_noise_rad, personality_space=args.personality_space,
+                           stop_rate_per_min=args.stop_rate_per_min)
     try:
         data = generate(config, progress=not args.no_progress)
     except CrowdToolsError as err:

@@ -26,7 +26,7 @@ from .errors import ConfigError
 from .features import Features, build_features, estimate_heading, facing_yaw, to_world
 from .geometry import Walls, cast_rays, nearest_rows
 from .likelihood import LIKELIHOOD_SCALES, named_log_likelihood
-from .model import BehaviourModel, load_model
+from .model import BehaviourModel, load_model, personality_space_of
 from .observation import Observation, check_observation
 from .resample import TickResampler
 from .tracks import TrackBeliefs, TrackConfig
@@ -34,6 +34,10 @@ from .units import BODY_RADIUS_M, D_H_M, DT_S, NUM_RAYS, T_H
 
 TICK_GAP_S = 1.5 * DT_S   # a prediction scores the next model step only
 SHIPPED_MODEL = Path(__file__).resolve().parent / "models" / "behaviour.pt"
+# Trained on crowds that walk as real pedestrians do (personality space 'walkers', people who stop):
+# for recorded scenes and real trackers. models/walkers.md says how it was made.
+WALKERS_MODEL = SHIPPED_MODEL.with_name("walkers.pt")
+SHIPPED_MODELS = {"": SHIPPED_MODEL, "walkers": WALKERS_MODEL}
 LIKELIHOODS = tuple(LIKELIHOOD_SCALES)
 GRIDS = ("prior", "categories")
 
@@ -56,7 +60,7 @@ class EstimatorConfig:
     max_gap_s: float = param(1.0, "two samples of a track at most this far apart (s) are interpolated onto the model's steps; a longer gap restarts the track's history")
     scenario: str = param("room", "the built-in world whose walls the rays are cast in: room, ring, ring3x, or open (no walls)")
     map_yaml: str = param("", "a map_server map (YAML + PGM) whose occupied cells are the walls; replaces scenario")
-    model_path: str = param("", "behaviour-model weights (.pt); empty = the model shipped with the package")
+    model_path: str = param("", "behaviour-model weights (.pt), or a shipped model by name: empty = the simulation model, 'walkers' = the model for real pedestrians")
 
     def validate(self) -> None:
         if self.grid not in GRIDS:
@@ -87,11 +91,12 @@ class BeliefReport:
     scored: np.ndarray           # (N,) bool: this update moved the belief
 
 
-def make_grid(config: EstimatorConfig) -> tuple[np.ndarray, list[str]]:
-    """(M, 3) representative personalities and their labels ('' when unnamed)."""
+def make_grid(config: EstimatorConfig, space: personality.ParameterSpace = personality.PAPER_SPACE
+              ) -> tuple[np.ndarray, list[str]]:
+    """(M, 3) representative personalities of `space`'s prior (the model's) and their labels ('' when unnamed)."""
     if config.grid == "categories":
         return personality.category_grid(), list(personality.CATEGORY_NAMES)
-    return personality.representative_grid(config.num_personalities, config.grid_seed), [""] * config.num_personalities
+    return space.representative_grid(config.num_personalities, config.grid_seed), [""] * config.num_personalities
 
 
 def configured_walls(config: EstimatorConfig) -> Walls:
@@ -132,13 +137,14 @@ class PersonalityEstimator:
         """`grid` (M, 3) replaces the configured grid (e.g. the true personalities, to measure errors)."""
         config.validate()
         if model is None:
-            model, metadata = load_model(config.model_path or SHIPPED_MODEL)
+            model, metadata = load_model(SHIPPED_MODELS.get(config.model_path, Path(config.model_path)))
         self.config = config
         self.model = model.eval()
         self.metadata = metadata or {}
         self.scales = likelihood_scales(config, self.metadata)
+        self.space = personality_space_of(self.metadata)   # what a PEN of this model's means in ORCA terms
         if grid is None:
-            grid, self.labels = make_grid(config)
+            grid, self.labels = make_grid(config, self.space)
         else:
             self.labels = [""] * len(grid)
         self.grid = np.asarray(grid, dtype=float)

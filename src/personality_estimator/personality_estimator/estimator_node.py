@@ -80,7 +80,8 @@ class EstimatorNode(Node):
             PersonalityBeliefArray, topics.BELIEFS, OUTPUT_QOS)
         self.proportions_pub = self.create_publisher(CrowdCategoryProportions, topics.PROPORTIONS, OUTPUT_QOS)
         grid_pub = self.create_publisher(PersonalityGrid, topics.GRID, LATCHED_QOS)
-        description = (f"{config.grid} grid, M={self.estimator.num_personalities}, seed {config.grid_seed}; "
+        description = (f"{config.grid} grid, M={self.estimator.num_personalities}, seed {config.grid_seed}, "
+                       f"{self.estimator.space.name} personality space; "
                        f"likelihood {config.likelihood} at " +
                        ", ".join(f"{k} {v:.4g}" for k, v in self.estimator.scales.items()))
         grid_pub.publish(conversions.grid_to_msg(self.estimator.grid, self.estimator.labels, description,

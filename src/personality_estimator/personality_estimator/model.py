@@ -26,6 +26,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from . import personality
 from .errors import ConfigError, EstimatorError, ModelLoadError
 from .features import NEIGHBOUR_CHANNELS, Features
 from .units import D_H_M, DT_S, NUM_RAYS, T_H
@@ -248,6 +249,16 @@ def save_model(path: str | Path, model: BehaviourModel, config: ModelConfig, met
         "metadata_json": metadata_json,
     }
     torch.save(payload, Path(path))
+
+
+def personality_space_of(metadata: dict[str, Any]) -> personality.ParameterSpace:
+    """The PEN <-> ORCA mapping a model was trained under (its training set's crowd); files from
+    before the mapping was recorded were trained under the paper's."""
+    name = metadata.get("dataset_metadata", {}).get("config", {}).get("personality_space", personality.PAPER_SPACE.name)
+    try:
+        return personality.parameter_space(str(name))
+    except personality.PersonalityError as err:
+        raise ModelLoadError(f"model metadata: {err}") from err
 
 
 def load_model(path: str | Path) -> tuple[BehaviourModel, dict[str, Any]]:

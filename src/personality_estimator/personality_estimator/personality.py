@@ -13,6 +13,10 @@ Prior (settled): PEN = A_PEN @ x of parameters x uniform in the study box, kept 
 pseudo-inverse of that PEN lies in the box too (38 % of proposals), so every prior sample is
 a valid agent whose expressed PEN equals its requested PEN. The M representative
 personalities are a k-means quantisation of that distribution.
+
+Two `ParameterSpace`s share A_PEN: "paper" (the study's box, preferred speeds 1.2-2.2 m/s; the
+simulation default, and what the module-level functions use) and "walkers" (the speed axis
+re-fitted to real pedestrians, 0.5-2.1 m/s). A model records the space it was trained in.
 """
 
 from __future__ import annotations
@@ -30,6 +34,12 @@ PARAMETER_SCALES = np.array([13.5, 49.5, 14.5, 0.85, 0.5])
 # body, and the horizon reaches 32 s so that the aggressive category (31.6 s) lies inside.
 PARAMETER_MIN = np.array([3.0, 1.0, 1.0, max(0.3, BODY_RADIUS_M), 1.2])
 PARAMETER_MAX = np.array([30.0, 100.0, 32.0, 2.0, 2.2])
+# Real walkers: the speed axis re-fitted to people's preferred walking speeds (adults walk freely
+# at about 1.3 m/s, most between 0.5 and 2.1 m/s). Guy et al. express personality as a speed
+# relative to their crowd's, so the average walker is "normal" (PEN 0 walks at 1.3 m/s) and the
+# box keeps the paper's width in normalised units (2 scales), so the prior's PEN spread is the
+# paper's. The other four parameters keep the paper's numbers.
+WALKER_SPEED_DEFAULT_MPS, WALKER_SPEED_MIN_MPS, WALKER_SPEED_MAX_MPS = 1.3, 0.5, 2.1
 
 A_PEN = np.array([
     # ND     MN     PH     R      S
@@ -66,38 +76,100 @@ class Expression:
         return max(1, int(round(float(self.parameters[1]))))
 
 
+@dataclass(frozen=True)
+class ParameterSpace:
+    """One PEN <-> ORCA mapping: x = (params - default) / scales, PEN = A_PEN @ x, in a box."""
+
+    name: str
+    default: np.ndarray    # (5,) SI units, PARAMETER_NAMES order
+    scales: np.ndarray     # (5,)
+    minimum: np.ndarray    # (5,) the box
+    maximum: np.ndarray    # (5,)
+
+    def parameters_to_pen(self, parameters: np.ndarray) -> np.ndarray:
+        """PEN (..., 3) of parameter vectors (..., 5) in SI units (ND m, MN, PH s, R m, S m/s)."""
+        x = (np.asarray(parameters, dtype=float) - self.default) / self.scales
+        pen: np.ndarray = x @ A_PEN.T
+        return pen
+
+    def pen_to_parameters(self, pen: np.ndarray) -> np.ndarray:
+        """Unclipped minimum-norm parameters (..., 5) whose PEN is exactly `pen` (..., 3)."""
+        pen = np.asarray(pen, dtype=float)
+        if pen.shape[-1] != 3 or not np.all(np.isfinite(pen)):
+            raise PersonalityError(f"a PEN must be finite with 3 components, got {pen!r}")
+        parameters: np.ndarray = self.default + (pen @ A_PEN_PINV.T) * self.scales
+        return parameters
+
+    def express(self, pen: np.ndarray) -> Expression:
+        """Parameters for one requested PEN, clipped to the box, with the PEN they express."""
+        raw = self.pen_to_parameters(pen)
+        clipped = np.clip(raw, self.minimum, self.maximum)
+        names = tuple(n for n, a, b in zip(PARAMETER_NAMES, raw, clipped) if a != b)
+        return Expression(np.asarray(pen, dtype=float).copy(), self.parameters_to_pen(clipped), clipped, names)
+
+    def sample_prior_pen(self, count: int, rng: np.random.Generator) -> np.ndarray:
+        """`count` personalities (count, 3): in-box parameters whose PEN maps back in-box."""
+        out = np.zeros((0, 3))
+        while len(out) < count:
+            pen = self.parameters_to_pen(rng.uniform(self.minimum, self.maximum, size=(3 * (count - len(out)) + 8, 5)))
+            raw = self.pen_to_parameters(pen)
+            out = np.concatenate([out, pen[np.all((raw >= self.minimum) & (raw <= self.maximum), axis=1)]])
+        return out[:count]
+
+    def representative_grid(self, num_personalities: int, seed: int = 0, num_samples: int = 20000) -> np.ndarray:
+        """(M, 3) k-means quantisation of the prior's PEN distribution, sorted for stable indices."""
+        if num_personalities < 1:
+            raise PersonalityError(f"num_personalities must be >= 1, got {num_personalities}")
+        rng = np.random.default_rng(seed)
+        samples = self.sample_prior_pen(num_samples, rng)
+        from scipy.cluster.vq import kmeans2  # here: the PEN table is imported by tooling that never clusters
+
+        centres: np.ndarray
+        centres, _ = kmeans2(samples, num_personalities, minit="++", seed=rng, iter=50)
+        order = np.lexsort(centres.T[::-1])
+        return centres[order]
+
+
+def _with_speed(values: np.ndarray, speed: float) -> np.ndarray:
+    out = values.copy()
+    out[4] = speed
+    return out
+
+
+PAPER_SPACE = ParameterSpace("paper", DEFAULT_PARAMETERS, PARAMETER_SCALES, PARAMETER_MIN, PARAMETER_MAX)
+WALKER_SPACE = ParameterSpace(
+    "walkers", _with_speed(DEFAULT_PARAMETERS, WALKER_SPEED_DEFAULT_MPS),
+    _with_speed(PARAMETER_SCALES, (WALKER_SPEED_MAX_MPS - WALKER_SPEED_MIN_MPS) / 2),
+    _with_speed(PARAMETER_MIN, WALKER_SPEED_MIN_MPS), _with_speed(PARAMETER_MAX, WALKER_SPEED_MAX_MPS),
+)
+PARAMETER_SPACES = {space.name: space for space in (PAPER_SPACE, WALKER_SPACE)}
+
+
+def parameter_space(name: str) -> ParameterSpace:
+    """The mapping named `name` ("paper": the study's box, the simulation default; "walkers")."""
+    if name not in PARAMETER_SPACES:
+        raise PersonalityError(f"unknown personality space {name!r}; known: {', '.join(PARAMETER_SPACES)}")
+    return PARAMETER_SPACES[name]
+
+
 def parameters_to_pen(parameters: np.ndarray) -> np.ndarray:
-    """PEN (..., 3) of parameter vectors (..., 5) in SI units (ND m, MN, PH s, R m, S m/s)."""
-    x = (np.asarray(parameters, dtype=float) - DEFAULT_PARAMETERS) / PARAMETER_SCALES
-    pen: np.ndarray = x @ A_PEN.T
-    return pen
+    """PEN (..., 3) of parameter vectors (..., 5) under the paper's mapping."""
+    return PAPER_SPACE.parameters_to_pen(parameters)
 
 
 def pen_to_parameters(pen: np.ndarray) -> np.ndarray:
-    """Unclipped minimum-norm parameters (..., 5) whose PEN is exactly `pen` (..., 3)."""
-    pen = np.asarray(pen, dtype=float)
-    if pen.shape[-1] != 3 or not np.all(np.isfinite(pen)):
-        raise PersonalityError(f"a PEN must be finite with 3 components, got {pen!r}")
-    parameters: np.ndarray = DEFAULT_PARAMETERS + (pen @ A_PEN_PINV.T) * PARAMETER_SCALES
-    return parameters
+    """Unclipped minimum-norm parameters (..., 5) under the paper's mapping."""
+    return PAPER_SPACE.pen_to_parameters(pen)
 
 
 def express(pen: np.ndarray) -> Expression:
-    """Parameters for one requested PEN, clipped to the study box, with the PEN they express."""
-    raw = pen_to_parameters(pen)
-    clipped = np.clip(raw, PARAMETER_MIN, PARAMETER_MAX)
-    names = tuple(n for n, a, b in zip(PARAMETER_NAMES, raw, clipped) if a != b)
-    return Expression(np.asarray(pen, dtype=float).copy(), parameters_to_pen(clipped), clipped, names)
+    """Parameters for one requested PEN under the paper's mapping, clipped to its box."""
+    return PAPER_SPACE.express(pen)
 
 
 def sample_prior_pen(count: int, rng: np.random.Generator) -> np.ndarray:
-    """`count` personalities (count, 3) from the prior: in-box parameters whose PEN maps back in-box."""
-    out = np.zeros((0, 3))
-    while len(out) < count:
-        pen = parameters_to_pen(rng.uniform(PARAMETER_MIN, PARAMETER_MAX, size=(3 * (count - len(out)) + 8, 5)))
-        raw = pen_to_parameters(pen)
-        out = np.concatenate([out, pen[np.all((raw >= PARAMETER_MIN) & (raw <= PARAMETER_MAX), axis=1)]])
-    return out[:count]
+    """`count` personalities (count, 3) from the paper's prior."""
+    return PAPER_SPACE.sample_prior_pen(count, rng)
 
 
 def category_pen(name: str) -> np.ndarray:
@@ -120,14 +192,5 @@ def classify(pen: np.ndarray) -> np.ndarray:
 
 
 def representative_grid(num_personalities: int, seed: int = 0, num_samples: int = 20000) -> np.ndarray:
-    """(M, 3) k-means quantisation of the prior's PEN distribution, sorted for stable indices."""
-    if num_personalities < 1:
-        raise PersonalityError(f"num_personalities must be >= 1, got {num_personalities}")
-    rng = np.random.default_rng(seed)
-    samples = sample_prior_pen(num_samples, rng)
-    from scipy.cluster.vq import kmeans2  # here: the PEN table is imported by tooling that never clusters
-
-    centres: np.ndarray
-    centres, _ = kmeans2(samples, num_personalities, minit="++", seed=rng, iter=50)
-    order = np.lexsort(centres.T[::-1])
-    return centres[order]
+    """(M, 3) k-means quantisation of the paper's prior."""
+    return PAPER_SPACE.representative_grid(num_personalities, seed, num_samples)
