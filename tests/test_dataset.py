@@ -110,3 +110,25 @@ def test_a_walkers_set_holds_slow_walkers_and_standing_people() -> None:
     assert data.metadata["config"]["personality_space"] == "walkers"
     with pytest.raises(CrowdToolsError, match="personality_space"):
         generate(dataclasses.replace(config, personality_space="martian"), progress=False)
+
+
+def label_spread(data) -> float:
+    """Mean distance between the labels (own, counterfactual) that share their inputs."""
+    inputs = np.concatenate([data.state, data.neighbours.reshape(len(data), -1)], axis=1)
+    _, index = np.unique(inputs, axis=0, return_inverse=True)
+    index = index.ravel()
+    spreads = [np.linalg.norm(np.diff(data.target_velocity_ego[index == g], axis=0), axis=1).mean()
+               for g in np.unique(index) if (index == g).sum() > 1]
+    return float(np.mean(spreads))
+
+
+def test_with_inertia_the_labels_move_part_of_the_way_and_the_inputs_keep_the_speed() -> None:
+    config = DatasetConfig(episodes=2, steps_per_episode=40, min_humans=6, max_humans=6, seed=2, scenarios=("room",),
+                           inertia_s=0.5, own_speed=True, counterfactuals=1)
+    inert = generate(config, progress=False)
+    assert np.linalg.norm(inert.state[:, :2], axis=1).max() > 0.5     # the own velocity, not its direction
+    instant = generate(dataclasses.replace(config, inertia_s=0.0), progress=False)
+    # another personality's label starts from the same velocity: with inertia it gets only part of the way
+    gain = 1.0 - np.exp(-0.25 / 0.5)
+    assert label_spread(inert) < 0.7 * label_spread(instant)
+    assert label_spread(inert) > 0.5 * gain * label_spread(instant)

@@ -69,6 +69,16 @@ def test_no_speed_reaches_the_state() -> None:
     np.testing.assert_array_equal(states[0].neighbours, states[1].neighbours)
 
 
+def test_own_speed_keeps_the_lengths_of_the_own_velocity_and_steps() -> None:
+    positions, headings = np.array([[0.0, 0.0], [2.0, 1.0]]), np.array([[1.0, 0.0], [1.0, 0.0]])
+    velocities = np.array([[1.2, 0.0], [0.0, 0.5]])
+    features = build_features(straight_history(positions, velocities), velocities, headings, np.array([0]),
+                              np.full((1, NUM_RAYS), 3.0), own_speed=True)
+    np.testing.assert_allclose(features.state[0, :2], [1.2, 0.0], atol=1e-6)                 # m/s, ego frame
+    np.testing.assert_allclose(features.state[0, 2:2 + 2 * T_H].reshape(T_H, 2), [[1.2 * DT_S, 0.0]] * T_H, atol=1e-6)
+    np.testing.assert_allclose(features.state[0, -2:], [1.0, 0.0], atol=1e-6)                # the heading stays a unit vector
+
+
 def test_neighbours_sorted_capped_and_range_limited() -> None:
     rng = np.random.default_rng(0)
     distances = np.array([1.0, 5.0, 2.0, D_H_M + 0.5, 3.0, 4.0, 0.5, 5.5, 1.5, 2.5, 3.5])

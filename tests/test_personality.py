@@ -86,13 +86,15 @@ def test_the_module_functions_are_the_papers_space():
     np.testing.assert_array_equal(pm.representative_grid(9, 1), pm.PAPER_SPACE.representative_grid(9, 1))
 
 
-def test_the_walkers_space_refits_only_the_speed_axis_to_real_walking():
+def test_the_walkers_space_refits_speed_horizon_and_radius_to_real_walking():
     walkers, paper = pm.parameter_space("walkers"), pm.PAPER_SPACE
     assert walkers.express(pm.category_pen("normal")).parameters[4] == pytest.approx(1.3)   # the average walker
     shy, aggressive = (walkers.express(pm.category_pen(c)).parameters[4] for c in ("shy", "aggressive"))
     assert 0.9 < shy < 1.3 < aggressive < 1.7
-    np.testing.assert_array_equal(walkers.express(pm.category_pen("shy")).parameters[:4],
-                                  paper.express(pm.category_pen("shy")).parameters[:4])
+    shy_walker, shy_paper = walkers.express(pm.category_pen("shy")), paper.express(pm.category_pen("shy"))
+    np.testing.assert_array_equal(shy_walker.parameters[:2], shy_paper.parameters[:2])   # neighbour distance, count
+    assert 1.0 <= shy_walker.parameters[2] <= 5.0 < shy_paper.parameters[2]               # seconds ahead, not 30
+    assert 0.3 <= shy_walker.parameters[3] <= 0.6 < shy_paper.parameters[3]               # a body and a little space
     speeds = np.array([walkers.express(p).parameters[4] for p in walkers.sample_prior_pen(2000, np.random.default_rng(2))])
     assert speeds.min() < 0.7 and speeds.max() > 1.9        # slow and fast walkers are in the prior
     assert np.all((speeds >= 0.5) & (speeds <= 2.1))

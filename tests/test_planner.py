@@ -91,6 +91,11 @@ def test_batched_inputs_match_the_estimators(scenario) -> None:
     assert len(builder.walls) < len(scene.walls.segments)      # buried edges dropped
 
 
+def test_the_planner_refuses_a_model_with_own_speed_inputs() -> None:
+    with pytest.raises(PlannerError, match="serves the estimator, not the planner"):
+        ModelOps(seeded_model(ModelConfig(own_speed=True)), grid27())
+
+
 def test_model_ops_reproduce_the_model() -> None:
     model = seeded_model()
     ops = ModelOps(model, grid27())

@@ -94,6 +94,7 @@ def test_crowd_mix_rounds_to_exact_counts():
     ("crowd", "grumpy=1", "crowd"),
     ("personality_space", "martian", "personality_space"),
     ("stop_rate_per_min", -1.0, "stop_rate_per_min"),
+    ("inertia_s", -0.5, "inertia_s"),
 ])
 def test_invalid_configuration_names_the_parameter(field, value, match):
     with pytest.raises(CrowdSimError, match=match):
@@ -167,3 +168,21 @@ def test_without_stops_a_seeded_world_is_the_same_as_before():
     run(b, 40)
     np.testing.assert_array_equal(a.positions, b.positions)
     assert not a.standing().any()
+
+
+def test_with_inertia_people_reach_their_velocity_gradually():
+    instant = Simulation(SimConfig(num_humans=4, seed=6, pref_velocity_jitter_mps=0.0))
+    inert = Simulation(SimConfig(num_humans=4, seed=6, pref_velocity_jitter_mps=0.0, inertia_s=0.5))
+    gain = 1.0 - np.exp(-0.25 / 0.5)
+    assert inert.inertia_gain == pytest.approx(gain) and instant.inertia_gain == 1.0
+    run(instant, 1)
+    run(inert, 1)
+    np.testing.assert_allclose(inert.velocities[:4], gain * instant.velocities[:4], atol=1e-9)   # from rest
+    speeds = []
+    for _ in range(12):
+        run(inert, 1)
+        speeds.append(np.linalg.norm(inert.velocities[:4], axis=1))
+    speeds = np.array(speeds)
+    assert np.all(np.diff(speeds[:4], axis=0) > 0)                         # still speeding up after 1 s
+    preferred = np.array([h.expression.parameters[4] for h in inert.humans])
+    np.testing.assert_allclose(speeds[-1], preferred, rtol=0.1)            # and then at the preferred speed

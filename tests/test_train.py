@@ -90,6 +90,22 @@ def test_l1_loss_learns_the_median_not_the_mean() -> None:
         TrainConfig(loss="l3")
 
 
+def test_the_inputs_of_the_set_and_the_model_must_agree_on_own_speed() -> None:
+    data = synthetic_set(200, 4)
+    speed_data = dataclasses.replace(data, metadata={"config": {"own_speed": True}})
+    with pytest.raises(ConfigError, match="own_speed=True"):
+        train(speed_data, TrainConfig(max_epochs=1, progress=False, model=TINY_MODEL))
+    speed_model = dataclasses.replace(TINY_MODEL, own_speed=True)
+    with pytest.raises(ConfigError, match="own_speed=False"):
+        train(data, TrainConfig(max_epochs=1, progress=False, model=speed_model))
+    # a speed-free model's weights may start an own-speed one (same sizes)
+    first = train(data, TrainConfig(max_epochs=1, progress=False, model=TINY_MODEL)).model
+    warm = train(speed_data, TrainConfig(max_epochs=1, progress=False, model=speed_model), init=first).model
+    assert warm.config.own_speed
+    with pytest.raises(ConfigError, match="must be a bool"):
+        ModelConfig(own_speed=1)  # type: ignore[arg-type]
+
+
 def test_split_keeps_episodes_whole() -> None:
     episode = np.repeat(np.arange(10), 7)
     train_index, validation_index = split_by_episode(episode, 0.3, seed=0)

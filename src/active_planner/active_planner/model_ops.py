@@ -53,6 +53,9 @@ class ModelOps:
     """Split encoder, shared-term heads, all-M predictions and Jacobians in phi."""
 
     def __init__(self, model: BehaviourModel, grid: torch.Tensor) -> None:
+        if model.config.own_speed:
+            raise PlannerError("the planner's rollout builds speed-free features; a model trained with own_speed "
+                               "(the walkers' model) serves the estimator, not the planner")
         self.model = model.eval()
         self.grid = grid.float()
         scale = model.config.phi_scale

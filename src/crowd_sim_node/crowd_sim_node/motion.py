@@ -32,7 +32,8 @@ class LearnedMotion:
         subjects = np.arange(n)
         headings = sim.goal_headings()
         yaw = facing_yaw(sim.velocities[subjects], headings[subjects])
-        features = build_features(sim.history, sim.velocities, headings, subjects, sim.agent_rays(subjects, yaw))
+        features = build_features(sim.history, sim.velocities, headings, subjects, sim.agent_rays(subjects, yaw),
+                                  own_speed=self.model.config.own_speed)
         phi = torch.as_tensor(np.array([h.expression.pen_expressed for h in sim.humans]), dtype=torch.float32)
         angle = torch.as_tensor(self.rng.normal(0.0, self.heading_noise_rad, n), dtype=torch.float32) \
             if self.heading_noise_rad > 0 else torch.zeros(n)

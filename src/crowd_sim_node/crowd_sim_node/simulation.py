@@ -39,6 +39,7 @@ class SimConfig:
     personality_space: str = param("paper", "PEN <-> ORCA mapping the humans walk by: 'paper' (the study's box, preferred speeds 1.2-2.2 m/s) or 'walkers' (the speed axis re-fitted to real walkers, 0.5-2.1 m/s)")
     stop_rate_per_min: float = param(0.0, "how often a walking person stops to stand a while (stops per minute of walking; 0 = never, the paper's crowd)")
     stop_max_s: float = param(20.0, "a stop lasts uniformly 1 s to this long (s)")
+    inertia_s: float = param(0.0, "relaxation time of the humans' velocity toward the motion model's choice (s): real walkers change velocity gradually (about 0.5 s); 0 = at once, as ORCA and the paper")
     seed: int = param(0, "seed of every random choice (crowd, spawn, goals, noise)")
     dt_s: float = param(DT_S, "simulation step (s)")
     motion_model: str = param("orca", "'orca' (ground truth) or 'learned'")
@@ -82,6 +83,8 @@ class SimConfig:
         if self.personality_space not in personality.PARAMETER_SPACES:
             raise CrowdSimError(f"personality_space: {self.personality_space!r} is not one of "
                                 f"{', '.join(personality.PARAMETER_SPACES)}")
+        if not self.inertia_s >= 0:
+            raise CrowdSimError(f"inertia_s: must be >= 0, got {self.inertia_s}")
         if self.stop_rate_per_min < 0 or self.stop_max_s < 1.0:
             raise CrowdSimError(f"stop_rate_per_min must be >= 0 and stop_max_s >= 1, got "
                                 f"{self.stop_rate_per_min}, {self.stop_max_s}")
@@ -302,7 +305,7 @@ class Simulation:
         robot_v = _limited(np.array([cos * cmd[0] - sin * cmd[1], sin * cmd[0] + cos * cmd[1]]), c.robot_max_speed_mps)
         self.robot_yaw_rate = float(np.clip(robot_yaw_rate_rps, -c.robot_max_yaw_rate_rps, c.robot_max_yaw_rate_rps))
 
-        self.velocities[:n] = human_v
+        self.velocities[:n] = self.relaxed(self.velocities[:n], human_v)
         self.velocities[-1] = robot_v
         if self.player_index is not None:
             self._move_player(_limited(player_v, c.player_max_speed_mps))
@@ -317,6 +320,19 @@ class Simulation:
         self.history = np.concatenate([self.history[1:], self.positions[None]])
         self.step_index += 1
         self._start_stops()
+
+    @property
+    def inertia_gain(self) -> float:
+        """Share of the gap to the chosen velocity a human closes in one step (1: at once)."""
+        c = self.config
+        return 1.0 if c.inertia_s <= 0 else float(-np.expm1(-c.dt_s / c.inertia_s))
+
+    def relaxed(self, current: np.ndarray, chosen: np.ndarray) -> np.ndarray:
+        """The velocities (..., 2) humans at `current` reach in one step toward `chosen` (`inertia_s`)."""
+        if self.config.inertia_s <= 0:
+            return chosen
+        relaxed: np.ndarray = current + self.inertia_gain * (chosen - current)
+        return relaxed
 
     def standing(self) -> np.ndarray:
         """(N,) bool: the people who stopped to stand a while (`stop_rate_per_min`)."""

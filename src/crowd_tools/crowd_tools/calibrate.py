@@ -84,15 +84,16 @@ def velocity_errors(predicted: np.ndarray, target: np.ndarray) -> dict[str, floa
 
 
 def error_correlation_steps(model: BehaviourModel, steps: int = 400, humans: int = 30, seed: int = 11,
-                            personality_space: str = "paper", stop_rate_per_min: float = 0.0) -> float:
+                            personality_space: str = "paper", stop_rate_per_min: float = 0.0,
+                            inertia_s: float = 0.0) -> float:
     """Median integrated autocorrelation time (steps) of the model's velocity errors along tracks.
 
     Held-out ORCA crowd (random personalities in `personality_space`, room, people who stop at
-    `stop_rate_per_min`: the held-out set's crowd); the error of each person is taken against
+    `stop_rate_per_min`, velocities relaxed over `inertia_s`: the held-out set's crowd); the error of each person is taken against
     the prediction at its own true personality, as the estimator computes it.
     """
     sim = Simulation(SimConfig(scenario="room", num_humans=humans, seed=seed, personality_space=personality_space,
-                               stop_rate_per_min=stop_rate_per_min))
+                               stop_rate_per_min=stop_rate_per_min, inertia_s=inertia_s))
     truth = np.array([h.expression.pen_expressed for h in sim.humans])
     # The "grid" is every person's true PEN: row i of person i's predictions is its own.
     estimator = PersonalityEstimator(EstimatorConfig(likelihood="gaussian", sigma_mps=1.0), model=model, metadata={},
@@ -130,6 +131,10 @@ def integrated_autocorrelation(tracks: Sequence[np.ndarray]) -> float:
 
 def calibrate(model: BehaviourModel, data: TrainingSet) -> dict[str, Any]:
     """{"calibration": {...}, "heldout_quality": {...}} for `model` on `data`."""
+    crowd = data.metadata.get("config", {})
+    if bool(crowd.get("own_speed", False)) != model.config.own_speed:
+        raise EstimatorError(f"the held-out set's inputs have own_speed={bool(crowd.get('own_speed', False))}, "
+                             f"the model's {model.config.own_speed}")
     predicted = predict(model, data)
     target = data.target_velocity_ego.astype(float)
     error = predicted - target
@@ -140,9 +145,9 @@ def calibrate(model: BehaviourModel, data: TrainingSet) -> dict[str, Any]:
     speed_error = np.linalg.norm(predicted, axis=1) - np.linalg.norm(target, axis=1)
     speed_rms = float(np.sqrt(np.mean(speed_error**2)))
     rate = float(1.0 / max(np.mean(1.0 - cosine[moving]), 1e-6))
-    crowd = data.metadata.get("config", {})
     tau = error_correlation_steps(model, personality_space=str(crowd.get("personality_space", "paper")),
-                                  stop_rate_per_min=float(crowd.get("stop_rate_per_min", 0.0)))
+                                  stop_rate_per_min=float(crowd.get("stop_rate_per_min", 0.0)),
+                                  inertia_s=float(crowd.get("inertia_s", 0.0)))
     calibration = {
         "sigma_mps": rms * float(np.sqrt(tau)), "sigma_speed_mps": speed_rms * float(np.sqrt(tau)), "alpha": rate / tau,
         "robust_speed_scale_mps": cauchy_scale(speed_error),

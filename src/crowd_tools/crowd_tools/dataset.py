@@ -25,7 +25,9 @@ subject's model inputs are built exactly as the estimator builds them, with the 
 heading either from the goal or estimated from the track (half each), and the label is the
 velocity ORCA gives it in the next step, in its ego frame. `personality_space` "walkers" draws
 the crowd from the walkers' personality space (real walking speeds) and `stop_rate_per_min` makes
-walking people stop to stand a while: the crowds of the model for real pedestrians.
+walking people stop to stand a while, `inertia_s` relaxes their velocity toward ORCA's choice
+(labels too), and `own_speed` keeps the own speed in the inputs: the crowds of the model for
+real pedestrians.
 """
 
 from __future__ import annotations
@@ -72,6 +74,8 @@ class DatasetConfig:
     heading_noise_rad: float = np.pi / 6   # its sigma (the paper's simulator noise)
     personality_space: str = "paper"   # the PEN <-> ORCA mapping the crowd walks by (personality.PARAMETER_SPACES)
     stop_rate_per_min: float = 0.0     # walking people stop to stand a while this often (SimConfig)
+    inertia_s: float = 0.0             # the humans' velocity relaxation time (SimConfig); labels are relaxed too
+    own_speed: bool = False            # model inputs keep the own speed (features.build_features)
 
     def validate(self) -> None:
         if self.episodes < 1 or self.steps_per_episode <= T_H or self.sample_every_steps < 1:
@@ -88,8 +92,9 @@ class DatasetConfig:
         if self.personality_space not in personality.PARAMETER_SPACES:
             raise CrowdToolsError(f"personality_space: {self.personality_space!r} is not one of "
                                   f"{', '.join(personality.PARAMETER_SPACES)}")
-        if self.stop_rate_per_min < 0:
-            raise CrowdToolsError(f"stop_rate_per_min: must be >= 0, got {self.stop_rate_per_min}")
+        if self.stop_rate_per_min < 0 or not self.inertia_s >= 0:
+            raise CrowdToolsError(f"stop_rate_per_min and inertia_s must be >= 0, got "
+                                  f"{self.stop_rate_per_min}, {self.inertia_s}")
 
 
 class NoisyOrcaMotion(OrcaMotion):
@@ -215,7 +220,7 @@ def sample_episode(episode: int, config: DatasetConfig, rng: np.random.Generator
     motion = NoisyOrcaMotion(config.heading_noise_rad, rng) if noisy else None
     sim = Simulation(SimConfig(scenario=scenario, num_humans=num_humans, seed=int(rng.integers(2**31)),
                                personality_space=config.personality_space,
-                               stop_rate_per_min=config.stop_rate_per_min), motion)
+                               stop_rate_per_min=config.stop_rate_per_min, inertia_s=config.inertia_s), motion)
     space = personality.parameter_space(config.personality_space)
     probing = rng.uniform() < config.probing_share if config.probing_share > 0 else False
     robot = ProbingRobot(sim, rng) if probing else RandomGoalRobot(sim, rng)
@@ -232,19 +237,20 @@ def sample_episode(episode: int, config: DatasetConfig, rng: np.random.Generator
             headings[subjects] = np.where((source == HEADING_ESTIMATED)[:, None], estimated, headings[subjects])
             yaw = facing_yaw(sim.velocities[subjects], headings[subjects])
             rays = sim.agent_rays(subjects, yaw)
-            features = build_features(sim.history, sim.velocities, headings, subjects, rays)
+            features = build_features(sim.history, sim.velocities, headings, subjects, rays, own_speed=config.own_speed)
+            current = sim.velocities[subjects].copy()
             sources = np.where(source, HEADING_ESTIMATED, HEADING_FROM_GOAL)
             for _ in range(config.counterfactuals):
                 expressions = [space.express(pen) for pen in space.sample_prior_pen(count, rng)]
-                velocity = counterfactual_velocities(sim, subjects, np.array([e.parameters for e in expressions]),
-                                                     np.array([e.max_neighbors for e in expressions]))
+                velocity = sim.relaxed(current, counterfactual_velocities(
+                    sim, subjects, np.array([e.parameters for e in expressions]), np.array([e.max_neighbors for e in expressions])))
                 parts.append(TrainingSet.from_features(
                     features, np.array([e.pen_expressed for e in expressions]),
                     to_ego(velocity, features.facing_yaw.astype(float)), np.full(count, episode), sources))
         sim.step(robot.command(), 0.0)
         if sample:
-            chosen = motion.intended if motion is not None else sim.velocities[:num_humans]
-            target = to_ego(chosen[subjects], features.facing_yaw.astype(float))
+            chosen = sim.relaxed(current, motion.intended[subjects]) if motion is not None else sim.velocities[subjects]
+            target = to_ego(chosen, features.facing_yaw.astype(float))
             parts.append(TrainingSet.from_features(features, phi_all[subjects], target, np.full(count, episode), sources))
     return TrainingSet.concatenate(parts, {}) if parts else None
 
@@ -287,13 +293,18 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="PEN <-> ORCA mapping of the crowd: 'paper' (the simulation default) or 'walkers' (real walking speeds)")
     parser.add_argument("--stop-rate-per-min", type=float, default=defaults.stop_rate_per_min,
                         help="walking people stop to stand 1-20 s this often (per minute of walking)")
+    parser.add_argument("--inertia-s", type=float, default=defaults.inertia_s,
+                        help="the humans' velocity relaxation time (s; 0 = ORCA's instant change)")
+    parser.add_argument("--own-speed", action="store_true",
+                        help="model inputs keep the own speed (for walkers with inertia, whose next velocity depends on it)")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     config = DatasetConfig(episodes=args.episodes, steps_per_episode=args.steps_per_episode, seed=args.seed,
                            probing_share=args.probing_share, near_robot_first=args.near_robot_first,
                            counterfactuals=args.counterfactuals, heading_noise_share=args.heading_noise_share,
                            heading_noise_rad=args.heading_noise_rad, personality_space=args.personality_space,
-                           stop_rate_per_min=args.stop_rate_per_min)
+                           stop_rate_per_min=args.stop_rate_per_min, inertia_s=args.inertia_s,
+                           own_speed=args.own_speed)
     try:
         data = generate(config, progress=not args.no_progress)
     except CrowdToolsError as err:

@@ -234,7 +234,7 @@ class PersonalityEstimator:
         if len(ids) == 0:
             return
         hist, velocities = self.histories.arrays(ids, np.asarray(obs.velocities, dtype=float), obs.robot_velocity)
-        features = observed_features(hist, velocities, len(ids), self.walls)
+        features = observed_features(hist, velocities, len(ids), self.walls, self.model.config.own_speed)
         with torch.inference_mode():
             _, mu = self.model.predict_all(features, self.grid_t)                  # (N, M, 2) ego
         world = to_world(mu.double().numpy(), features.facing_yaw.astype(float)[:, None])
@@ -319,7 +319,8 @@ class TrackHistories:
         return np.stack(tracks, axis=1), velocities
 
 
-def observed_features(hist: np.ndarray, velocities: np.ndarray, num_subjects: int, walls: Walls) -> Features:
+def observed_features(hist: np.ndarray, velocities: np.ndarray, num_subjects: int, walls: Walls,
+                      own_speed: bool = False) -> Features:
     """Model inputs of the first `num_subjects` agents of (T_H+1, A, 2) tracks, as a robot sees them.
 
     Headings are estimated from each track (nobody's goal is known), rays are cast in the
@@ -331,7 +332,7 @@ def observed_features(hist: np.ndarray, velocities: np.ndarray, num_subjects: in
     yaw = facing_yaw(velocities[subjects], headings[subjects])
     radii = np.full(hist.shape[1], BODY_RADIUS_M)
     rays = cast_rays(hist[-1, :num_subjects], yaw, walls, hist[-1], radii, D_H_M, NUM_RAYS, subjects)
-    return build_features(hist, velocities, headings, subjects, rays)
+    return build_features(hist, velocities, headings, subjects, rays, own_speed=own_speed)
 
 
 def _unit_or(primary: np.ndarray, secondary: np.ndarray) -> np.ndarray:

@@ -12,6 +12,9 @@ s_i = own direction of motion (2), directions of the own steps over the last T_H
       stood. No speed enters s_i or o_i: the speed a person walks at is the clearest
       expression of its personality, so the model must take it from phi, not from the
       person's own recent speed (which would leave the belief nothing to learn from).
+      With `own_speed` (models of walkers with inertia, whose next velocity depends on the
+      current one) the first two parts keep their lengths: the own velocity (m/s) and steps
+      (m); personality then shows in what the velocity relaxes toward.
 o_i = rays (NUM_RAYS) and the histories of up to MAX_NEIGHBOURS nearest agents within d_H
       (nearest first): for each of the last T_H steps (the last one is now) the neighbour's
       position relative to i's *current* position and the neighbour's own velocity at that
@@ -114,6 +117,7 @@ def build_features(
     subjects: np.ndarray,
     rays: np.ndarray,
     observable: np.ndarray | None = None,
+    own_speed: bool = False,
 ) -> Features:
     """Model inputs of `subjects` (B,) from the world arrays of A agents (robot included).
 
@@ -126,6 +130,8 @@ def build_features(
         rays: (B, NUM_RAYS) ranges in m, cast along `facing_yaw` of each subject.
         observable: (A,) bool; only these agents may be neighbours (the robot's-eye view).
             None: every agent.
+        own_speed: the state keeps the own velocity and steps with their lengths (the
+            model's `ModelConfig.own_speed`); otherwise their directions only.
 
     Raises:
         FeatureError: on a bad shape, an index out of range or a non-finite input.
@@ -149,8 +155,11 @@ def build_features(
         return np.stack((c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1]), axis=-1)
 
     steps = np.diff(positions_hist, axis=0)                                # (T_H, A, 2) m/step
-    own_steps = _directions(ego(steps[:, subjects].transpose(1, 0, 2)), MIN_FACING_SPEED_MPS * DT_S)  # (B, T_H, 2)
-    own_motion = _directions(ego(velocities[subjects]), MIN_FACING_SPEED_MPS)
+    own_steps = ego(steps[:, subjects].transpose(1, 0, 2))                # (B, T_H, 2) m
+    own_motion = ego(velocities[subjects])                                 # (B, 2) m/s
+    if not own_speed:
+        own_steps = _directions(own_steps, MIN_FACING_SPEED_MPS * DT_S)
+        own_motion = _directions(own_motion, MIN_FACING_SPEED_MPS)
     state = np.concatenate([own_motion, own_steps.reshape(num_subjects, -1), ego(headings[subjects])], axis=1)
 
     now = positions_hist[-1]

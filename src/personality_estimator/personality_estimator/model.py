@@ -50,11 +50,15 @@ class ModelConfig:
     speed_scale_mps: float = 1.5         # velocities are divided by this
     distance_scale_m: float = D_H_M / 2  # neighbour positions are divided by this
     phi_scale: float = 2.0               # the prior's PEN spread is 0.3-0.6 per factor
+    own_speed: bool = False              # the state carries the own velocity's length (features.build_features)
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
             value = getattr(self, field.name)
-            if not value > 0:
+            if field.type in (bool, "bool"):
+                if not isinstance(value, bool):
+                    raise ConfigError(f"ModelConfig.{field.name} must be a bool, got {value!r}")
+            elif not value > 0:
                 raise ConfigError(f"ModelConfig.{field.name} must be > 0, got {value!r}")
 
     @property
@@ -131,8 +135,8 @@ class BehaviourModel(nn.Module):
         self.filter_rest = nn.Sequential(
             nn.ReLU(), nn.Linear(c.filter_hidden, c.filter_hidden), nn.ReLU(), nn.Linear(c.filter_hidden, 2)
         )
-        # The state holds unit vectors since the features became speed-free; these divisors
-        # stay as they were so that trained files keep their meaning.
+        # The state holds unit vectors unless own_speed; these divisors stay as they were for
+        # velocities so that trained files keep their meaning.
         speed, step = c.speed_scale_mps, c.speed_scale_mps * DT_S
         state_scale = [speed] * 2 + [step] * (2 * c.history_steps) + [1.0, 1.0]
         self.register_buffer("state_scale", torch.tensor(state_scale), persistent=False)

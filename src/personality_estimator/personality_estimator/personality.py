@@ -34,12 +34,18 @@ PARAMETER_SCALES = np.array([13.5, 49.5, 14.5, 0.85, 0.5])
 # body, and the horizon reaches 32 s so that the aggressive category (31.6 s) lies inside.
 PARAMETER_MIN = np.array([3.0, 1.0, 1.0, max(0.3, BODY_RADIUS_M), 1.2])
 PARAMETER_MAX = np.array([30.0, 100.0, 32.0, 2.0, 2.2])
-# Real walkers: the speed axis re-fitted to people's preferred walking speeds (adults walk freely
-# at about 1.3 m/s, most between 0.5 and 2.1 m/s). Guy et al. express personality as a speed
-# relative to their crowd's, so the average walker is "normal" (PEN 0 walks at 1.3 m/s) and the
-# box keeps the paper's width in normalised units (2 scales), so the prior's PEN spread is the
-# paper's. The other four parameters keep the paper's numbers.
-WALKER_SPEED_DEFAULT_MPS, WALKER_SPEED_MIN_MPS, WALKER_SPEED_MAX_MPS = 1.3, 0.5, 2.1
+# Real walkers: three axes re-fitted to how people walk, each box 2 scales wide around its
+# default (the paper's width in normalised units, so the prior's PEN spread is the paper's), and
+# the default is the average walker ("normal"), as Guy et al. set personality relative to their
+# crowd's default agent:
+# - preferred speed: adults walk freely at about 1.3 m/s, most between 0.5 and 2.1 m/s;
+# - planning (time) horizon: people react to a collision a few seconds ahead (the interaction
+#   energy of Karamouzas, Skinner and Guy, PRL 2014, falls off beyond about 3 s), not 30 s:
+#   ORCA agents with the paper's horizons slow for anyone within d_H, real walkers do not;
+# - radius: a body (0.3 m) and a little space, up to 0.6 m; pairs walk 0.6-0.8 m apart.
+# Neighbour distance and count keep the paper's numbers.
+WALKER_DEFAULTS = {"time_horizon_s": 3.0, "radius_m": 0.45, "preferred_speed_mps": 1.3}
+WALKER_HALF_RANGES = {"time_horizon_s": 2.0, "radius_m": 0.15, "preferred_speed_mps": 0.8}
 
 A_PEN = np.array([
     # ND     MN     PH     R      S
@@ -130,18 +136,17 @@ class ParameterSpace:
         return centres[order]
 
 
-def _with_speed(values: np.ndarray, speed: float) -> np.ndarray:
-    out = values.copy()
-    out[4] = speed
-    return out
+def _walker_space() -> ParameterSpace:
+    default, scales = DEFAULT_PARAMETERS.copy(), PARAMETER_SCALES.copy()
+    minimum, maximum = PARAMETER_MIN.copy(), PARAMETER_MAX.copy()
+    for name, value in WALKER_DEFAULTS.items():
+        i, half = PARAMETER_NAMES.index(name), WALKER_HALF_RANGES[name]
+        default[i], scales[i], minimum[i], maximum[i] = value, half, value - half, value + half
+    return ParameterSpace("walkers", default, scales, minimum, maximum)
 
 
 PAPER_SPACE = ParameterSpace("paper", DEFAULT_PARAMETERS, PARAMETER_SCALES, PARAMETER_MIN, PARAMETER_MAX)
-WALKER_SPACE = ParameterSpace(
-    "walkers", _with_speed(DEFAULT_PARAMETERS, WALKER_SPEED_DEFAULT_MPS),
-    _with_speed(PARAMETER_SCALES, (WALKER_SPEED_MAX_MPS - WALKER_SPEED_MIN_MPS) / 2),
-    _with_speed(PARAMETER_MIN, WALKER_SPEED_MIN_MPS), _with_speed(PARAMETER_MAX, WALKER_SPEED_MAX_MPS),
-)
+WALKER_SPACE = _walker_space()
 PARAMETER_SPACES = {space.name: space for space in (PAPER_SPACE, WALKER_SPACE)}
 
 

@@ -115,8 +115,13 @@ def train(dataset: TrainingSet, config: TrainConfig = TrainConfig(), init: Behav
 
     `init` (left untouched) must have the sizes of `config.model`.
     """
-    if init is not None and init.config != config.model:
+    # A warm start needs equal sizes only: a speed-free model's weights may start an own-speed one.
+    if init is not None and dataclasses.replace(init.config, own_speed=config.model.own_speed) != config.model:
         raise ConfigError(f"init model has config {init.config}, the training config says {config.model}")
+    data_own_speed = bool(dataset.metadata.get("config", {}).get("own_speed", False))
+    if data_own_speed != config.model.own_speed:
+        raise ConfigError(f"the training set's inputs have own_speed={data_own_speed}, the model config says "
+                          f"{config.model.own_speed}")
     start = time.perf_counter()
     previous_threads = torch.get_num_threads()
     torch.set_num_threads(config.num_threads)
@@ -328,6 +333,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             num_threads=args.num_threads, loss=args.loss, progress=not args.no_progress,
         )
         dataset = TrainingSet.load(args.data)
+        # the inputs the set was built with decide the model's (features.build_features)
+        config = dataclasses.replace(config, model=ModelConfig(
+            own_speed=bool(dataset.metadata.get("config", {}).get("own_speed", False))))
         heldout = TrainingSet.load(args.heldout) if args.heldout else None
         init, init_metadata = load_model(args.init) if args.init else (None, {})
         result = train(dataset, config, init)
