@@ -75,19 +75,21 @@ train: setup
 	    --learning-rate 1e-3 --num-threads 2 $(ARGS) && \
 	  python -m crowd_tools.calibrate --model $(MODEL) --data $(DATA_DIR)/orca_heldout.npz
 
-# The model for real pedestrians (estimator model_path 'walkers'): the simulation model fine-tuned
-# with the L1 loss on crowds in the walkers' personality space (preferred speeds re-fitted to
-# real walking, 0.5-2.1 m/s) whose people stop to stand a while (once a minute on average, 1-20 s),
-# with the probing robot, counterfactual labels and heading noise of the last stage above; then
-# the likelihood calibration on a held-out walkers' crowd. About 20 minutes on 2 cores.
+# The model for real pedestrians (estimator model_path 'walkers'): trained with the L1 loss, from
+# the simulation model's weights, on crowds in the walkers' personality space (speed, planning
+# horizon and radius re-fitted to real walking; see personality.py) whose people stop to stand a
+# while (once a minute on average, 1-20 s) and change velocity gradually (relaxation time 0.5 s),
+# with the own speed among the model's inputs; the probing robot, counterfactual labels and heading
+# noise as in the last stage above; then the likelihood calibration on a held-out walkers' crowd.
+# About 15 minutes on 2 cores.
 WALKERS_MODEL ?= src/personality_estimator/personality_estimator/models/walkers.pt
-WALKERS_CROWD = --personality-space walkers --stop-rate-per-min 1
+WALKERS_CROWD = --personality-space walkers --stop-rate-per-min 1 --inertia-s 0.5 --own-speed
 train-walkers: setup
 	@$(IN_ENV) python -m crowd_tools.dataset --out $(DATA_DIR)/walkers_train.npz --episodes 160 --seed 5 $(WALKERS_CROWD) \
 	    --probing-share 0.5 --near-robot-first --counterfactuals 2 --heading-noise-share 0.5 && \
 	  python -m crowd_tools.dataset --out $(DATA_DIR)/walkers_heldout.npz --episodes 30 --seed 6 $(WALKERS_CROWD) && \
 	  python -m personality_estimator.train --data $(DATA_DIR)/walkers_train.npz --out $(WALKERS_MODEL) \
-	    --init $(MODEL) --loss l1 --max-epochs 8 --patience-epochs 3 --batch-size 1024 \
+	    --init $(MODEL) --loss l1 --max-epochs 12 --patience-epochs 3 --batch-size 1024 \
 	    --learning-rate 1e-3 --num-threads 2 $(ARGS) && \
 	  python -m crowd_tools.calibrate --model $(WALKERS_MODEL) --data $(DATA_DIR)/walkers_heldout.npz
 

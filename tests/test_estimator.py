@@ -186,3 +186,11 @@ def test_the_grid_comes_from_the_prior_of_the_space_the_model_was_trained_in(tin
     with pytest.raises(ModelLoadError, match="unknown personality space 'martian'"):
         PersonalityEstimator(config, model=tiny_estimator.model,
                              metadata={"dataset_metadata": {"config": {"personality_space": "martian"}}})
+
+
+def test_the_shipped_walkers_model_reads_the_own_speed_in_the_walkers_space():
+    estimator = PersonalityEstimator(EstimatorConfig(model_path="walkers", scenario="open"))
+    assert estimator.model.config.own_speed and estimator.space.name == "walkers"
+    sim = Simulation(SimConfig(num_humans=3, seed=1, personality_space="walkers", inertia_s=0.5))
+    report = walk(sim, estimator, 12)
+    assert np.all(report.num_updates > 0) and np.all(np.isfinite(report.entropy_nats))
