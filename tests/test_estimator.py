@@ -194,3 +194,22 @@ def test_the_shipped_walkers_model_reads_the_own_speed_in_the_walkers_space():
     sim = Simulation(SimConfig(num_humans=3, seed=1, personality_space="walkers", inertia_s=0.5))
     report = walk(sim, estimator, 12)
     assert np.all(report.num_updates > 0) and np.all(np.isfinite(report.entropy_nats))
+
+
+def test_an_own_speed_model_takes_the_own_velocity_from_the_track_not_the_tracker():
+    torch.manual_seed(0)
+    model = BehaviourModel(ModelConfig(state_hidden=8, ray_channels=2, ray_code_size=8, neighbour_hidden=8,
+                                       latent_size=8, head_hidden=8, filter_hidden=8, own_speed=True))
+    config = EstimatorConfig(num_personalities=5, likelihood="gaussian", sigma_mps=0.3, scenario="open")
+    predictions = []
+    for reported in (1.0, 2.0):           # a tracker whose velocity estimate is off by a factor
+        estimator = PersonalityEstimator(config, model=model, metadata={})
+        sim = Simulation(SimConfig(num_humans=3, seed=1))
+        for _ in range(8):
+            sim.step(np.zeros(2), 0.0)
+            obs = observe(sim)
+            estimator.update(Observation(obs.stamp_s, obs.ids, obs.positions, obs.velocities * reported,
+                                         obs.robot_position, obs.robot_velocity))
+        predictions.append(estimator.predictions())
+    for key in predictions[0]:
+        np.testing.assert_allclose(predictions[0][key], predictions[1][key], atol=1e-6)

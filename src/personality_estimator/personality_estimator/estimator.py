@@ -324,8 +324,14 @@ def observed_features(hist: np.ndarray, velocities: np.ndarray, num_subjects: in
     """Model inputs of the first `num_subjects` agents of (T_H+1, A, 2) tracks, as a robot sees them.
 
     Headings are estimated from each track (nobody's goal is known), rays are cast in the
-    robot's map against the walls and the bodies of every agent in the arrays.
+    robot's map against the walls and the bodies of every agent in the arrays. With
+    `own_speed` a subject's own velocity is its track's last step over DT_S, as in training
+    (a simulated person's velocity is what moved it), not the tracker's estimate, whose lag
+    and smoothing differ from one source to the next.
     """
+    if own_speed:   # as in training: the velocity that moved the person over the last step
+        velocities = velocities.copy()
+        velocities[:num_subjects] = (hist[-1, :num_subjects] - hist[-2, :num_subjects]) / DT_S
     fallback = _unit_or(velocities, hist[-1] - hist[0])
     headings = estimate_heading(hist, fallback=fallback)
     subjects = np.arange(num_subjects)
