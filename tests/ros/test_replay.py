@@ -121,3 +121,8 @@ def test_a_source_calibration_from_a_bag_sets_the_replays_likelihood(tmp_path):
     assert calibrate.main(["--bag", str(tmp_path / "tracks_0.2"), "--out", str(tmp_path / "x.yaml"),
                            "--topic", "people"]) == 2         # no such topic: one line, nothing written
     assert not (tmp_path / "x.yaml").exists()
+    # for another model, the file names it beside its scales, so a replay with it uses both
+    walkers_out = tmp_path / "walkers.yaml"
+    assert calibrate.main(["--bag", str(tmp_path / "tracks_0.2"), "--model", "walkers", "--out", str(walkers_out)]) == 0
+    walkers = yaml.safe_load(walkers_out.read_text())["estimator_node"]["ros__parameters"]
+    assert walkers["model_path"] == "walkers" and walkers["sigma_mps"] != found[0.2]["sigma_mps"]

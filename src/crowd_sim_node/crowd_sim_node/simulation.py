@@ -36,7 +36,7 @@ class SimConfig:
     scenario: str = param("room", "world: room, ring or ring3x")
     num_humans: int = param(10, "number of simulated humans N (0..500)")
     crowd: str = param("random", "'random' (prior) or a mix 'aggressive=0.33,normal=0.33,shy=0.34'")
-    personality_space: str = param("paper", "PEN <-> ORCA mapping the humans walk by: 'paper' (the study's box, preferred speeds 1.2-2.2 m/s) or 'walkers' (the speed axis re-fitted to real walkers, 0.5-2.1 m/s)")
+    personality_space: str = param("paper", "PEN <-> ORCA mapping the humans walk by: 'paper' (the study's box, preferred speeds 1.2-2.2 m/s) or 'walkers' (speed, planning horizon and radius re-fitted to real walkers: 0.5-2.1 m/s, 1-5 s, 0.3-0.6 m)")
     stop_rate_per_min: float = param(0.0, "how often a walking person stops to stand a while (stops per minute of walking; 0 = never, the paper's crowd)")
     stop_max_s: float = param(20.0, "a stop lasts uniformly 1 s to this long (s)")
     inertia_s: float = param(0.0, "relaxation time of the humans' velocity toward the motion model's choice (s): real walkers change velocity gradually (about 0.5 s); 0 = at once, as ORCA and the paper")

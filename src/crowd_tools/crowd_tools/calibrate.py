@@ -231,7 +231,8 @@ def calibrate_source(tracks: dict[int, tuple[np.ndarray, np.ndarray]], min_steps
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m crowd_tools.calibrate", description=__doc__.splitlines()[0])
     parser.add_argument("--model", type=Path, help="weights file (.pt): updated in place with --data; "
-                        "with --bag the one to calibrate for (default: the shipped model)")
+                        "with --bag the one to calibrate for, a file or a shipped model's name ('walkers'; "
+                        "default: the simulation model), written into the parameters file beside its scales")
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument("--data", type=Path, help="held-out training set (.npz)")
     source.add_argument("--bag", type=Path, help="a bag of tracked agents from one source (tracker, scene)")
@@ -276,7 +277,9 @@ def _calibrate_bag(bag_path: Path, out: Path, model_path: Path | None, tracks_to
     except (EstimatorError, bag.BagError) as err:
         print(f"calibrate: {err}", file=sys.stderr)
         return 2
-    parameters = {name: result[name] for name in ("sigma_mps", "alpha", "error_correlation_steps")}
+    parameters: dict[str, Any] = {name: result[name] for name in ("sigma_mps", "alpha", "error_correlation_steps")}
+    if model_path is not None:      # the scales belong to this model
+        parameters["model_path"] = str(model_path)
     out.write_text(yaml.safe_dump({"estimator_node": {"ros__parameters": parameters}}, sort_keys=False))
     model_scale = estimator.scales.get("robust_speed_scale_mps", float("nan"))
     print(f"calibrated for {bag_path} on {result['people']} people, {result['samples']} steps: "
