@@ -187,5 +187,11 @@ def test_the_planner_graph_gives_the_same_bag_under_a_cpu_hog(tmp_path: Path) ->
         assert faults == {'lockstep_timeouts': 0, 'planner_steps': 31, 'planner_over_budget': 0,
                           'planner_inputs_late': 0}, output
         assert 'lock-step timeouts: 0   planner over budget: 0 of 31 steps   inputs late: 0' in output
-    for topic in ('cmd_vel', 'personality/beliefs', 'tracked_agents', 'planner/diagnostics'):
+    for topic in ('personality/beliefs', 'tracked_agents', 'planner/diagnostics'):
         assert _payloads(tmp_path / 'a' / 'bag', topic) == _payloads(tmp_path / 'b' / 'bag', topic), topic
+    # The planner's zero command at shutdown reaches the bag only if the recorder is still up:
+    # the run's own commands (one per planner step) must agree, anything after them is that stop.
+    commands = [_payloads(tmp_path / name / 'bag', 'cmd_vel') for name in 'ab']
+    assert commands[0][:31] == commands[1][:31] and len(commands[0]) >= 31
+    zero = {'x': 0.0, 'y': 0.0, 'z': 0.0, '__msgtype__': 'geometry_msgs/msg/Vector3'}
+    assert all(c['linear'] == zero and c['angular'] == zero for run in commands for c in run[31:])
