@@ -110,6 +110,8 @@ def test_a_walkers_set_holds_slow_walkers_and_standing_people() -> None:
     assert data.metadata["config"]["personality_space"] == "walkers"
     with pytest.raises(CrowdToolsError, match="personality_space"):
         generate(dataclasses.replace(config, personality_space="martian"), progress=False)
+    with pytest.raises(CrowdToolsError, match="stop_rate_per_min"):
+        generate(dataclasses.replace(config, stop_rate_per_min=float("nan")), progress=False)
 
 
 def label_spread(data) -> float:

@@ -329,7 +329,7 @@ class Simulation:
 
     def relaxed(self, current: np.ndarray, chosen: np.ndarray) -> np.ndarray:
         """The velocities (..., 2) humans at `current` reach in one step toward `chosen` (`inertia_s`)."""
-        if self.config.inertia_s <= 0:
+        if self.config.inertia_s <= 0:   # exactly `chosen`: seeded runs without inertia stay bit for bit
             return chosen
         relaxed: np.ndarray = current + self.inertia_gain * (chosen - current)
         return relaxed

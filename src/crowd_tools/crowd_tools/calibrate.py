@@ -131,9 +131,8 @@ def integrated_autocorrelation(tracks: Sequence[np.ndarray]) -> float:
 
 def calibrate(model: BehaviourModel, data: TrainingSet) -> dict[str, Any]:
     """{"calibration": {...}, "heldout_quality": {...}} for `model` on `data`."""
-    crowd = data.metadata.get("config", {})
-    if bool(crowd.get("own_speed", False)) != model.config.own_speed:
-        raise EstimatorError(f"the held-out set's inputs have own_speed={bool(crowd.get('own_speed', False))}, "
+    if data.own_speed != model.config.own_speed:
+        raise EstimatorError(f"the held-out set's inputs have own_speed={data.own_speed}, "
                              f"the model's {model.config.own_speed}")
     predicted = predict(model, data)
     target = data.target_velocity_ego.astype(float)
@@ -145,7 +144,8 @@ def calibrate(model: BehaviourModel, data: TrainingSet) -> dict[str, Any]:
     speed_error = np.linalg.norm(predicted, axis=1) - np.linalg.norm(target, axis=1)
     speed_rms = float(np.sqrt(np.mean(speed_error**2)))
     rate = float(1.0 / max(np.mean(1.0 - cosine[moving]), 1e-6))
-    tau = error_correlation_steps(model, personality_space=str(crowd.get("personality_space", "paper")),
+    crowd = data.metadata.get("config", {})        # the held-out set's crowd
+    tau = error_correlation_steps(model, personality_space=str(crowd.get("personality_space", personality.PAPER_SPACE.name)),
                                   stop_rate_per_min=float(crowd.get("stop_rate_per_min", 0.0)),
                                   inertia_s=float(crowd.get("inertia_s", 0.0)))
     calibration = {

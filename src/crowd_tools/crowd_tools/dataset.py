@@ -24,7 +24,7 @@ and their personality no longer showed in how they walked. At every sampled step
 subject's model inputs are built exactly as the estimator builds them, with the intended
 heading either from the goal or estimated from the track (half each), and the label is the
 velocity ORCA gives it in the next step, in its ego frame. `personality_space` "walkers" draws
-the crowd from the walkers' personality space (real walking speeds) and `stop_rate_per_min` makes
+the crowd from the walkers' personality space (re-fitted to real walking) and `stop_rate_per_min` makes
 walking people stop to stand a while, `inertia_s` relaxes their velocity toward ORCA's choice
 (labels too), and `own_speed` keeps the own speed in the inputs: the crowds of the model for
 real pedestrians.
@@ -92,7 +92,7 @@ class DatasetConfig:
         if self.personality_space not in personality.PARAMETER_SPACES:
             raise CrowdToolsError(f"personality_space: {self.personality_space!r} is not one of "
                                   f"{', '.join(personality.PARAMETER_SPACES)}")
-        if self.stop_rate_per_min < 0 or not self.inertia_s >= 0:
+        if not (self.stop_rate_per_min >= 0 and self.inertia_s >= 0):   # NaN fails too
             raise CrowdToolsError(f"stop_rate_per_min and inertia_s must be >= 0, got "
                                   f"{self.stop_rate_per_min}, {self.inertia_s}")
 
@@ -290,7 +290,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--heading-noise-rad", type=float, default=defaults.heading_noise_rad,
                         help="sigma of that noise (rad)")
     parser.add_argument("--personality-space", choices=tuple(personality.PARAMETER_SPACES), default=defaults.personality_space,
-                        help="PEN <-> ORCA mapping of the crowd: 'paper' (the simulation default) or 'walkers' (real walking speeds)")
+                        help="PEN <-> ORCA mapping of the crowd: 'paper' (the simulation default) or 'walkers' (re-fitted to real walking)")
     parser.add_argument("--stop-rate-per-min", type=float, default=defaults.stop_rate_per_min,
                         help="walking people stop to stand 1-20 s this often (per minute of walking)")
     parser.add_argument("--inertia-s", type=float, default=defaults.inertia_s,

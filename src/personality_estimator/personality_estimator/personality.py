@@ -15,8 +15,9 @@ a valid agent whose expressed PEN equals its requested PEN. The M representative
 personalities are a k-means quantisation of that distribution.
 
 Two `ParameterSpace`s share A_PEN: "paper" (the study's box, preferred speeds 1.2-2.2 m/s; the
-simulation default, and what the module-level functions use) and "walkers" (the speed axis
-re-fitted to real pedestrians, 0.5-2.1 m/s). A model records the space it was trained in.
+simulation default, and what the module-level functions use) and "walkers" (preferred speed,
+planning horizon and radius re-fitted to real pedestrians: 0.5-2.1 m/s, 1-5 s, 0.3-0.6 m). A
+model records the space it was trained in.
 """
 
 from __future__ import annotations

@@ -118,9 +118,8 @@ def train(dataset: TrainingSet, config: TrainConfig = TrainConfig(), init: Behav
     # A warm start needs equal sizes only: a speed-free model's weights may start an own-speed one.
     if init is not None and dataclasses.replace(init.config, own_speed=config.model.own_speed) != config.model:
         raise ConfigError(f"init model has config {init.config}, the training config says {config.model}")
-    data_own_speed = bool(dataset.metadata.get("config", {}).get("own_speed", False))
-    if data_own_speed != config.model.own_speed:
-        raise ConfigError(f"the training set's inputs have own_speed={data_own_speed}, the model config says "
+    if dataset.own_speed != config.model.own_speed:
+        raise ConfigError(f"the training set's inputs have own_speed={dataset.own_speed}, the model config says "
                           f"{config.model.own_speed}")
     start = time.perf_counter()
     previous_threads = torch.get_num_threads()
@@ -334,8 +333,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         dataset = TrainingSet.load(args.data)
         # the inputs the set was built with decide the model's (features.build_features)
-        config = dataclasses.replace(config, model=ModelConfig(
-            own_speed=bool(dataset.metadata.get("config", {}).get("own_speed", False))))
+        config = dataclasses.replace(config, model=ModelConfig(own_speed=dataset.own_speed))
         heldout = TrainingSet.load(args.heldout) if args.heldout else None
         init, init_metadata = load_model(args.init) if args.init else (None, {})
         result = train(dataset, config, init)

@@ -110,6 +110,11 @@ class TrainingSet:
         except (TypeError, ValueError) as err:
             raise DatasetError(f"training set metadata is not JSON-serialisable: {err}") from err
 
+    @property
+    def own_speed(self) -> bool:
+        """Whether the inputs keep the own speed (the generator's `own_speed`; sets without it: no)."""
+        return bool(self.metadata.get("config", {}).get("own_speed", False))
+
     def data_hash(self) -> str:
         """SHA-256 over every array (field order, raw bytes): identifies the training data."""
         digest = hashlib.sha256()
