@@ -2,6 +2,7 @@
 
     python benchmarks/bench_closed_loop.py [--steps 1000] [--seeds 5] [--humans learned,orca]
         [--scenarios room,ring] [--sizes 1,5,10,30] [--jobs 2] [--set rollout.information=plugin]
+        [--set estimator.goal_hypotheses=12]
 
 Each cell (scenario, N, humans) runs the same seeds in both modes: the same crowd, the same
 personalities, the same noise, so the difference active - inactive of a seed is a paired
@@ -34,13 +35,14 @@ from active_planner.rollout import RolloutConfig
 from active_planner.seek import SeekConfig
 from bench_planner import Loop, shipped
 from personality_estimator import belief
+from personality_estimator.estimator import EstimatorConfig
 from crowd_tools.metrics import (mean_ci, observed_interactions, onsets, paired_reduction,
                                            prediction_error, in_contact)
 from tqdm import tqdm
 
 CURVE_EVERY_STEPS = 10    # PE_mean / BE_mean: the mean over these steps, how fast the beliefs converge
 CONFIGS = {"planner": PlannerConfig, "costs": CostConfig, "rollout": RolloutConfig, "coverage": CoverageConfig,
-           "seek": SeekConfig}
+           "seek": SeekConfig, "estimator": EstimatorConfig}
 
 
 def parse_overrides(pairs: list[str]) -> dict[str, dict[str, Any]]:
@@ -80,7 +82,8 @@ def run_one(job: tuple[str, int, str, int, str, int, dict[str, dict[str, Any]], 
     planner_config = PlannerConfig(mode=mode, seed=seed, **overrides["planner"])
     loop = Loop(scenario, n, model, metadata, planner_config, RolloutConfig(**overrides["rollout"]), seed=seed,
                 learned_humans=humans == "learned", costs=CostConfig(**overrides["costs"]),
-                coverage=CoverageConfig(**overrides["coverage"]), seek=SeekConfig(**overrides["seek"]))
+                coverage=CoverageConfig(**overrides["coverage"]), seek=SeekConfig(**overrides["seek"]),
+                estimator=overrides["estimator"])
     interactions, contacts, walls, curve = 0, [], [], []
     started = time.perf_counter()
     for step in range(steps):
@@ -163,7 +166,7 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--model", default=None, help="behaviour-model file (default: the shipped one)")
     parser.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
-                        help="override a planner / costs / rollout / coverage parameter in both modes")
+                        help="override a planner / costs / rollout / coverage / seek / estimator parameter in both modes")
     parser.add_argument("--name", default="closed_loop", help="results file name under benchmarks/results/")
     args = parser.parse_args()
     overrides = parse_overrides(args.set)

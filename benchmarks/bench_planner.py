@@ -71,12 +71,13 @@ class Loop:
     def __init__(self, scenario: str, num_humans: int, model: BehaviourModel, metadata: dict[str, Any],
                  planner_config: PlannerConfig, rollout: RolloutConfig, seed: int = 0, learned_humans: bool = False,
                  costs: CostConfig = CostConfig(), coverage: CoverageConfig = CoverageConfig(),
-                 seek: SeekConfig = SeekConfig()) -> None:
+                 seek: SeekConfig = SeekConfig(), estimator: dict[str, Any] | None = None) -> None:
         config = SimConfig(scenario=scenario, num_humans=num_humans, seed=seed,
                            motion_model="learned" if learned_humans else "orca")
         self.sim = Simulation(config, LearnedMotion(model, config.heading_noise_rad, seed) if learned_humans else None)
         # forget_after_s 0: the simulator never reuses an id
-        self.estimator = PersonalityEstimator(EstimatorConfig(scenario=scenario, forget_after_s=0.0), model=model,
+        self.estimator = PersonalityEstimator(EstimatorConfig(**{"scenario": scenario, "forget_after_s": 0.0, **(estimator or {})}),
+                                              model=model,
                                               metadata=metadata)
         scene = make_scenario(scenario)
         crowd = make_learned_crowd(model, metadata, torch.as_tensor(self.estimator.grid), scene, rollout)

@@ -23,8 +23,9 @@ from . import belief, personality
 from .belief import MIN_LOG_PROB, BeliefConfig
 from crowd_wiring.config import param
 from .errors import ConfigError
-from .features import Features, build_features, estimate_heading, facing_yaw, to_world
+from .features import MIN_FACING_SPEED_MPS, Features, build_features, estimate_heading, facing_yaw, to_world
 from .geometry import Walls, cast_rays, nearest_rows
+from .goals import GoalBeliefs, GoalConfig, expand_headings
 from .likelihood import LIKELIHOOD_SCALES, named_log_likelihood
 from .model import BehaviourModel, load_model, personality_space_of
 from .observation import Observation, check_observation
@@ -60,6 +61,9 @@ class EstimatorConfig:
     max_gap_s: float = param(1.0, "two samples of a track at most this far apart (s) are interpolated onto the model's steps; a longer gap restarts the track's history")
     scenario: str = param("room", "the built-in world whose walls the rays are cast in: room, ring, ring3x, or open (no walls)")
     map_yaml: str = param("", "a map_server map (YAML + PGM) whose occupied cells are the walls; replaces scenario")
+    goal_hypotheses: int = param(0, "G: score each personality over G map-frame goal headings, each person's goal a nuisance the filter integrates out (goals.py); 0 = the heading estimated from the track (the paper's)")
+    goal_drift_per_step: float = param(0.05, "with goal_hypotheses: probability per model step that a person's goal heading moves to each neighbouring bin")
+    goal_switch_per_step: float = param(0.01, "with goal_hypotheses: probability per model step of a new goal (any heading)")
     model_path: str = param("", "behaviour-model weights (.pt), or a shipped model by name: empty = the simulation model, 'walkers' = the model for real pedestrians")
 
     def validate(self) -> None:
@@ -76,6 +80,11 @@ class EstimatorConfig:
                 raise ConfigError(f"{name}: must be finite and >= 0, got {getattr(self, name)}")
         if not self.max_gap_s > 0:
             raise ConfigError(f"max_gap_s: must be > 0, got {self.max_gap_s}")
+        self.goal_config()
+
+    def goal_config(self) -> GoalConfig:
+        """The goal-heading hypotheses (raises ConfigError on bad values)."""
+        return GoalConfig(self.goal_hypotheses, self.goal_drift_per_step, self.goal_switch_per_step)
 
 
 @dataclass(frozen=True)
@@ -154,6 +163,9 @@ class PersonalityEstimator:
         self.tracks = TrackBeliefs(len(grid), TrackConfig(config.forget_after_s, beliefs))
         self.histories = TrackHistories(config.max_gap_s, config.forget_after_s)
         self.resampler = TickResampler(config.max_gap_s)
+        self.goals = config.goal_config()
+        self.goal_beliefs = GoalBeliefs(len(grid), self.goals) if self.goals.enabled else None
+        self._predicted_per_goal: dict[int, np.ndarray] = {}   # id -> (M, G, 2) with goal hypotheses
         self.dropped_agents = 0          # people dropped beyond max_agents, over all messages
         self._predicted: dict[int, np.ndarray] = {}       # id -> (M, 2) map-frame velocity for the next update
         self._predicted_stamp = -math.inf
@@ -217,11 +229,18 @@ class PersonalityEstimator:
         log_likelihood = torch.full((len(ids), self.num_personalities), math.nan, dtype=torch.float64)
         consecutive = obs.stamp_s - self._predicted_stamp <= TICK_GAP_S
         rows = np.array([consecutive and int(i) in self._scorable for i in ids], dtype=bool)
-        if rows.any():
+        if not rows.any():
+            return rows, log_likelihood
+        observed = torch.as_tensor(np.asarray(obs.velocities, dtype=float)[rows])
+        if self.goal_beliefs is None:
             predicted = torch.as_tensor(np.stack([self._predicted[int(i)] for i in ids[rows]]))
-            observed = torch.as_tensor(np.asarray(obs.velocities, dtype=float)[rows])
             scores = named_log_likelihood(self.config.likelihood, observed, predicted, self.scales)
-            log_likelihood[torch.as_tensor(rows)] = scores
+        else:
+            per_goal = torch.as_tensor(np.stack([self._predicted_per_goal[int(i)] for i in ids[rows]]))  # (R, M, G, 2)
+            count, m, g = per_goal.shape[:3]
+            flat = named_log_likelihood(self.config.likelihood, observed, per_goal.reshape(count, m * g, 2), self.scales)
+            scores = self.goal_beliefs.score(ids[rows], flat.reshape(count, m, g))
+        log_likelihood[torch.as_tensor(rows)] = scores
         return rows, log_likelihood
 
     def _remember(self, ids: np.ndarray, obs: Observation) -> None:
@@ -229,19 +248,41 @@ class PersonalityEstimator:
         self._stamp = obs.stamp_s
 
     def _predict(self, ids: np.ndarray, obs: Observation) -> None:
-        self._predicted, self._scorable = {}, set()
+        self._predicted, self._predicted_per_goal, self._scorable = {}, {}, set()
         self._predicted_stamp = obs.stamp_s
         if len(ids) == 0:
             return
         hist, velocities = self.histories.arrays(ids, np.asarray(obs.velocities, dtype=float), obs.robot_velocity)
         features = observed_features(hist, velocities, len(ids), self.walls, self.model.config.own_speed)
+        # A track shorter than the history is padded as if the person had stood still before it began:
+        # its prediction (a start from rest) would score a walker as slow, so it is not scored.
+        complete = self.histories.complete(ids)
+        self._scorable = set(np.asarray(ids)[complete].tolist())
+        if self.goal_beliefs is not None:
+            self._predict_per_goal(ids, features, hist, velocities, complete)
+            return
         with torch.inference_mode():
             _, mu = self.model.predict_all(features, self.grid_t)                  # (N, M, 2) ego
         world = to_world(mu.double().numpy(), features.facing_yaw.astype(float)[:, None])
         self._predicted = {int(k): world[row] for row, k in enumerate(ids)}
-        # A track shorter than the history is padded as if the person had stood still before it began:
-        # its prediction (a start from rest) would score a walker as slow, so it is not scored.
-        self._scorable = set(np.asarray(ids)[self.histories.complete(ids)].tolist())
+
+    def _predict_per_goal(self, ids: np.ndarray, features: Features, hist: np.ndarray, velocities: np.ndarray,
+                          complete: np.ndarray) -> None:
+        """Predictions under every goal heading (M, G, 2); the reported (M, 2) is their mean under b(g | j)."""
+        assert self.goal_beliefs is not None
+        num = len(ids)
+        own = (hist[-1, :num] - hist[-2, :num]) / DT_S if self.model.config.own_speed else velocities[:num]
+        moving = np.linalg.norm(own, axis=-1) >= MIN_FACING_SPEED_MPS
+        expanded = expand_headings(features, moving, self.goals)
+        with torch.inference_mode():
+            _, mu = self.model.predict_all(expanded, self.grid_t)                  # (G*N, M, 2) ego
+        world = to_world(mu.double().numpy(), expanded.facing_yaw.astype(float)[:, None])
+        per_goal = world.reshape(self.goals.hypotheses, num, -1, 2).transpose(1, 2, 0, 3)   # (N, M, G, 2)
+        self.goal_beliefs.restart(np.asarray(ids)[~complete])
+        self.goal_beliefs.keep_only(self.histories.ids())
+        self._predicted_per_goal = {int(k): per_goal[row] for row, k in enumerate(ids)}
+        self._predicted = {int(k): np.einsum("mg,mgc->mc", self.goal_beliefs.predictive(int(k)).exp().numpy(),
+                                             per_goal[row]) for row, k in enumerate(ids)}
 
     def _report(self, ids: np.ndarray, stamp_s: float, scored: np.ndarray) -> BeliefReport:
         log_b = self.tracks.log_beliefs(ids)
@@ -301,6 +342,10 @@ class TrackHistories:
         if self.forget_after_s > 0:
             for key in [k for k, t in self._last_seen.items() if stamp_s - t > self.forget_after_s]:
                 del self._tracks[key], self._last_seen[key], self._steps[key]
+
+    def ids(self) -> set[int]:
+        """The tracks held (seen within forget_after_s, or all of them when it is 0)."""
+        return set(self._tracks)
 
     def complete(self, ids: np.ndarray) -> np.ndarray:
         """(N,) whether each track's T_H+1 positions are all observed (or interpolated), none padded."""

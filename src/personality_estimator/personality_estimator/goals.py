@@ -1,0 +1,126 @@
+"""A person's goal as a nuisance variable of the personality filter (ROS-free).
+
+The behaviour model takes each person's goal heading as an input. A robot does not know it:
+the paper's estimate is the direction of the last T_H steps of travel. That fails while a
+person detours: walking slowly sideways around a group, the estimate says "going sideways,
+slowly", and the personality that walks slowly gets the credit. Over hundreds of steps such
+evidence makes the belief confident and wrong. Instead, the filter keeps, per person and
+personality j, a belief b(g | j) over G goal headings fixed in the map frame (a goal stays
+where it is while the person walks around), and scores each personality by the predictive
+likelihood
+
+    p(v | phi^j) = sum_g b(g | j) p(v | phi^j, heading g)
+
+which is exact Bayes for the joint belief b(phi, g) = b(phi) b(g | phi). Between steps the
+heading drifts to its neighbouring bins (the direction to a fixed goal turns as the person
+passes it; a ring's lane turns) and jumps anywhere with a small probability (a new goal).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+import torch
+
+from .errors import ConfigError
+from .features import Features
+
+
+@dataclass(frozen=True)
+class GoalConfig:
+    """Goal-heading hypotheses; `hypotheses` 0 keeps the paper's estimate from the track."""
+
+    hypotheses: int = 0              # G: map-frame headings 2 pi g / G
+    drift_per_step: float = 0.05     # probability of moving to each neighbouring bin per model step
+    switch_per_step: float = 0.01    # probability of a new goal (any bin) per model step
+
+    def __post_init__(self) -> None:
+        if self.hypotheses < 0 or self.hypotheses == 1 or self.hypotheses == 2:
+            raise ConfigError(f"goal_hypotheses: 0 (off) or >= 3, got {self.hypotheses}")
+        for name in ("drift_per_step", "switch_per_step"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and 0.0 <= value < 0.5):
+                raise ConfigError(f"goal_{name}: must be in [0, 0.5), got {value!r}")
+
+    @property
+    def enabled(self) -> bool:
+        return self.hypotheses > 0
+
+    def headings_rad(self) -> np.ndarray:
+        """(G,) the hypotheses' map-frame headings."""
+        return 2.0 * np.pi * np.arange(self.hypotheses) / self.hypotheses
+
+
+def expand_headings(features: Features, moving: np.ndarray, config: GoalConfig) -> Features:
+    """G copies of B subjects' features (rows g * B + b), copy g with goal heading g.
+
+    The heading is the state's last two entries, in the subject's ego frame. A standing
+    subject (`moving` false) faces its heading, so its ego heading is +x under every
+    hypothesis; its copies keep the track's estimate (only its rays would differ).
+    """
+    count = config.hypotheses
+    relative = config.headings_rad()[:, None] - features.facing_yaw.astype(float)[None, :]     # (G, B)
+    state = np.tile(features.state, (count, 1))
+    ego = np.stack([np.cos(relative), np.sin(relative)], axis=-1).reshape(-1, 2)
+    keep = np.tile(~np.asarray(moving, dtype=bool), count)
+    state[:, -2:] = np.where(keep[:, None], state[:, -2:], ego).astype(np.float32)
+    return replace(features, state=state, rays=np.tile(features.rays, (count, 1)),
+                   neighbours=np.tile(features.neighbours, (count, 1, 1, 1)),
+                   neighbour_mask=np.tile(features.neighbour_mask, (count, 1)),
+                   facing_yaw=np.tile(features.facing_yaw, count))
+
+
+class GoalBeliefs:
+    """b(g | phi^j) per track, (M, G) log-probabilities, uniform for a new or restarted track."""
+
+    def __init__(self, num_personalities: int, config: GoalConfig) -> None:
+        self.config = config
+        self.num_personalities = num_personalities
+        self._log_beliefs: dict[int, torch.Tensor] = {}
+        count = config.hypotheses
+        kernel = torch.zeros(count, dtype=torch.float64)      # transition from bin 0 to each bin
+        kernel[0] = 1.0 - 2.0 * config.drift_per_step
+        kernel[1] += config.drift_per_step
+        kernel[-1] += config.drift_per_step
+        kernel = (1.0 - config.switch_per_step) * kernel + config.switch_per_step / count
+        # transition[g, h] = P(h | g): the kernel rotated to start at g
+        self._transition = torch.stack([torch.roll(kernel, g) for g in range(count)])
+
+    def predictive(self, track_id: int) -> torch.Tensor:
+        """(M, G) log b(g | j) for the next step: the stored belief moved by one step's transition."""
+        stored = self._log_beliefs.get(track_id)
+        if stored is None:
+            return torch.full((self.num_personalities, self.config.hypotheses), -math.log(self.config.hypotheses),
+                              dtype=torch.float64)
+        moved = stored.exp() @ self._transition
+        return moved.clamp(min=1e-300).log()
+
+    def score(self, track_ids: np.ndarray, log_likelihood: torch.Tensor) -> torch.Tensor:
+        """(N, M) log p(v | phi^j) from (N, M, G) log p(v | phi^j, g), updating each b(g | j).
+
+        A row with a non-finite value leaves its track's goal belief as it was and scores NaN
+        (the personality belief then stays too)."""
+        rows = []
+        for track_id, scores in zip(np.asarray(track_ids).tolist(), log_likelihood):
+            if not bool(torch.isfinite(scores).all()):
+                rows.append(torch.full((self.num_personalities,), math.nan, dtype=torch.float64))
+                continue
+            joint = scores.to(torch.float64) + self.predictive(int(track_id))
+            marginal = torch.logsumexp(joint, dim=-1)
+            self._log_beliefs[int(track_id)] = joint - marginal[:, None]
+            rows.append(marginal)
+        if not rows:
+            return torch.zeros((0, self.num_personalities), dtype=torch.float64)
+        return torch.stack(rows)
+
+    def restart(self, track_ids: np.ndarray) -> None:
+        """Forget the goal beliefs of tracks whose history restarted (a new walk, maybe a new goal)."""
+        for track_id in np.asarray(track_ids).tolist():
+            self._log_beliefs.pop(int(track_id), None)
+
+    def keep_only(self, track_ids: set[int]) -> None:
+        """Drop the goal beliefs of tracks the estimator no longer holds."""
+        for track_id in set(self._log_beliefs) - track_ids:
+            del self._log_beliefs[track_id]
