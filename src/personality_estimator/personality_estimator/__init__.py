@@ -7,6 +7,6 @@ loads none of them.
 
 __all__ = [
     "belief", "conversions", "errors", "estimator", "estimator_node", "features",
-    "geometry", "likelihood", "maps", "model", "observation", "pairing", "personality",
+    "geometry", "goal_headings", "likelihood", "maps", "model", "observation", "pairing", "personality",
     "replay", "resample", "scenarios", "tracks", "train", "training_set", "units"
 ]

@@ -25,7 +25,7 @@ from crowd_wiring.config import param
 from .errors import ConfigError
 from .features import MIN_FACING_SPEED_MPS, Features, build_features, estimate_heading, facing_yaw, to_world
 from .geometry import Walls, cast_rays, nearest_rows
-from .goals import GoalBeliefs, GoalConfig, expand_headings
+from .goal_headings import GoalHeadingBeliefs, GoalHeadingConfig, expand_headings
 from .likelihood import LIKELIHOOD_SCALES, named_log_likelihood
 from .model import BehaviourModel, load_model, personality_space_of
 from .observation import Observation, check_observation
@@ -61,7 +61,7 @@ class EstimatorConfig:
     max_gap_s: float = param(1.0, "two samples of a track at most this far apart (s) are interpolated onto the model's steps; a longer gap restarts the track's history")
     scenario: str = param("room", "the built-in world whose walls the rays are cast in: room, ring, ring3x, or open (no walls)")
     map_yaml: str = param("", "a map_server map (YAML + PGM) whose occupied cells are the walls; replaces scenario")
-    goal_hypotheses: int = param(0, "G: score each personality over G map-frame goal headings, each person's goal a nuisance the filter integrates out (goals.py); 0 = the heading estimated from the track (the paper's)")
+    goal_hypotheses: int = param(0, "G: score each personality over G map-frame goal headings, each person's goal a nuisance the filter integrates out (goal_headings.py); 0 = the heading estimated from the track (the paper's)")
     goal_drift_per_step: float = param(0.05, "with goal_hypotheses: probability per model step that a person's goal heading moves to each neighbouring bin")
     goal_switch_per_step: float = param(0.01, "with goal_hypotheses: probability per model step of a new goal (any heading)")
     model_path: str = param("", "behaviour-model weights (.pt), or a shipped model by name: empty = the simulation model, 'walkers' = the model for real pedestrians")
@@ -82,9 +82,9 @@ class EstimatorConfig:
             raise ConfigError(f"max_gap_s: must be > 0, got {self.max_gap_s}")
         self.goal_config()
 
-    def goal_config(self) -> GoalConfig:
+    def goal_config(self) -> GoalHeadingConfig:
         """The goal-heading hypotheses (raises ConfigError on bad values)."""
-        return GoalConfig(self.goal_hypotheses, self.goal_drift_per_step, self.goal_switch_per_step)
+        return GoalHeadingConfig(self.goal_hypotheses, self.goal_drift_per_step, self.goal_switch_per_step)
 
 
 @dataclass(frozen=True)
@@ -164,7 +164,7 @@ class PersonalityEstimator:
         self.histories = TrackHistories(config.max_gap_s, config.forget_after_s)
         self.resampler = TickResampler(config.max_gap_s)
         self.goals = config.goal_config()
-        self.goal_beliefs = GoalBeliefs(len(grid), self.goals) if self.goals.enabled else None
+        self.goal_beliefs = GoalHeadingBeliefs(len(grid), self.goals) if self.goals.enabled else None
         self._predicted_per_goal: dict[int, np.ndarray] = {}   # id -> (M, G, 2) with goal hypotheses
         self.dropped_agents = 0          # people dropped beyond max_agents, over all messages
         self._predicted: dict[int, np.ndarray] = {}       # id -> (M, 2) map-frame velocity for the next update

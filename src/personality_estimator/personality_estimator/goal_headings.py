@@ -29,7 +29,7 @@ from .features import Features
 
 
 @dataclass(frozen=True)
-class GoalConfig:
+class GoalHeadingConfig:
     """Goal-heading hypotheses; `hypotheses` 0 keeps the paper's estimate from the track."""
 
     hypotheses: int = 0              # G: map-frame headings 2 pi g / G
@@ -53,7 +53,7 @@ class GoalConfig:
         return 2.0 * np.pi * np.arange(self.hypotheses) / self.hypotheses
 
 
-def expand_headings(features: Features, moving: np.ndarray, config: GoalConfig) -> Features:
+def expand_headings(features: Features, moving: np.ndarray, config: GoalHeadingConfig) -> Features:
     """G copies of B subjects' features (rows g * B + b), copy g with goal heading g.
 
     The heading is the state's last two entries, in the subject's ego frame. A standing
@@ -72,10 +72,10 @@ def expand_headings(features: Features, moving: np.ndarray, config: GoalConfig) 
                    facing_yaw=np.tile(features.facing_yaw, count))
 
 
-class GoalBeliefs:
+class GoalHeadingBeliefs:
     """b(g | phi^j) per track, (M, G) log-probabilities, uniform for a new or restarted track."""
 
-    def __init__(self, num_personalities: int, config: GoalConfig) -> None:
+    def __init__(self, num_personalities: int, config: GoalHeadingConfig) -> None:
         self.config = config
         self.num_personalities = num_personalities
         self._log_beliefs: dict[int, torch.Tensor] = {}
