@@ -60,6 +60,7 @@ estimator_node:
     grid: prior           # prior (M representative personalities) or categories
     num_personalities: 27
     likelihood: robust    # robust (default: heavy-tailed speed + heading), speed_heading, gaussian (velocity error) or cosine (the paper's)
+    goal_hypotheses: 12   # the simulated crowd detours toward goals the robot cannot see: integrate the goal out (README: "The unknown goal")
     crowd_level: false    # true: only category proportions leave the node
 
 planner_node:
