@@ -1,12 +1,13 @@
 """One estimator update (score + fold in + predict all M personalities) at N = 1, 10, 30, 100.
 
-    python benchmarks/bench_estimator.py [--updates 60] [--threads 1]
+    python benchmarks/bench_estimator.py [--updates 60] [--threads 1] [--goal-hypotheses 0,12]
 
 Humans walk with ORCA in the room; every human is tracked, the robot stands still. The
 time of one `PersonalityEstimator.update` is measured after warm-up (wall and CPU time: on a
 shared machine the CPU time is the steadier figure), with its two main parts (the model
 inputs — heading estimates, rays, neighbour histories — and the network).
-Target: at most 10 ms at 100 humans with the default M.
+Target: at most 10 ms at 100 humans with the default M. Each `--goal-hypotheses` G gets its
+rows (G > 0 scores every personality under G goal headings: G times the network's rows).
 """
 
 from __future__ import annotations
@@ -39,13 +40,14 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=60)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--scenario", default="room")
+    parser.add_argument("--goal-hypotheses", default="0,12", help="comma-separated G values (0: the heading from the track)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     model, metadata = load_model(est_module.SHIPPED_MODEL)
-    config = EstimatorConfig(scenario=args.scenario)
     rows = []
     original_features = est_module.observed_features
-    for n in (1, 10, 30, 100):
+    for goals, n in [(int(g), n) for g in args.goal_hypotheses.split(",") for n in (1, 10, 30, 100)]:
+        config = EstimatorConfig(scenario=args.scenario, goal_hypotheses=goals)
         sim = Simulation(SimConfig(scenario=args.scenario, num_humans=n, seed=0))
         estimator = PersonalityEstimator(config, model=model, metadata=metadata)
         inputs_s: list[float] = []
@@ -62,7 +64,7 @@ def main() -> None:
         total_ms = np.array(totals[10:]) * 1e3
         inputs_ms = np.array(inputs_s[10:]) * 1e3
         rows.append({
-            "humans": n, "personalities": estimator.num_personalities,
+            "goal_hypotheses": goals, "humans": n, "personalities": estimator.num_personalities,
             "p50_ms": round(float(np.median(total_ms)), 3), "p95_ms": round(float(np.percentile(total_ms, 95)), 3),
             "cpu_p50_ms": round(float(np.median(cpu[10:])) * 1e3, 3),
             "inputs_p50_ms": round(float(np.median(inputs_ms)), 3),
@@ -70,11 +72,13 @@ def main() -> None:
         })
         est_module.observed_features = original_features
     _common.print_table(rows)
-    wall, cpu = rows[-1]["p50_ms"], rows[-1]["cpu_p50_ms"]
-    print(f"target: <= {TARGET_MS_AT_100} ms at 100 humans; measured p50 {wall} ms wall, {cpu} ms CPU "
-          f"(CPU: {'met' if cpu <= TARGET_MS_AT_100 else 'NOT met'}; wall includes waiting for the shared cores)")
+    for row in (r for r in rows if r["humans"] == 100):
+        wall, cpu = row["p50_ms"], row["cpu_p50_ms"]
+        print(f"target: <= {TARGET_MS_AT_100} ms at 100 humans; G = {row['goal_hypotheses']}: p50 {wall} ms wall, "
+              f"{cpu} ms CPU (CPU: {'met' if cpu <= TARGET_MS_AT_100 else 'NOT met'}; wall includes waiting for the "
+              f"shared cores)")
     _common.write_result("estimator", rows, {"threads": args.threads, "scenario": args.scenario,
-                                              "updates": args.updates, "likelihood": config.likelihood,
+                                              "updates": args.updates, "likelihood": EstimatorConfig().likelihood,
                                               "target_ms_at_100": TARGET_MS_AT_100})
 
 

@@ -41,7 +41,7 @@ def test_each_hypothesis_sets_a_moving_persons_heading_in_their_ego_frame() -> N
 def test_the_goal_belief_follows_the_evidence_and_drifts_to_neighbouring_bins() -> None:
     config = GoalHeadingConfig(hypotheses=8, drift_per_step=0.1, switch_per_step=0.0)
     goals = GoalHeadingBeliefs(num_personalities=2, config=config)
-    np.testing.assert_allclose(goals.predictive(7).exp().sum(dim=-1), 1.0)
+    np.testing.assert_allclose(goals.predictive(np.array([7]))[0].exp().sum(dim=-1), 1.0)
     scores = torch.full((1, 2, 8), -5.0, dtype=torch.float64)
     scores[0, 0, 3] = 0.0                     # personality 0 explains the step with goal bin 3 only
     first = goals.score(np.array([7]), scores)
@@ -49,25 +49,25 @@ def test_the_goal_belief_follows_the_evidence_and_drifts_to_neighbouring_bins() 
     np.testing.assert_allclose(first[0], torch.logsumexp(scores[0], dim=-1) - math.log(8))
     for _ in range(5):
         goals.score(np.array([7]), scores)
-    prior = goals.predictive(7).exp()
+    prior = goals.predictive(np.array([7]))[0].exp()
     assert prior[0].argmax() == 3 and prior[0, 3] > 0.6
     assert prior[0, 2] == pytest.approx(prior[0, 4]) and prior[0, 2] > 5 * prior[0, 0]   # drift: the neighbours
     np.testing.assert_allclose(prior[1], 1 / 8)             # personality 1 saw no difference between goals
     goals.restart(np.array([7]))
-    np.testing.assert_allclose(goals.predictive(7).exp(), 1 / 8)
+    np.testing.assert_allclose(goals.predictive(np.array([7]))[0].exp(), 1 / 8)
 
 
 def test_a_row_with_a_bad_value_scores_nan_and_keeps_the_goal_belief() -> None:
     goals = GoalHeadingBeliefs(num_personalities=2, config=GoalHeadingConfig(hypotheses=4))
     evidence = torch.tensor([[[0.0, -3.0, -3.0, -3.0], [0.0, 0.0, 0.0, 0.0]]], dtype=torch.float64)
     goals.score(np.array([1]), evidence)
-    before = goals.predictive(1)
+    before = goals.predictive(np.array([1]))[0]
     bad = evidence.clone()
     bad[0, 1, 2] = math.nan
     assert torch.isnan(goals.score(np.array([1]), bad)).all()
-    torch.testing.assert_close(goals.predictive(1), before)
+    torch.testing.assert_close(goals.predictive(np.array([1]))[0], before)
     goals.keep_only(set())
-    np.testing.assert_allclose(goals.predictive(1).exp(), 1 / 4)
+    np.testing.assert_allclose(goals.predictive(np.array([1]))[0].exp(), 1 / 4)
 
 
 @pytest.mark.parametrize("fields,match", [

@@ -281,8 +281,8 @@ class PersonalityEstimator:
         self.goal_beliefs.restart(np.asarray(ids)[~complete])
         self.goal_beliefs.keep_only(self.histories.ids())
         self._predicted_per_goal = {int(k): per_goal[row] for row, k in enumerate(ids)}
-        self._predicted = {int(k): np.einsum("mg,mgc->mc", self.goal_beliefs.predictive(int(k)).exp().numpy(),
-                                             per_goal[row]) for row, k in enumerate(ids)}
+        mean = np.einsum("nmg,nmgc->nmc", self.goal_beliefs.predictive(ids).exp().numpy(), per_goal)
+        self._predicted = {int(k): mean[row] for row, k in enumerate(ids)}
 
     def _report(self, ids: np.ndarray, stamp_s: float, scored: np.ndarray) -> BeliefReport:
         log_b = self.tracks.log_beliefs(ids)

@@ -88,32 +88,31 @@ class GoalHeadingBeliefs:
         # transition[g, h] = P(h | g): the kernel rotated to start at g
         self._transition = torch.stack([torch.roll(kernel, g) for g in range(count)])
 
-    def predictive(self, track_id: int) -> torch.Tensor:
-        """(M, G) log b(g | j) for the next step: the stored belief moved by one step's transition."""
-        stored = self._log_beliefs.get(track_id)
-        if stored is None:
-            return torch.full((self.num_personalities, self.config.hypotheses), -math.log(self.config.hypotheses),
-                              dtype=torch.float64)
-        moved = stored.exp() @ self._transition
-        return moved.clamp(min=1e-300).log()
+    def predictive(self, track_ids: np.ndarray) -> torch.Tensor:
+        """(R, M, G) log b(g | j) for the next step of each track: the stored belief moved by one
+        step's transition (uniform for a track without one)."""
+        count = self.config.hypotheses
+        uniform = torch.full((self.num_personalities, count), 1.0 / count, dtype=torch.float64)
+        stored = [self._log_beliefs.get(int(k)) for k in np.asarray(track_ids).tolist()]
+        if not stored:
+            return torch.zeros((0, self.num_personalities, count), dtype=torch.float64)
+        probabilities = torch.stack([uniform if b is None else b.exp() @ self._transition for b in stored])
+        return probabilities.clamp(min=1e-300).log()
 
     def score(self, track_ids: np.ndarray, log_likelihood: torch.Tensor) -> torch.Tensor:
-        """(N, M) log p(v | phi^j) from (N, M, G) log p(v | phi^j, g), updating each b(g | j).
+        """(R, M) log p(v | phi^j) from (R, M, G) log p(v | phi^j, g), updating each b(g | j).
 
         A row with a non-finite value leaves its track's goal belief as it was and scores NaN
         (the personality belief then stays too)."""
-        rows = []
-        for track_id, scores in zip(np.asarray(track_ids).tolist(), log_likelihood):
-            if not bool(torch.isfinite(scores).all()):
-                rows.append(torch.full((self.num_personalities,), math.nan, dtype=torch.float64))
-                continue
-            joint = scores.to(torch.float64) + self.predictive(int(track_id))
-            marginal = torch.logsumexp(joint, dim=-1)
-            self._log_beliefs[int(track_id)] = joint - marginal[:, None]
-            rows.append(marginal)
-        if not rows:
-            return torch.zeros((0, self.num_personalities), dtype=torch.float64)
-        return torch.stack(rows)
+        track_ids = np.asarray(track_ids)
+        joint = log_likelihood.to(torch.float64) + self.predictive(track_ids)
+        marginal = torch.logsumexp(joint, dim=-1)                                  # (R, M)
+        finite = torch.isfinite(log_likelihood).flatten(1).all(dim=-1)
+        posterior = joint - marginal.unsqueeze(-1)
+        for row, track_id in enumerate(track_ids.tolist()):
+            if bool(finite[row]):
+                self._log_beliefs[int(track_id)] = posterior[row]
+        return torch.where(finite.unsqueeze(-1), marginal, torch.full_like(marginal, math.nan))
 
     def restart(self, track_ids: np.ndarray) -> None:
         """Forget the goal beliefs of tracks whose history restarted (a new walk, maybe a new goal)."""
