@@ -271,8 +271,8 @@ class PersonalityEstimator:
         """Predictions under every goal heading (M, G, 2); the reported (M, 2) is their mean under b(g | j)."""
         assert self.goal_beliefs is not None
         num = len(ids)
-        own = (hist[-1, :num] - hist[-2, :num]) / DT_S if self.model.config.own_speed else velocities[:num]
-        moving = np.linalg.norm(own, axis=-1) >= MIN_FACING_SPEED_MPS
+        own = subject_velocities(hist, velocities, num, self.model.config.own_speed)[:num]
+        moving = np.linalg.norm(own, axis=-1) >= MIN_FACING_SPEED_MPS   # the test facing_yaw makes
         expanded = expand_headings(features, moving, self.goals)
         with torch.inference_mode():
             _, mu = self.model.predict_all(expanded, self.grid_t)                  # (G*N, M, 2) ego
@@ -374,9 +374,7 @@ def observed_features(hist: np.ndarray, velocities: np.ndarray, num_subjects: in
     (a simulated person's velocity is what moved it), not the tracker's estimate, whose lag
     and smoothing differ from one source to the next.
     """
-    if own_speed:   # as in training: the velocity that moved the person over the last step
-        velocities = velocities.copy()
-        velocities[:num_subjects] = (hist[-1, :num_subjects] - hist[-2, :num_subjects]) / DT_S
+    velocities = subject_velocities(hist, velocities, num_subjects, own_speed)
     fallback = _unit_or(velocities, hist[-1] - hist[0])
     headings = estimate_heading(hist, fallback=fallback)
     subjects = np.arange(num_subjects)
@@ -384,6 +382,15 @@ def observed_features(hist: np.ndarray, velocities: np.ndarray, num_subjects: in
     radii = np.full(hist.shape[1], BODY_RADIUS_M)
     rays = cast_rays(hist[-1, :num_subjects], yaw, walls, hist[-1], radii, D_H_M, NUM_RAYS, subjects)
     return build_features(hist, velocities, headings, subjects, rays, own_speed=own_speed)
+
+
+def subject_velocities(hist: np.ndarray, velocities: np.ndarray, num_subjects: int, own_speed: bool) -> np.ndarray:
+    """(A, 2) velocities the model sees: with `own_speed` each subject's is the last step of its track over DT_S."""
+    if not own_speed:
+        return velocities
+    velocities = velocities.copy()   # as in training: the velocity that moved the person over the last step
+    velocities[:num_subjects] = (hist[-1, :num_subjects] - hist[-2, :num_subjects]) / DT_S
+    return velocities
 
 
 def _unit_or(primary: np.ndarray, secondary: np.ndarray) -> np.ndarray:
