@@ -64,6 +64,7 @@ class EstimatorConfig:
     goal_hypotheses: int = param(0, "G: score each personality over G map-frame goal headings, each person's goal a nuisance the filter integrates out (goal_headings.py); 0 = the heading estimated from the track (the paper's)")
     goal_drift_per_step: float = param(0.05, "with goal_hypotheses: probability per model step that a person's goal heading moves to each neighbouring bin")
     goal_switch_per_step: float = param(0.01, "with goal_hypotheses: probability per model step of a new goal (any heading)")
+    goal_track_hypothesis: bool = param(True, "with goal_hypotheses: one more hypothesis, the heading estimated from the track (a person walking straight at a goal is then predicted with their exact heading, not a bin's centre)")
     model_path: str = param("", "behaviour-model weights (.pt), or a shipped model by name: empty = the simulation model, 'walkers' = the model for real pedestrians")
 
     def validate(self) -> None:
@@ -84,7 +85,8 @@ class EstimatorConfig:
 
     def goal_config(self) -> GoalHeadingConfig:
         """The goal-heading hypotheses (raises ConfigError on bad values)."""
-        return GoalHeadingConfig(self.goal_hypotheses, self.goal_drift_per_step, self.goal_switch_per_step)
+        return GoalHeadingConfig(self.goal_hypotheses, self.goal_drift_per_step, self.goal_switch_per_step,
+                                 self.goal_track_hypothesis)
 
 
 @dataclass(frozen=True)
@@ -165,7 +167,7 @@ class PersonalityEstimator:
         self.resampler = TickResampler(config.max_gap_s)
         self.goals = config.goal_config()
         self.goal_beliefs = GoalHeadingBeliefs(len(grid), self.goals) if self.goals.enabled else None
-        self._predicted_per_goal: dict[int, np.ndarray] = {}   # id -> (M, G, 2) with goal hypotheses
+        self._predicted_per_goal: dict[int, np.ndarray] = {}   # id -> (M, H, 2) with goal hypotheses
         self.dropped_agents = 0          # people dropped beyond max_agents, over all messages
         self._predicted: dict[int, np.ndarray] = {}       # id -> (M, 2) map-frame velocity for the next update
         self._predicted_stamp = -math.inf
@@ -236,7 +238,7 @@ class PersonalityEstimator:
             predicted = torch.as_tensor(np.stack([self._predicted[int(i)] for i in ids[rows]]))
             scores = named_log_likelihood(self.config.likelihood, observed, predicted, self.scales)
         else:
-            per_goal = torch.as_tensor(np.stack([self._predicted_per_goal[int(i)] for i in ids[rows]]))  # (R, M, G, 2)
+            per_goal = torch.as_tensor(np.stack([self._predicted_per_goal[int(i)] for i in ids[rows]]))  # (R, M, H, 2)
             count, m, g = per_goal.shape[:3]
             flat = named_log_likelihood(self.config.likelihood, observed, per_goal.reshape(count, m * g, 2), self.scales)
             scores = self.goal_beliefs.score(ids[rows], flat.reshape(count, m, g))
@@ -268,7 +270,7 @@ class PersonalityEstimator:
 
     def _predict_per_goal(self, ids: np.ndarray, features: Features, hist: np.ndarray, velocities: np.ndarray,
                           complete: np.ndarray) -> None:
-        """Predictions under every goal heading (M, G, 2); the reported (M, 2) is their mean under b(g | j)."""
+        """Predictions under every goal hypothesis (M, H, 2); the reported (M, 2) is their mean under b(h | j)."""
         assert self.goal_beliefs is not None
         num = len(ids)
         own = subject_velocities(hist, velocities, num, self.model.config.own_speed)[:num]
@@ -277,7 +279,7 @@ class PersonalityEstimator:
         with torch.inference_mode():
             _, mu = self.model.predict_all(expanded, self.grid_t)                  # (G*N, M, 2) ego
         world = to_world(mu.double().numpy(), expanded.facing_yaw.astype(float)[:, None])
-        per_goal = world.reshape(self.goals.hypotheses, num, -1, 2).transpose(1, 2, 0, 3)   # (N, M, G, 2)
+        per_goal = world.reshape(self.goals.count, num, -1, 2).transpose(1, 2, 0, 3)   # (N, M, H, 2)
         self.goal_beliefs.restart(np.asarray(ids)[~complete])
         self.goal_beliefs.keep_only(self.histories.ids())
         self._predicted_per_goal = {int(k): per_goal[row] for row, k in enumerate(ids)}

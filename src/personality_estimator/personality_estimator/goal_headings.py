@@ -14,6 +14,11 @@ likelihood
 which is exact Bayes for the joint belief b(phi, g) = b(phi) b(g | phi). Between steps the
 heading drifts to its neighbouring bins (the direction to a fixed goal turns as the person
 passes it; a ring's lane turns) and jumps anywhere with a small probability (a new goal).
+
+One more hypothesis (`track_hypothesis`) is the paper's: the heading estimated from the track.
+A person who walks straight at a goal (an ORCA crowd, mostly) is then predicted with their
+exact heading instead of a bin's centre up to pi / G off it, which a wrong personality
+would otherwise explain better; a person who detours moves their belief to the bins.
 """
 
 from __future__ import annotations
@@ -35,6 +40,7 @@ class GoalHeadingConfig:
     hypotheses: int = 0              # G: map-frame headings 2 pi g / G
     drift_per_step: float = 0.05     # probability of moving to each neighbouring bin per model step
     switch_per_step: float = 0.01    # probability of a new goal (any bin) per model step
+    track_hypothesis: bool = True    # one more hypothesis: the heading estimated from the track
 
     def __post_init__(self) -> None:
         if self.hypotheses < 0 or self.hypotheses == 1 or self.hypotheses == 2:
@@ -48,13 +54,19 @@ class GoalHeadingConfig:
     def enabled(self) -> bool:
         return self.hypotheses > 0
 
+    @property
+    def count(self) -> int:
+        """Hypotheses per person: the G bins, and the track's heading last."""
+        return self.hypotheses + int(self.track_hypothesis) if self.enabled else 0
+
     def headings_rad(self) -> np.ndarray:
         """(G,) the hypotheses' map-frame headings."""
         return 2.0 * np.pi * np.arange(self.hypotheses) / self.hypotheses
 
 
 def expand_headings(features: Features, moving: np.ndarray, config: GoalHeadingConfig) -> Features:
-    """G copies of B subjects' features (rows g * B + b), copy g with goal heading g.
+    """`config.count` copies of B subjects' features (rows h * B + b): copy g < G with goal
+    heading g, then (with `track_hypothesis`) the features as they came, the track's estimate.
 
     The heading is the state's last two entries, in the subject's ego frame. A standing
     subject (`moving` false) faces its heading, so its ego heading is +x under every
@@ -66,32 +78,38 @@ def expand_headings(features: Features, moving: np.ndarray, config: GoalHeadingC
     ego = np.stack([np.cos(relative), np.sin(relative)], axis=-1).reshape(-1, 2)
     keep = np.tile(~np.asarray(moving, dtype=bool), count)
     state[:, -2:] = np.where(keep[:, None], state[:, -2:], ego).astype(np.float32)
-    return replace(features, state=state, rays=np.tile(features.rays, (count, 1)),
-                   neighbours=np.tile(features.neighbours, (count, 1, 1, 1)),
-                   neighbour_mask=np.tile(features.neighbour_mask, (count, 1)),
-                   facing_yaw=np.tile(features.facing_yaw, count))
+    if config.track_hypothesis:
+        state = np.concatenate([state, features.state])
+    copies = config.count
+    return replace(features, state=state, rays=np.tile(features.rays, (copies, 1)),
+                   neighbours=np.tile(features.neighbours, (copies, 1, 1, 1)),
+                   neighbour_mask=np.tile(features.neighbour_mask, (copies, 1)),
+                   facing_yaw=np.tile(features.facing_yaw, copies))
 
 
 class GoalHeadingBeliefs:
-    """b(g | phi^j) per track, (M, G) log-probabilities, uniform for a new or restarted track."""
+    """b(h | phi^j) per track, (M, H) log-probabilities over the H = `config.count` hypotheses,
+    uniform for a new or restarted track."""
 
     def __init__(self, num_personalities: int, config: GoalHeadingConfig) -> None:
         self.config = config
         self.num_personalities = num_personalities
         self._log_beliefs: dict[int, torch.Tensor] = {}
-        count = config.hypotheses
-        kernel = torch.zeros(count, dtype=torch.float64)      # transition from bin 0 to each bin
+        bins = config.hypotheses
+        kernel = torch.zeros(bins, dtype=torch.float64)       # drift from bin 0 to each bin
         kernel[0] = 1.0 - 2.0 * config.drift_per_step
         kernel[1] += config.drift_per_step
         kernel[-1] += config.drift_per_step
-        kernel = (1.0 - config.switch_per_step) * kernel + config.switch_per_step / count
-        # transition[g, h] = P(h | g): the kernel rotated to start at g
-        self._transition = torch.stack([torch.roll(kernel, g) for g in range(count)])
+        # transition[g, h] = P(h | g): a bin drifts (the kernel rotated to start at g), the track's
+        # heading stays itself, and either switches to any hypothesis (a new goal)
+        stay = torch.eye(config.count, dtype=torch.float64)
+        stay[:bins, :bins] = torch.stack([torch.roll(kernel, g) for g in range(bins)])
+        self._transition = (1.0 - config.switch_per_step) * stay + config.switch_per_step / config.count
 
     def predictive(self, track_ids: np.ndarray) -> torch.Tensor:
-        """(R, M, G) log b(g | j) for the next step of each track: the stored belief moved by one
+        """(R, M, H) log b(h | j) for the next step of each track: the stored belief moved by one
         step's transition (uniform for a track without one)."""
-        count = self.config.hypotheses
+        count = self.config.count
         uniform = torch.full((self.num_personalities, count), 1.0 / count, dtype=torch.float64)
         stored = [self._log_beliefs.get(int(k)) for k in np.asarray(track_ids).tolist()]
         if not stored:
@@ -100,7 +118,7 @@ class GoalHeadingBeliefs:
         return probabilities.clamp(min=1e-300).log()
 
     def score(self, track_ids: np.ndarray, log_likelihood: torch.Tensor) -> torch.Tensor:
-        """(R, M) log p(v | phi^j) from (R, M, G) log p(v | phi^j, g), updating each b(g | j).
+        """(R, M) log p(v | phi^j) from (R, M, H) log p(v | phi^j, h), updating each b(h | j).
 
         A row with a non-finite value leaves its track's goal belief as it was and scores NaN
         (the personality belief then stays too)."""
