@@ -1,6 +1,7 @@
 """The shipped models and the estimator on the two recorded ETH scenes (real people, not simulated).
 
     source tools/env.sh && python benchmarks/bench_real_tracks.py [--scenes eth,hotel] [--models sim,walkers]
+        [--goal-hypotheses 0,12]
 
 Two models: "sim", the simulation default (the paper's personality space), and "walkers", trained
 on crowds in the walkers' space with people who stop (estimator model_path 'walkers'). Every
@@ -36,13 +37,16 @@ Every figure twice: with the likelihood scales of the model file (calibrated on 
 ORCA crowds), and with those of `calibrate --bag` on the *other* scene (one source, the ETH
 recordings, calibrated on data the scene's figures do not come from): rows `likelihood`
 "model" and "source". These are measurements of the shipped model; nothing is fitted to the
-scene measured.
+scene measured. Each `--goal-hypotheses` G (column `goal_hypotheses`; 0 = the heading from
+the track) repeats everything with the estimator's goal integrated out over G map-frame bins
+and the track's heading.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import tempfile
 import time
 from pathlib import Path
@@ -202,18 +206,19 @@ def scene_row(base: Run, at_025: Run, with_robot: Run) -> dict[str, float | int]
 
 def _measure(scene: str, model: str, likelihood: str, config: EstimatorConfig, native: Path, resampled: Path,
              centre: np.ndarray, prediction_rows: list[dict[str, object]], scene_rows: list[dict[str, object]]) -> None:
-    """One scene, model and likelihood: the three runs, their prediction and scene rows."""
+    """One scene, model, likelihood and G: the three runs, their prediction and scene rows."""
     base, at_025 = run_scene(native, config), run_scene(resampled, config)
     with_robot = run_scene(native, config, centre)
     observed = np.array(base.observed)
     near = np.array(base.near)
+    label = {"scene": scene, "model": model, "likelihood": likelihood, "goal_hypotheses": config.goal_hypotheses}
     for subset, mask in (("all", np.ones(len(near), bool)), (f"near<{NEAR_M:g}m", near)):
         for method in METHODS:
-            prediction_rows.append({"scene": scene, "model": model, "likelihood": likelihood, "subset": subset,
-                                    "method": method, "samples": int(mask.sum()),
+            prediction_rows.append({**label, "subset": subset, "method": method, "samples": int(mask.sum()),
                                     **errors(observed[mask], np.array(base.predicted[method])[mask])})
-    scene_rows.append({"scene": scene, "model": model, "likelihood": likelihood, **scene_row(base, at_025, with_robot)})
-    print(f"{scene} ({model} model, {likelihood} likelihood): {scene_rows[-1]['people_scored']} people scored, "
+    scene_rows.append({**label, **scene_row(base, at_025, with_robot)})
+    print(f"{scene} ({model} model, {likelihood} likelihood, G = {config.goal_hypotheses}): "
+          f"{scene_rows[-1]['people_scored']} people scored, "
           f"{base.ticks} model steps, runs {base.seconds:.0f} / {at_025.seconds:.0f} / "
           f"{with_robot.seconds:.0f} s", flush=True)
 
@@ -222,7 +227,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenes", default=",".join(SCENES), help=f"comma-separated, of {', '.join(SCENES)}")
     parser.add_argument("--models", default=",".join(MODELS), help=f"comma-separated, of {', '.join(MODELS)}")
+    parser.add_argument("--goal-hypotheses", default="0", help="comma-separated G values (0: the heading from the track)")
     args = parser.parse_args()
+    goal_counts = [int(g) for g in args.goal_hypotheses.split(",")]
     models = args.models.split(",")
     torch.set_num_threads(1)
     start = time.perf_counter()
@@ -236,10 +243,10 @@ def main() -> None:
             resampled = import_scene(DATA_DIR / SCENES[scene], Path(tmp) / f"{scene}_resampled", RESAMPLED_STEP_S)
             centre = scene_centre(native)
             other = next(s for s in SCENES if s != scene)
-            for model in models:
-                base_config = EstimatorConfig(scenario="open", model_path=MODELS[model])
+            for model, goals in itertools.product(models, goal_counts):
+                base_config = EstimatorConfig(scenario="open", model_path=MODELS[model], goal_hypotheses=goals)
                 configs = {"model": base_config, "source": source_config(natives[other], base_config)}
-                calibrations[f"{scene}/{model}"] = {"calibrated_on": other, **{
+                calibrations[f"{scene}/{model}/G{goals}"] = {"calibrated_on": other, **{
                     name: getattr(configs["source"], name) for name in ("sigma_mps", "alpha", "error_correlation_steps")}}
                 for likelihood, config in configs.items():
                     _measure(scene, model, likelihood, config, native, resampled, centre, prediction_rows, scene_rows)
