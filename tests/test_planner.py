@@ -14,7 +14,7 @@ from active_planner.costs import CostInputs
 from active_planner.crowd_features import FeatureBuilder, WallSet
 from active_planner.errors import PlannerError
 from active_planner.model_ops import JACOBIAN_STEP, ModelOps
-from active_planner.planner import ActivePlanner
+from active_planner.planner import ActivePlanner, no_closing_within
 from active_planner.goals import LoopCarrot
 from active_planner.planner_io import CostConfig, PlannerConfig, PlannerObservation, body_command
 from active_planner.rollout import ConstantVelocityCrowd, CrowdWorld, RolloutConfig, make_learned_crowd
@@ -415,6 +415,32 @@ def test_the_mppi_average_is_not_commanded_through_a_person() -> None:
     empty = PlannerObservation(0.0, np.zeros(2), np.array([1.0, 0.0]), 0.0, np.zeros(0, dtype=int), np.zeros((0, 2)),
                                np.zeros((0, 2)), np.zeros((0, 27)))
     assert free.plan(empty).best_index == -1       # nobody to run into: the average is commanded
+
+
+def test_the_robot_never_closes_in_on_someone_already_within_the_safe_distance() -> None:
+    """A person 0.7 m ahead walks away at 1.2 m/s toward the robot's goal: the plan, checked
+    against their predicted motion, would follow them; if they turned back (a noisy walker) the
+    two would meet, so the command keeps no component toward them."""
+    scene = make_scenario("room")
+    planner = ActivePlanner(PlannerConfig(mode="inactive"), CostConfig(), ComfortConfig(), scene,
+                            ConstantVelocityCrowd())
+    planner.follow(np.array([[8.0, 0.0]]), 0.5)
+    obs = PlannerObservation(0.0, np.zeros(2), np.array([1.0, 0.0]), 0.0, np.array([0]), np.array([[0.7, 0.0]]),
+                             np.array([[1.2, 0.0]]), uniform(1, 27).numpy())
+    result = planner.plan(obs)
+    assert result.first_action_mps[0] > 0.1            # the plan itself heads after them
+    assert result.command_mps[0] <= 1e-9               # the command does not
+
+
+def test_the_closing_guard_removes_only_what_closes_in() -> None:
+    robot = torch.zeros(2, dtype=torch.float64)
+    ahead, beside = torch.tensor([[0.5, 0.0]], dtype=torch.float64), torch.tensor([[0.0, 0.5]], dtype=torch.float64)
+    command = torch.tensor([1.0, 1.0], dtype=torch.float64)
+    torch.testing.assert_close(no_closing_within(command, robot, ahead, 0.9), torch.tensor([0.0, 1.0], dtype=torch.float64))
+    assert float(no_closing_within(command, robot, torch.cat([ahead, beside]), 0.9).norm()) == 0.0   # a corner
+    torch.testing.assert_close(no_closing_within(command, robot, ahead * 4, 0.9), command)            # 2 m away
+    away = torch.tensor([-1.0, 0.2], dtype=torch.float64)
+    torch.testing.assert_close(no_closing_within(away, robot, ahead, 0.9), away)                     # leaving
 
 
 @pytest.mark.parametrize("change,match", [

@@ -155,6 +155,8 @@ class ActivePlanner:
             moved, controls = self._unicycle(obs, step_end[None])
             command = ((moved[0, 1] - moved[0, 0]) / DT_S).numpy()
             body, yaw_rate = np.array([float(controls[0, 0, 0]), 0.0]), float(controls[0, 0, 1])
+            if world.num_humans and self._closes_in(world, command):   # the base cannot slide sideways: turn in place
+                command, body = np.zeros(2), np.zeros(2)
         else:
             body, yaw_rate = body_command(command, obs.robot_yaw, self.config)
         self.previous = control_points
@@ -350,8 +352,15 @@ class ActivePlanner:
         distance = float(np.linalg.norm(np.asarray(obs.positions)[rows[0]] - position)) if len(rows) else None
         return self.comfort.update(distance, base)
 
+    def _closes_in(self, world: CrowdWorld, command: np.ndarray) -> bool:
+        velocity = torch.as_tensor(command, dtype=torch.float64)
+        guarded = no_closing_within(velocity, world.hist[-1, -1].double(), world.hist[-1, :-1].double(),
+                                    self.cost_config.safe_distance_m)
+        return not bool(torch.equal(guarded, velocity))
+
     def _command(self, world: CrowdWorld, first_action: torch.Tensor, prediction: CrowdPrediction) -> np.ndarray:
-        """NN_f on the first action, then the guards: finite, within the speed limit, no closer to anyone."""
+        """NN_f on the first action, then the guards: finite, within the speed limit, no less safe than
+        the plan, and no closing in on anyone already within the safe distance."""
         planned = first_action.double()
         command = self.crowd.final_action(world, planned) if self.config.final_filter else planned
         command = torch.nan_to_num(command.double(), nan=0.0, posinf=0.0, neginf=0.0)
@@ -368,7 +377,37 @@ class ActivePlanner:
 
             if clearance(command) < self.cost_config.safe_distance_m and clearance(command) < clearance(planned):
                 command = planned
+        if world.num_humans:
+            command = no_closing_within(command, world.hist[-1, -1].double(), world.hist[-1, :-1].double(),
+                                        self.cost_config.safe_distance_m)
         return command.numpy()
+
+
+def no_closing_within(command: torch.Tensor, robot: torch.Tensor, humans: torch.Tensor, distance_m: float,
+                      passes: int = 3) -> torch.Tensor:
+    """`command` (2,) without its component toward any human (N, 2) already within `distance_m`
+    of the robot (2,): wherever the plan's predictions put them next, the robot does not close in.
+
+    The checked plan keeps clearances against the crowd's *predicted* motion; a person who
+    steps the other way (a noisy walker) can then meet a robot that keeps closing. Projections
+    are repeated for a few passes so that removing one closing component does not leave
+    another; the result never has a larger speed than the input.
+    """
+    offsets = humans - robot
+    distances = offsets.norm(dim=-1)
+    near = (distances < distance_m) & (distances > 1e-6)
+    if not bool(near.any()):
+        return command
+    directions = offsets[near] / distances[near].unsqueeze(-1)
+    for _ in range(passes):
+        closing = directions @ command
+        if not bool((closing > 1e-9).any()):
+            break
+        worst = int(torch.argmax(closing))
+        command = command - closing[worst] * directions[worst]
+    if bool((directions @ command > 1e-9).any()):   # boxed in: stand still
+        command = torch.zeros_like(command)
+    return command
 
 
 def _merge(batches: list[tuple[torch.Tensor, CrowdPrediction]]) -> CrowdPrediction:
