@@ -192,8 +192,12 @@ def test_an_existing_output_is_refused(tmp_path, capsys):
     assert code == 2 and "exists already" in capsys.readouterr().err
 
 
+# A hang guard only: a loaded host ran the hotel replay past 240 s (CI beside two closed loops).
+MODULE_HANG_S = 1200
+
+
 def module_run(module: str, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", module, *args], capture_output=True, text=True, timeout=240,
+    return subprocess.run([sys.executable, "-m", module, *args], capture_output=True, text=True, timeout=MODULE_HANG_S,
                           env=dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path)))
 
 
