@@ -352,11 +352,14 @@ class ActivePlanner:
         distance = float(np.linalg.norm(np.asarray(obs.positions)[rows[0]] - position)) if len(rows) else None
         return self.comfort.update(distance, base)
 
+    def _without_closing(self, world: CrowdWorld, command: torch.Tensor) -> torch.Tensor:
+        """`command` with no component toward anyone within the safe distance (`no_closing_within`)."""
+        return no_closing_within(command, world.hist[-1, -1].double(), world.hist[-1, :-1].double(),
+                                 self.cost_config.safe_distance_m)
+
     def _closes_in(self, world: CrowdWorld, command: np.ndarray) -> bool:
         velocity = torch.as_tensor(command, dtype=torch.float64)
-        guarded = no_closing_within(velocity, world.hist[-1, -1].double(), world.hist[-1, :-1].double(),
-                                    self.cost_config.safe_distance_m)
-        return not bool(torch.equal(guarded, velocity))
+        return not bool(torch.equal(self._without_closing(world, velocity), velocity))
 
     def _command(self, world: CrowdWorld, first_action: torch.Tensor, prediction: CrowdPrediction) -> np.ndarray:
         """NN_f on the first action, then the guards: finite, within the speed limit, no less safe than
@@ -378,8 +381,7 @@ class ActivePlanner:
             if clearance(command) < self.cost_config.safe_distance_m and clearance(command) < clearance(planned):
                 command = planned
         if world.num_humans:
-            command = no_closing_within(command, world.hist[-1, -1].double(), world.hist[-1, :-1].double(),
-                                        self.cost_config.safe_distance_m)
+            command = self._without_closing(world, command)
         return command.numpy()
 
 

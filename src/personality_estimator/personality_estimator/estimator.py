@@ -239,9 +239,9 @@ class PersonalityEstimator:
             scores = named_log_likelihood(self.config.likelihood, observed, predicted, self.scales)
         else:
             per_goal = torch.as_tensor(np.stack([self._predicted_per_goal[int(i)] for i in ids[rows]]))  # (R, M, H, 2)
-            count, m, g = per_goal.shape[:3]
-            flat = named_log_likelihood(self.config.likelihood, observed, per_goal.reshape(count, m * g, 2), self.scales)
-            scores = self.goal_beliefs.score(ids[rows], flat.reshape(count, m, g))
+            count, m, h = per_goal.shape[:3]
+            flat = named_log_likelihood(self.config.likelihood, observed, per_goal.reshape(count, m * h, 2), self.scales)
+            scores = self.goal_beliefs.score(ids[rows], flat.reshape(count, m, h))
         log_likelihood[torch.as_tensor(rows)] = scores
         return rows, log_likelihood
 
@@ -277,7 +277,7 @@ class PersonalityEstimator:
         moving = np.linalg.norm(own, axis=-1) >= MIN_FACING_SPEED_MPS   # the test facing_yaw makes
         expanded = expand_headings(features, moving, self.goals)
         with torch.inference_mode():
-            _, mu = self.model.predict_all(expanded, self.grid_t)                  # (G*N, M, 2) ego
+            _, mu = self.model.predict_all(expanded, self.grid_t)                  # (H*N, M, 2) ego
         world = to_world(mu.double().numpy(), expanded.facing_yaw.astype(float)[:, None])
         per_goal = world.reshape(self.goals.count, num, -1, 2).transpose(1, 2, 0, 3)   # (N, M, H, 2)
         self.goal_beliefs.restart(np.asarray(ids)[~complete])
