@@ -35,13 +35,25 @@ def test_the_people_not_met_are_the_density_over_the_ground_not_looked_at_and_th
     assert coverage.density_per_m2 == pytest.approx(3 / (seen.sum() * 4.0))          # 3 people over the ground looked at
     assert coverage.unmet_people == pytest.approx(3 * (~seen).sum() / seen.sum())      # the same density elsewhere
     np.testing.assert_allclose(worth[~seen], coverage.unmet_people * STRANGER_NATS / (~seen).sum())
-    coverage.update(30.0, np.array([15.0, 15.0]), np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)))   # 30 s later, elsewhere
+    spread = CoverageMap(room, CoverageConfig(cell_m=2.0, forget_s=60.0, locate_lost=False))
+    spread.update(0.0, np.zeros(2), np.arange(3), people, np.zeros((3, 2)), np.array([1.0, 0.5, 0.0]))
+    for m in (coverage, spread):   # 30 s later, elsewhere
+        m.update(30.0, np.array([15.0, 15.0]), np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)))
     assert coverage.lost_nats == pytest.approx(1.5)                   # what was left about the people lost from view
-    worth = coverage.unseen_information(STRANGER_NATS)
-    assert float(worth.sum()) == pytest.approx(coverage.unmet_people * STRANGER_NATS + 1.5)
     now = np.linalg.norm(coverage.centres - [15.0, 15.0], axis=1) <= 12.0
     looked_at_early, never = seen & ~now, ~seen & ~now
-    np.testing.assert_allclose(worth[looked_at_early] / worth[never][0], 1.0 - math.exp(-0.5))
+    stale = np.where(now, 0.0, np.where(seen, 1.0 - math.exp(-0.5), 1.0))
+    unmet = coverage.unmet_people * STRANGER_NATS * stale / stale.sum()   # the people not met: by staleness alone
+    worth_spread = spread.unseen_information(STRANGER_NATS)
+    np.testing.assert_allclose(worth_spread[looked_at_early] / worth_spread[never][0], 1.0 - math.exp(-0.5))
+    worth = coverage.unseen_information(STRANGER_NATS)
+    assert float(worth.sum()) == pytest.approx(float(worth_spread.sum())) == pytest.approx(
+        coverage.unmet_people * STRANGER_NATS + 1.5)
+    lost = worth - unmet
+    assert float(lost.sum()) == pytest.approx(1.5) and np.all(lost[now] == 0.0)
+    # standing still, they are looked for where they were: the most where the most was left (person 0)
+    assert np.linalg.norm(coverage.centres[np.argmax(lost)] - people[0]) <= 2.0
+    assert float(lost[np.linalg.norm(coverage.centres - people[0], axis=1) <= 4.0].sum()) > 0.5
 
 
 def test_a_robot_that_has_looked_everywhere_looks_only_for_the_people_it_lost() -> None:
@@ -97,6 +109,27 @@ def test_the_map_turns_with_a_circulating_crowd() -> None:
     assert maps[True].rate_rps == pytest.approx(rate, rel=0.05)
     seen_share = {flow: float(np.isfinite(m.last_seen_s).mean()) for flow, m in maps.items()}
     assert seen_share[True] < 0.6 < seen_share[False]             # with the flow, little new ground in the crowd's frame
+
+
+def test_a_person_lost_in_a_circulating_crowd_is_looked_for_where_the_crowd_carried_them() -> None:
+    ring = make_scenario("ring")
+    rate = 0.08                                                    # rad/s counter-clockwise
+    angles = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    people = 16.0 * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    velocities = rate * np.stack([-people[:, 1], people[:, 0]], axis=1)
+    coverage = CoverageMap(ring, CoverageConfig())
+    robot = np.array([16.0, 0.0])   # standing; person 0 walks past it and out of range
+    for step in range(160):
+        angle = rate * step * DT_S
+        turn = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
+        in_view = np.arange(len(people)) if step < 40 else np.arange(1, len(people))   # 10 s, then lost
+        left = np.where(in_view == 0, 2.0, 0.0)
+        coverage.update(step * DT_S, robot, in_view, people[in_view] @ turn.T, velocities[in_view] @ turn.T, left)
+    where = coverage.cells_now()[np.argmax(coverage.unseen_information(STRANGER_NATS))]
+    carried = (people[0] @ np.array([[math.cos(rate * 159 * DT_S), math.sin(rate * 159 * DT_S)],
+                                     [-math.sin(rate * 159 * DT_S), math.cos(rate * 159 * DT_S)]]))
+    assert np.linalg.norm(where - carried) < np.linalg.norm(where - people[0])   # carried on, not left behind
+    assert np.linalg.norm(where - carried) <= 3.0
 
 
 def test_the_map_stays_put_for_a_crowd_that_does_not_circulate() -> None:

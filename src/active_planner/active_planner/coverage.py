@@ -16,9 +16,14 @@ not looked at, the density being the people met over the ground looked at, both 
 `density_memory_s`: who is in a crowd changes more slowly than where they are, and with the
 short `forget_s` window the ground looked at shrank to the disc around a person the robot
 stayed with, so one person read as a crowd (ring, one human: the robot left the only person to
-look for others). Each person counts once however long the robot stays with them. That worth
-lies in the cells not in view now, spread by 1 - exp(-age / forget_s) (never seen: 1): people
-walk in and out, so a cell looked at long ago may hold someone again. A candidate's value is
+look for others). Each person counts once however long the robot stays with them. The people not met
+lie in the cells not in view now, spread by 1 - exp(-age / forget_s) (never seen: 1): people
+walk in and out, so a cell looked at long ago may hold someone again. A person lost from view
+lies around where they were last seen, in the crowd's frame (the ring's crowd carries them on),
+spreading at their own speed in that frame (`locate_lost`): spread over every stale cell, the
+lost people's worth sent the robot in the ring with 30 people, all met, exploring on 84 % of
+the steps toward ground where nobody was lost (6.89 people in view per step against the
+inactive robot's 7.45; 5 people left under 50 updates). A candidate's value is
 the sum over the cells its robot would have in range along a coarse extension of its end (its
 mean velocity held for `lookahead_s`, stopping at the walls), each cell counted once
 (diminishing returns: two looks at the same cell are worth one). Shapes: C cells, K candidates,
@@ -60,6 +65,7 @@ class CoverageConfig:
     lookahead_s: float = param(20.0, "the coarse horizon: each candidate's mean velocity held this long past its end (s)")
     lookahead_samples: int = param(6, "points along the coarse extension at which the sensing disc is placed")
     flow_frame: bool = param(True, "keep the map in the crowd's rotating frame about the map centre (rate fitted from the tracks)")
+    locate_lost: bool = param(True, "put what is left to learn about a person lost from view around where they were last seen (in the crowd's frame, spreading at their speed in it); off: over every cell not looked at lately")
 
     def validate(self) -> None:
         if not (math.isfinite(self.w_coverage) and self.w_coverage >= 0):
@@ -93,6 +99,8 @@ class CoverageMap:
         self.stamp_s: float | None = None
         # track id -> (when it was last in view, nats left to learn about it then), within density_memory_s
         self._met: dict[int, tuple[float, float]] = {}
+        # track id -> (position (2,) in the crowd frame, speed in that frame m/s) when last in view
+        self._last_place: dict[int, tuple[np.ndarray, float]] = {}
 
     def cells_now(self, ahead_s: float = 0.0) -> np.ndarray:
         """World positions (C, 2) of the cells `ahead_s` from now (the crowd frame turns at the fitted rate)."""
@@ -122,11 +130,17 @@ class CoverageMap:
         self.last_seen_s[in_range] = stamp_s
         ids = np.asarray(ids, dtype=np.int64).reshape(-1)
         left = np.zeros(len(ids)) if left_nats is None else np.asarray(left_nats, dtype=float).reshape(-1)
-        for person, nats in zip(ids.tolist(), left.tolist()):
+        c, s = math.cos(self.rotation_rad), math.sin(self.rotation_rad)
+        in_crowd_frame = positions @ np.array([[c, -s], [s, c]])     # the inverse of cells_now's turn
+        own_speed = np.linalg.norm(velocities - self.rate_rps * np.stack([-positions[:, 1], positions[:, 0]], axis=1),
+                                   axis=1)
+        for k, (person, nats) in enumerate(zip(ids.tolist(), left.tolist())):
             self._met[person] = (stamp_s, nats)
+            self._last_place[person] = (in_crowd_frame[k], float(own_speed[k]))
         # ids not met within density_memory_s count for nothing: drop them, so a tracker's endless ids cost nothing
         memory = self.config.density_memory_s
         self._met = {p: met for p, met in self._met.items() if stamp_s - met[0] <= memory}
+        self._last_place = {p: place for p, place in self._last_place.items() if p in self._met}
         looked = float(np.sum(stamp_s - self.last_seen_s <= memory))
         self.density_per_m2 = len(self._met) / (looked * self.cell_area_m2) if looked else 0.0
         self.unmet_people = self.density_per_m2 * (len(self.centres) - looked) * self.cell_area_m2
@@ -142,7 +156,26 @@ class CoverageMap:
         total = float(stale.sum())
         if total <= 0.0:
             return np.zeros(len(self.centres))
-        worth: np.ndarray = (self.unmet_people * stranger_nats + self.lost_nats) * stale / total
+        if not self.config.locate_lost:
+            spread: np.ndarray = (self.unmet_people * stranger_nats + self.lost_nats) * stale / total
+            return spread
+        located: np.ndarray = self.unmet_people * stranger_nats * stale / total + self._lost_worth(self.stamp_s, stale, total)
+        return located
+
+    def _lost_worth(self, stamp_s: float, stale: np.ndarray, total: float) -> np.ndarray:
+        """(C,) nats of the people lost from view, each around their last place in the crowd frame: a Gaussian
+        of width one cell plus their speed in that frame times the time since, over the cells out of range
+        now (were they in range, they would be tracked); all stale cells alike if none of those is near."""
+        worth = np.zeros(len(self.centres))
+        out_of_range = self.last_seen_s < stamp_s
+        for person, (last_s, nats) in self._met.items():
+            if last_s >= stamp_s or nats <= 0.0:
+                continue
+            place, speed = self._last_place[person]
+            width = self.config.cell_m + speed * (stamp_s - last_s)
+            near = np.exp(-np.square(self.centres - place).sum(axis=1) / (2.0 * width ** 2)) * out_of_range
+            weight = float(near.sum())
+            worth += nats * (near / weight if weight > 1e-12 else stale / total)
         return worth
 
     def exploration(self, robot_position: np.ndarray, stranger_nats: float, speed_mps: float,
