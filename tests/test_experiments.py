@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from types import SimpleNamespace
@@ -15,7 +14,7 @@ import yaml
 from crowd_bags import bag
 from crowd_bags.bag import BagWriter, TopicSpec
 from crowd_tools import (experiment_plan, experiment_report, experiment_runs, experiment_tables, experiments, orchestrate,
-                         orchestrate_config, sweep)
+                         orchestrate_config, run_record, sweep)
 from crowd_tools.experiment_plan import RunSpec
 from crowd_tools.experiment_runs import Status
 
@@ -254,24 +253,20 @@ def test_reductions_pair_seeds_and_tables_follow_the_paper_layout() -> None:
     assert np.isfinite(experiment_tables._values(evaluations, specs, 'pe')).all()
 
 
-def test_throughput_fit_and_preset_estimates(tmp_path: Path) -> None:
-    space = experiment_runs.Workspace(tmp_path, TINY)
+def test_throughput_fit_and_preset_estimates() -> None:
     specs = [s for s in experiment_plan.plan_runs(TINY) if s.experiment == 'grid']
-    timings = {}
+    records = {}
     for spec in specs:  # 0.1 s + 0.02 s x N per step, 10 s around the stepping
         stepping = spec.steps * (0.1 + 0.02 * spec.humans)
-        space.run_dir(spec).mkdir(parents=True)
-        (space.run_dir(spec) / 'run.yaml').write_text(yaml.safe_dump({'wall_s': stepping}))
-        timings[spec.name] = stepping + 10.0
-    space.timings.write_text(json.dumps(timings))
-    fit = experiment_report.measure_throughput(specs, space)
+        records[spec.name] = SimpleNamespace(stepping_s=stepping, total_s=stepping + 10.0)
+    fit = experiment_report.measure_throughput(specs, records)
     assert fit is not None and fit.samples == len(specs)
     assert (fit.step_base_s, fit.step_per_human_s, fit.overhead_s) == (
         pytest.approx(0.1), pytest.approx(0.02), pytest.approx(10.0))
     assert fit.run_s(RunSpec('grid', 'room', 100, 'active', 0, 1000)) == pytest.approx(10.0 + 1000 * 2.1)
     table = experiment_report.presets_table(fit, TINY, 12, 2, '3.0 min (measured)')
     assert '| full | 83 | 2000 | [1, 5, 10, 30, 100] | ~' in '\n'.join(table)
-    assert experiment_report.measure_throughput(specs[:1], space) is None  # one N: no line to fit
+    assert experiment_report.measure_throughput(specs[:1], records) is None  # one N: no line to fit
 
 
 def test_results_markdown_has_the_paper_tables_and_small_plots(tmp_path: Path) -> None:
@@ -280,13 +275,14 @@ def test_results_markdown_has_the_paper_tables_and_small_plots(tmp_path: Path) -
     from crowd_tools import evaluate
 
     specs = experiment_plan.plan_runs(TINY)
-    per_person = evaluate.evaluate_bag(write_bag(tmp_path / 'a', scene_messages(categories=('aggressive', 'shy'))))
-    crowd_level = evaluate.evaluate_bag(write_bag(tmp_path / 'b', scene_messages(categories=('aggressive', 'shy'),
-                                                                                 crowd_level=True)))
+    per_person, crowd_level = (
+        run_record.from_evaluation(evaluate.evaluate_bag(write_bag(tmp_path / name, scene_messages(
+            categories=('aggressive', 'shy'), crowd_level=level))), {}, 'abc1234', 1.0, 2.0)
+        for name, level in (('a', False), ('b', True)))
     evaluations = {s.name: crowd_level if s.crowd_level else per_person for s in specs}
     outcomes = [experiment_runs.Outcome(s, Status.COMPLETE, 'complete', True, 2.0) for s in specs]
     context = experiment_report.Context(TINY, PATROL, 2, 'python -m crowd_tools.experiments --preset tiny', 60.0,
-                                  {s.name: 2.0 for s in specs}, outcomes, None, 180.0)
+                                        outcomes, None, 180.0)
     md = experiment_report.write_results(context, specs, evaluations, tmp_path / 'RESULTS.md', tmp_path / 'results')
     text = md.read_text()
     assert 'patrol controller drives the robot in both modes' in text

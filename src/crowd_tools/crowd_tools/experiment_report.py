@@ -6,22 +6,23 @@ from __future__ import annotations
 import datetime
 import math
 import platform
+from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from . import evaluate, metrics, orchestrate, plots
 from .experiment_plan import (MODES, NOISE_LEVELS_RAD, PRESETS, REPO, Controller, ExperimentError, Preset, RunSpec,
                               plan_runs)
-from .experiment_runs import Outcome, Status, Workspace
+from .experiment_runs import Outcome, Status
+from .run_record import RunRecord
 from .experiment_tables import (TABLE_METRICS, category_table, grid_tables, planner_time_table, reduction_table,
                                 simple_table)
 
 
-def _bands(results: Sequence[evaluate.Evaluation], label: str, key: str) -> plots.Band | None:
+def _bands(results: Sequence[RunRecord], label: str, key: str) -> plots.Band | None:
     """The seeds' mean of ``key``_mean, shaded from the lowest ``key``_min to the highest
     ``key``_max of any human of any seed (steps common to all seeds)."""
     if not results:
@@ -32,11 +33,11 @@ def _bands(results: Sequence[evaluate.Evaluation], label: str, key: str) -> plot
                       np.nanmin(stack['min'], axis=0), np.nanmax(stack['max'], axis=0))
 
 
-def _results(evaluations: Mapping[str, evaluate.Evaluation], specs: Sequence[RunSpec]) -> list[evaluate.Evaluation]:
+def _results(evaluations: Mapping[str, RunRecord], specs: Sequence[RunSpec]) -> list[RunRecord]:
     return [evaluations[s.name] for s in specs if s.name in evaluations]
 
 
-def comparison_plot(cells: Mapping[str, Sequence[RunSpec]], evaluations: Mapping[str, evaluate.Evaluation],
+def comparison_plot(cells: Mapping[str, Sequence[RunSpec]], evaluations: Mapping[str, RunRecord],
                     path: Path, title: str) -> Path | None:
     """PE and BE over time for each labelled group of runs (seed means, per-human range)."""
     pe, be = [], []
@@ -48,7 +49,7 @@ def comparison_plot(cells: Mapping[str, Sequence[RunSpec]], evaluations: Mapping
     return plots.pe_be(pe, be, path, title) if pe else None
 
 
-def interactions_plot(cells: Mapping[str, Sequence[RunSpec]], evaluations: Mapping[str, evaluate.Evaluation],
+def interactions_plot(cells: Mapping[str, Sequence[RunSpec]], evaluations: Mapping[str, RunRecord],
                       path: Path, title: str) -> Path | None:
     """Cumulative observed interactions per group: mean over seeds, range shaded."""
     bands = []
@@ -63,38 +64,32 @@ def interactions_plot(cells: Mapping[str, Sequence[RunSpec]], evaluations: Mappi
     return plots.over_time(bands, path, 'observed interactions (cumulative)', title) if bands else None
 
 
-def belief_plot(active: evaluate.Evaluation | None, inactive: evaluate.Evaluation | None, path: Path) -> Path | None:
+def belief_plot(active: RunRecord | None, inactive: RunRecord | None, path: Path) -> Path | None:
     """The belief in the true personality of the active run's most-observed human, beside the
     same human (same seed, same crowd) under the inactive controller."""
-    if active is None or (j := evaluate.followed_human(active.data)) is None:
+    if active is None or (j := active.followed) is None:
         return None
-    track = active.data.track_ids[j]
-    bands = [plots.Band(f'active, track {track}', active.data.steps, active.data.belief_true[:, j])]
-    if inactive is not None and track in inactive.data.track_ids:
-        k = int(np.flatnonzero(inactive.data.track_ids == track)[0])
-        bands.append(plots.Band(f'inactive, track {track}', inactive.data.steps, inactive.data.belief_true[:, k]))
-    return plots.over_time(bands, path, 'belief in the grid point nearest the true PEN', active.data.name)
+    track = active.track_ids[j]
+    bands = [plots.Band(f'active, track {track}', active.steps, active.belief_true[:, j])]
+    if inactive is not None and track in inactive.track_ids:
+        k = int(np.flatnonzero(inactive.track_ids == track)[0])
+        bands.append(plots.Band(f'inactive, track {track}', inactive.steps, inactive.belief_true[:, k]))
+    return plots.over_time(bands, path, 'belief in the grid point nearest the true PEN', active.name)
 
 
-def scatter_plot(result: evaluate.Evaluation | None, path: Path) -> Path | None:
+def scatter_plot(result: RunRecord | None, path: Path) -> Path | None:
     """PEN scatter early vs late of a run with a three-category crowd."""
-    if result is None or not result.data.three_category_crowd or not result.data.has_beliefs:
+    if result is None or not result.three_category_crowd or not result.has_beliefs:
         return None
-    data = result.data
-    stages = []
-    for row in (evaluate.early_row(data), len(data.steps) - 1):
-        pen, seen = evaluate.pen_at(data, row)
-        stages.append((f'step {data.steps[row]}', pen, data.true_category[seen]))
-    return plots.pen_scatter(stages, path, data.name)
+    return plots.pen_scatter([(f'step {s.step}', s.pen, s.category) for s in result.stages], path, result.name)
 
 
-def proportions_plot(result: evaluate.Evaluation | None, path: Path) -> Path | None:
+def proportions_plot(result: RunRecord | None, path: Path) -> Path | None:
     """Estimated category proportions of the crowd-level run."""
-    if result is None or not np.isfinite(result.data.proportions).any():
+    if result is None or not np.isfinite(result.proportions).any():
         return None
-    data = result.data
-    return plots.proportions(data.steps, data.proportions, data.proportion_names,
-                             metrics.category_proportions(data.true_category), path, data.name)
+    return plots.proportions(result.steps, result.proportions, result.proportion_names,
+                             metrics.category_proportions(result.true_category), path, result.name)
 
 
 # ---- wall time ----------------------------------------------------------------------------
@@ -113,19 +108,14 @@ class Throughput:
         return self.overhead_s + spec.steps * (self.step_base_s + self.step_per_human_s * spec.humans)
 
 
-def measure_throughput(specs: Sequence[RunSpec], space: Workspace) -> Throughput | None:
-    """Least-squares fit over the runs with a stepping time (run.yaml wall_s) and a total time
-    (timings.json); None with fewer than two distinct N."""
-    timings = space.load_timings()
+def measure_throughput(specs: Sequence[RunSpec], records: Mapping[str, RunRecord]) -> Throughput | None:
+    """Least-squares fit over the runs whose record has a stepping time (run.yaml's wall_s) and a
+    total time; None with fewer than two distinct N."""
     rows = []
     for spec in specs:
-        try:
-            info = yaml.safe_load((space.run_dir(spec) / 'run.yaml').read_text())
-        except (OSError, yaml.YAMLError):
-            continue
-        stepping = info.get('wall_s') if isinstance(info, dict) else None
-        if isinstance(stepping, (int, float)) and spec.name in timings:
-            rows.append((spec.humans, stepping / spec.steps, timings[spec.name] - stepping))
+        record = records.get(spec.name)
+        if record is not None and record.stepping_s is not None and record.total_s is not None:
+            rows.append((spec.humans, record.stepping_s / spec.steps, record.total_s - record.stepping_s))
     if len({n for n, _, _ in rows}) < 2:
         return None
     humans, step_s, overhead_s = (np.array(c, dtype=float) for c in zip(*rows))
@@ -179,7 +169,6 @@ class Context:
     jobs: int
     command: str
     elapsed_s: float
-    timings: Mapping[str, float]
     outcomes: Sequence[Outcome]
     throughput: Throughput | None
     preset_wall_s: float | None  # an invocation that ran every run (this one or an earlier one)
@@ -196,7 +185,7 @@ def _image(path: Path | None, results_md: Path, caption: str) -> list[str]:
     return [f'![{caption}]({_relative(path, results_md.parent)})', '', f'*{caption}*', ''] if path else []
 
 
-def write_results(context: Context, specs: Sequence[RunSpec], evaluations: Mapping[str, evaluate.Evaluation],
+def write_results(context: Context, specs: Sequence[RunSpec], evaluations: Mapping[str, RunRecord],
                   results_md: Path, plots_dir: Path) -> Path:
     """RESULTS.md with the tables in the paper's layout and the plots (written to plots_dir)."""
     commit = orchestrate.git_commit(REPO)    # before the plots: rewriting them makes the tree dirty
@@ -211,7 +200,7 @@ def write_results(context: Context, specs: Sequence[RunSpec], evaluations: Mappi
         return {mode: [s for s in by_exp.get(experiment, []) if s.scenario == scenario and s.humans == humans
                        and s.mode == mode] for mode in MODES}
 
-    def first(experiment: str) -> evaluate.Evaluation | None:
+    def first(experiment: str) -> RunRecord | None:
         found = _results(evaluations, by_exp.get(experiment, []))
         return found[0] if found else None
 
@@ -235,7 +224,7 @@ def write_results(context: Context, specs: Sequence[RunSpec], evaluations: Mappi
         'scatter_mismatch': scatter_plot(first('mismatch'), plots_dir / 'pen_scatter_mismatch.png'),
         'proportions': proportions_plot(first('privacy'), plots_dir / 'proportions_privacy.png'),
     }
-    total_run_s = sum(context.timings.get(s.name, 0.0) for s in specs)
+    total_run_s = sum(evaluations[s.name].total_s or 0.0 for s in specs if s.name in evaluations)
     failed = [o for o in context.outcomes if o.status is not Status.COMPLETE]
     truncated = [r.summary for r in evaluations.values() if r.summary['truncated']]
     md = results_md
@@ -260,9 +249,12 @@ def write_results(context: Context, specs: Sequence[RunSpec], evaluations: Mappi
         + '; estimator `personality_estimator.estimator_node` with its defaults; humans driven by the learned '
         'model with heading noise sigma = pi/6 unless stated.',
         f'- Runs: {len(specs)}; this invocation ran {sum(o.launched for o in context.outcomes)} and skipped '
-        f'{sum(not o.launched for o in context.outcomes)} (complete already); it took {context.elapsed_s / 60:.1f} min. '
-        f'Sum of the runs\' wall times: {total_run_s / 60:.1f} min '
+        f'{sum(not o.launched for o in context.outcomes)} (complete already, or recorded in `results/`); it took '
+        f'{context.elapsed_s / 60:.1f} min. Sum of the runs\' wall times: {total_run_s / 60:.1f} min '
         f'({total_run_s / max(len(specs), 1):.0f} s per run on average).',
+        '- Code of the runs (their records\' commits): ' + ', '.join(
+            f'{commit[:12]} ({count} runs)' for commit, count in Counter(
+                evaluations[s.name].git_commit for s in specs if s.name in evaluations).most_common()) + '.',
         '- Metrics (`crowd_tools.evaluate`, from the bags alone): PE = mean over P, E, N of the squared error '
         'of the expected PEN against the expressed true PEN; BE = belief entropy (nats); both at the last step, '
         'averaged over every human of the crowd, a human never observed counting with the uniform belief over the '
@@ -320,7 +312,7 @@ def write_results(context: Context, specs: Sequence[RunSpec], evaluations: Mappi
     lines += _image(figures['scatter_categories'], md, 'expected PEN, early and late (stars: categories)')
     lines += ['## Crowd-level privacy mode', '']
     if (privacy := first('privacy')) is not None:
-        shares = ', '.join(f'{n} {v:.2f}' for n, v in zip(privacy.data.proportion_names, privacy.data.proportions[-1]))
+        shares = ', '.join(f'{n} {v:.2f}' for n, v in zip(privacy.proportion_names, privacy.proportions[-1]))
         error = privacy.summary['proportion_error']
         lines += [f'Final estimated proportions of the tracked crowd: {shares}; total-variation distance to the true '
                   f'shares of the tracked people: {"-" if error is None else f"{error:.3f}"}.', '']

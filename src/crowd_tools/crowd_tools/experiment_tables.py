@@ -7,26 +7,43 @@ import sys
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import yaml
 
 from crowd_bags import bag
 from personality_estimator import personality
 
-from . import evaluate, metrics, run_data
+from . import evaluate, metrics, run_data, run_record
 from .experiment_plan import MODES, ExperimentError, RunSpec
-from .experiment_runs import Workspace
+from .experiment_runs import Status, Workspace, run_status
+from .run_record import RunRecord
 
 
 def _evaluate(run_dir: Path) -> evaluate.Evaluation:
     return evaluate.evaluate_bag(run_dir)
 
 
-def evaluate_runs(specs: Sequence[RunSpec], space: Workspace, jobs: int) -> dict[str, evaluate.Evaluation]:
-    """Evaluations of every spec whose run has a bag (truncated ones included: they say so);
-    each run's CSVs and summary.json go to ``<preset>/eval/<run>/``."""
+def _run_info(run_dir: Path) -> tuple[str, float | None]:
+    """(git commit, stepping wall time) from a run's run.yaml."""
+    try:
+        info = yaml.safe_load((run_dir / 'run.yaml').read_text())
+    except (OSError, yaml.YAMLError):
+        info = None
+    info = info if isinstance(info, dict) else {}
+    stepping = info.get('wall_s')
+    return str(info.get('git_commit', 'unknown')), float(stepping) if isinstance(stepping, (int, float)) else None
+
+
+def evaluate_runs(specs: Sequence[RunSpec], configs: Mapping[str, Mapping[str, Any]], space: Workspace,
+                  records_dir: Path, jobs: int) -> dict[str, RunRecord]:
+    """The record of every spec: from its bag where the run has one (truncated ones included: they
+    say so; its CSVs and summary.json go to ``<preset>/eval/<run>/``, and a complete run's record
+    to ``records_dir``), else from a record in ``records_dir`` made with the same config."""
     todo = [s for s in specs if (space.run_dir(s) / 'bag').is_dir()]
-    out: dict[str, evaluate.Evaluation] = {}
+    out: dict[str, RunRecord] = {}
+    timings = space.load_timings()
     with ProcessPoolExecutor(max_workers=jobs) as pool:
         futures = {pool.submit(_evaluate, space.run_dir(s)): s for s in todo}
         for future in as_completed(futures):
@@ -37,11 +54,34 @@ def evaluate_runs(specs: Sequence[RunSpec], space: Workspace, jobs: int) -> dict
                 print(f'experiments: {spec.name}: not evaluated: {err}', file=sys.stderr)
                 continue
             evaluate.write_evaluation(result, space.evaluations / spec.name, with_plots=False)
-            out[spec.name] = result
+            commit, stepping_s = _run_info(space.run_dir(spec))
+            record = run_record.from_evaluation(result, configs[spec.name], commit, stepping_s, timings.get(spec.name))
+            if run_status(space.run_dir(spec), configs[spec.name])[0] is Status.COMPLETE:   # never a truncated run
+                run_record.write_record(record, run_record.record_path(records_dir, spec.name))
+            out[spec.name] = record
+    for spec in specs:
+        if spec.name not in out and (found := recorded(spec, configs[spec.name], records_dir)) is not None:
+            out[spec.name] = found
     return out
 
 
-def _values(evaluations: Mapping[str, evaluate.Evaluation], specs: Sequence[RunSpec], key: str) -> np.ndarray:
+def recorded(spec: RunSpec, config: Mapping[str, Any], records_dir: Path) -> RunRecord | None:
+    """The record of ``spec`` in ``records_dir`` if it holds ``config`` (a bad or stale one: said, None)."""
+    path = run_record.record_path(records_dir, spec.name)
+    if not path.exists():
+        return None
+    try:
+        record = run_record.read_record(path)
+    except run_record.RecordError as err:
+        print(f'experiments: {spec.name}: record not used: {err}', file=sys.stderr)
+        return None
+    if record.config != config:
+        print(f'experiments: {spec.name}: record not used: {path} holds another config', file=sys.stderr)
+        return None
+    return record
+
+
+def _values(evaluations: Mapping[str, RunRecord], specs: Sequence[RunSpec], key: str) -> np.ndarray:
     """``key`` of each spec's summary, NaN where the run has no evaluation or no value."""
     out = []
     for spec in specs:
@@ -80,7 +120,7 @@ def paired(specs: Sequence[RunSpec]) -> dict[tuple[str, str, int, float], dict[s
 TABLE_METRICS = (('pe', 'PE', 3), ('be', 'BE', 3), ('interactions', '#Itr', 0), ('collisions', 'collisions', 1))
 
 
-def grid_tables(specs: Sequence[RunSpec], evaluations: Mapping[str, evaluate.Evaluation]) -> list[str]:
+def grid_tables(specs: Sequence[RunSpec], evaluations: Mapping[str, RunRecord]) -> list[str]:
     """Per scenario: rows N, columns PE / BE / #Itr / collisions for active and inactive."""
     lines: list[str] = []
     cells = paired([s for s in specs if s.experiment == 'grid'])
@@ -97,7 +137,7 @@ def grid_tables(specs: Sequence[RunSpec], evaluations: Mapping[str, evaluate.Eva
     return lines
 
 
-def reductions(specs: Sequence[RunSpec], evaluations: Mapping[str, evaluate.Evaluation],
+def reductions(specs: Sequence[RunSpec], evaluations: Mapping[str, RunRecord],
                key: str) -> dict[tuple[str, int], tuple[float, float, float, int]]:
     """Seed-paired reduction of ``key`` per (scenario, N) grid cell (metrics.paired_reduction)."""
     out = {}
@@ -111,7 +151,7 @@ def reductions(specs: Sequence[RunSpec], evaluations: Mapping[str, evaluate.Eval
     return out
 
 
-def reduction_table(specs: Sequence[RunSpec], evaluations: Mapping[str, evaluate.Evaluation]) -> list[str]:
+def reduction_table(specs: Sequence[RunSpec], evaluations: Mapping[str, RunRecord]) -> list[str]:
     """The active/inactive reductions of PE and BE per cell, and their mean over the cells (the
     paper's "on average") with a t-interval over the cells."""
     pe, be = reductions(specs, evaluations, 'pe'), reductions(specs, evaluations, 'be')
@@ -123,7 +163,7 @@ def reduction_table(specs: Sequence[RunSpec], evaluations: Mapping[str, evaluate
     return lines + ['']
 
 
-def planner_time_table(specs: Sequence[RunSpec], evaluations: Mapping[str, evaluate.Evaluation]) -> list[str]:
+def planner_time_table(specs: Sequence[RunSpec], evaluations: Mapping[str, RunRecord]) -> list[str]:
     """Planning-step time per grid cell and mode: the mean over seeds of each run's p50 / p95."""
     lines = ['| scenario | N | ' + ' | '.join(f'{mode} p50 / p95 (ms)' for mode in MODES) + ' |', '|---|---|---|---|']
     for cell, modes in paired([s for s in specs if s.experiment == 'grid']).items():
@@ -137,7 +177,7 @@ def planner_time_table(specs: Sequence[RunSpec], evaluations: Mapping[str, evalu
     return lines + ['']
 
 
-def simple_table(specs: Sequence[RunSpec], evaluations: Mapping[str, evaluate.Evaluation], label: Callable[[RunSpec], str],
+def simple_table(specs: Sequence[RunSpec], evaluations: Mapping[str, RunRecord], label: Callable[[RunSpec], str],
                  keys: Sequence[tuple[str, str, int]]) -> list[str]:
     """One row per group of specs with the same label (mean ± sd over its seeds)."""
     if not specs:
@@ -152,7 +192,7 @@ def simple_table(specs: Sequence[RunSpec], evaluations: Mapping[str, evaluate.Ev
     return lines + ['']
 
 
-def category_table(result: evaluate.Evaluation) -> list[str]:
+def category_table(result: RunRecord) -> list[str]:
     """Per true category: count, mean estimated PEN against the category's PEN, and spread."""
     human = result.per_human
     estimated = np.stack([human['est_p'], human['est_e'], human['est_n']], axis=1)

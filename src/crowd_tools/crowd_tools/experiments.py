@@ -29,7 +29,10 @@ is complete. A failed run is retried once. Resume: a run whose directory holds a
 exit code 0 and the same resolved config, and a readable bag whose ground truth reaches the
 last step, is skipped; any other run directory of the same name is moved to
 ``<out>/<preset>/replaced/`` and the run starts again. ``<out>/<preset>/sweep.yaml`` says which
-host ran each run and its wall time.
+host ran each run and its wall time. Records: every complete run evaluated leaves a record
+(run_record.py) in ``--records`` (default ``results/<preset>/runs``, committed); a run whose
+bag is not here but whose record holds the same config is not run again, and the report reads
+it from the record: a preset runs in parts on machines that do not keep the bags.
 """
 
 from __future__ import annotations
@@ -46,8 +49,9 @@ from pathlib import Path
 from . import sweep
 from .experiment_plan import PRESETS, ExperimentError, plan_runs, resolve_controller, run_config
 from .experiment_report import Context, measure_throughput, refuse_dirty_tree, write_results
-from .experiment_runs import Status, Workspace, dask_engine, execute
+from .experiment_runs import Outcome, Status, Workspace, dask_engine, execute, run_status
 from .experiment_tables import evaluate_runs
+from .experiment_tables import recorded as recorded_run
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -62,6 +66,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--out', type=Path, default=Path('bags') / 'experiments', help='runs and evaluations')
     parser.add_argument('--results', type=Path, default=Path('RESULTS.md'), help='the report to write')
     parser.add_argument('--plots', type=Path, default=None, help='plot folder (default results/<preset>)')
+    parser.add_argument('--records', type=Path, default=None,
+                        help="the runs' records, read to resume and written after evaluation (default <plots>/runs)")
     parser.add_argument('--set', dest='sets', action='append', default=[], metavar='NODE.PARAM=VALUE',
                         help='override a node parameter of every run (repeatable)')
     parser.add_argument('--only', default='', help='comma-separated experiments to run (default: all)')
@@ -99,12 +105,19 @@ def main(argv: Sequence[str] | None = None) -> int:
             specs = [s for s in specs if s.experiment in wanted]
         configs = {s.name: run_config(s, controller, preset, args.sets) for s in specs}
         space = Workspace(args.out.resolve(), preset)  # absolute: workers on other hosts share it
+        plots_dir = args.plots or Path('results') / preset.name
+        records_dir = args.records or plots_dir / 'runs'
+        recorded = {s.name: r for s in specs if run_status(space.run_dir(s), configs[s.name])[0] is not Status.COMPLETE
+                    and (r := recorded_run(s, configs[s.name], records_dir)) is not None}
         where = f'the cluster of {args.scheduler}' if args.scheduler else f'{args.jobs} local workers'
-        print(f'experiments: preset {preset.name}, {len(specs)} runs, controller {controller.module}, '
-              f'on {where}, in {space.root}')
-        outcomes = execute(specs, configs, space, jobs=args.jobs, progress=not args.no_progress,
-                           engine=dask_engine(args.jobs, args.scheduler))
-        evaluations = evaluate_runs(specs, space, args.jobs)
+        print(f'experiments: preset {preset.name}, {len(specs)} runs ({len(recorded)} recorded in {records_dir}), '
+              f'controller {controller.module}, on {where}, in {space.root}')
+        ran = execute([s for s in specs if s.name not in recorded], configs, space, jobs=args.jobs,
+                      progress=not args.no_progress, engine=dask_engine(args.jobs, args.scheduler))
+        by_name = {o.spec.name: o for o in ran}
+        outcomes = [by_name.get(s.name) or Outcome(s, Status.COMPLETE, f'skipped: recorded ({recorded[s.name].git_commit[:7]})',
+                                                   False, 0.0) for s in specs]
+        evaluations = evaluate_runs(specs, configs, space, records_dir, args.jobs)
     except ExperimentError as err:
         print(f'experiments: {err}', file=sys.stderr)
         return 2
@@ -117,9 +130,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         preset_wall_s = float(wall['elapsed_s']) if wall['runs'] == len(outcomes) else None
     except (OSError, ValueError, KeyError, TypeError):
         preset_wall_s = None
-    context = Context(preset, controller, args.jobs, command.strip(), elapsed_s, space.load_timings(), outcomes,
-                      measure_throughput(specs, space), preset_wall_s)
-    write_results(context, specs, evaluations, args.results, args.plots or Path('results') / preset.name)
+    context = Context(preset, controller, args.jobs, command.strip(), elapsed_s, outcomes,
+                      measure_throughput(specs, evaluations), preset_wall_s)
+    write_results(context, specs, evaluations, args.results, plots_dir)
     failed = sum(o.status is not Status.COMPLETE for o in outcomes)
     print(f'experiments: wrote {args.results}; {len(outcomes) - failed} of {len(outcomes)} runs complete')
     return 1 if failed else 0
