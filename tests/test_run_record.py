@@ -5,13 +5,15 @@ from __future__ import annotations
 
 import gzip
 import json
+import shutil
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+import yaml
 from test_evaluate import scene_messages, write_bag
-from test_experiments import PATROL, TINY
+from test_experiments import PATROL, TINY, threads
 
 from crowd_tools import evaluate, experiment_plan, experiment_runs, experiment_tables, experiments, orchestrate, run_record
 from crowd_tools.experiment_runs import Status
@@ -117,3 +119,43 @@ def test_a_sweep_resumes_from_the_records_of_runs_whose_bags_are_gone(tmp_path: 
     every_run = text[text.index('## Every run'):]
     assert sum(f'| {s.name} |' in every_run for s in specs) == 0   # the table names the bag's run
     assert every_run.count('\n|') - 2 == len(done_elsewhere) - 1       # one row per recorded run
+
+
+def test_a_sweep_stopped_midway_keeps_the_records_of_the_runs_it_completed(tmp_path: Path, monkeypatch) -> None:
+    """Records are written as runs complete: a sweep stopped (Ctrl-C, the machine taken back) has
+    recorded what it finished, and the next sweep, with none of the bags, runs only the rest."""
+    monkeypatch.setitem(experiments.PRESETS, TINY.name, TINY)
+    monkeypatch.setattr(orchestrate, 'git_commit', lambda where: 'f00dfeed')
+    scene = write_bag(tmp_path / 'scene', scene_messages(categories=('aggressive', 'shy')))
+    specs = [s for s in experiment_plan.plan_runs(TINY) if not s.crowd_level]
+    wanted = sorted({s.experiment for s in specs} - {'privacy'})
+
+    def orchestrator(config_path: Path, runs_dir: Path, log_path: Path) -> int:   # the scene's bag as the run
+        config = yaml.safe_load(config_path.read_text())
+        run = runs_dir / config['run']['name']
+        run.mkdir(parents=True)
+        shutil.copytree(scene, run / 'bag')
+        (run / 'run.yaml').write_text(yaml.safe_dump({'config': config, 'exit_code': 0, 'git_commit': 'cafe0001',
+                                                      'wall_s': 1.5}))
+        log_path.write_text('fake\n')
+        return 0
+
+    asked: list[list[str]] = []
+
+    def stopped_after_two(todo, configs, space, **kwargs):
+        asked.append([s.name for s in todo])
+        experiment_runs.execute(todo[:2], configs, space, launcher=orchestrator, progress=False, engine=threads(1),
+                                on_complete=kwargs['on_complete'])
+        raise KeyboardInterrupt   # stopped before the evaluation at the end
+
+    monkeypatch.setattr(experiments, 'execute', stopped_after_two)
+    args = ['--preset', TINY.name, '--controller', 'patrol', '--only', ','.join(wanted), '--results',
+            str(tmp_path / 'RESULTS.md'), '--plots', str(tmp_path / 'results'), '--no-progress']
+    with pytest.raises(KeyboardInterrupt):
+        experiments.main([*args, '--out', str(tmp_path / 'here')])
+    kept = sorted(p.name for p in (tmp_path / 'results' / 'runs').iterdir())
+    assert kept == sorted(f'{name}{run_record.SUFFIX}' for name in asked[0][:2])
+    assert run_record.read_record(tmp_path / 'results' / 'runs' / kept[0]).git_commit == 'cafe0001'
+    with pytest.raises(KeyboardInterrupt):   # elsewhere: none of the bags
+        experiments.main([*args, '--out', str(tmp_path / 'elsewhere')])
+    assert asked[1] == asked[0][2:]

@@ -196,9 +196,10 @@ def _failed_task(spec: RunSpec, err: BaseException) -> Outcome:
 
 def execute(specs: Sequence[RunSpec], configs: Mapping[str, Mapping[str, Any]], space: Workspace,
             launcher: Launcher = launch_orchestrator, jobs: int = 2, progress: bool = True,
-            engine: EngineFactory | None = None) -> list[Outcome]:
+            engine: EngineFactory | None = None, on_complete: Callable[[Outcome], None] | None = None) -> list[Outcome]:
     """Run (or skip) every spec as a task of ``engine`` (default: a local Dask cluster of
-    ``jobs`` workers), retrying a failed run once; run wall times accumulate in timings.json."""
+    ``jobs`` workers), retrying a failed run once; run wall times accumulate in timings.json.
+    ``on_complete`` is called here, in order, with each run this sweep completes, as it completes."""
     if jobs < 1:
         msg = f'--jobs: must be >= 1, got {jobs}'
         raise ExperimentError(msg)
@@ -242,6 +243,8 @@ def execute(specs: Sequence[RunSpec], configs: Mapping[str, Mapping[str, Any]], 
                         timings[spec.name] = round(outcome.wall_s, 1)
                         space.root.mkdir(parents=True, exist_ok=True)
                         space.timings.write_text(json.dumps(timings, indent=1, sort_keys=True) + '\n')
+                        if outcome.status is Status.COMPLETE and on_complete is not None:
+                            on_complete(outcome)
                     if outcome.status is not Status.COMPLETE:
                         tail = ('\n  ' + outcome.log_tail.replace('\n', '\n  ')) if outcome.log_tail else ''
                         bar.write(f'{spec.name}: {outcome.status.value} (attempt {attempt}): {outcome.detail}{tail}')

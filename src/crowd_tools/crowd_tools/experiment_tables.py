@@ -37,12 +37,12 @@ def _run_info(run_dir: Path) -> tuple[str, float | None]:
 
 
 def evaluate_runs(specs: Sequence[RunSpec], configs: Mapping[str, Mapping[str, Any]], space: Workspace,
-                  records_dir: Path, jobs: int) -> dict[str, RunRecord]:
-    """The record of every spec: from its bag where the run has one (truncated ones included: they
-    say so; its CSVs and summary.json go to ``<preset>/eval/<run>/``, and a complete run's record
-    to ``records_dir``), else from a record in ``records_dir`` made with the same config."""
-    todo = [s for s in specs if (space.run_dir(s) / 'bag').is_dir()]
-    out: dict[str, RunRecord] = {}
+                  records_dir: Path, jobs: int, known: Mapping[str, RunRecord] | None = None) -> dict[str, RunRecord]:
+    """The record of every spec: ``known`` (made as its run completed), else from its bag where the run
+    has one (truncated ones included: they say so), else from a record in ``records_dir`` made with
+    the same config (see record_run for what a bag's evaluation writes)."""
+    out: dict[str, RunRecord] = dict(known or {})
+    todo = [s for s in specs if s.name not in out and (space.run_dir(s) / 'bag').is_dir()]
     timings = space.load_timings()
     with ProcessPoolExecutor(max_workers=jobs) as pool:
         futures = {pool.submit(_evaluate, space.run_dir(s)): s for s in todo}
@@ -53,16 +53,33 @@ def evaluate_runs(specs: Sequence[RunSpec], configs: Mapping[str, Mapping[str, A
             except (run_data.EvaluationError, bag.BagError) as err:
                 print(f'experiments: {spec.name}: not evaluated: {err}', file=sys.stderr)
                 continue
-            evaluate.write_evaluation(result, space.evaluations / spec.name, with_plots=False)
-            commit, stepping_s = _run_info(space.run_dir(spec))
-            record = run_record.from_evaluation(result, configs[spec.name], commit, stepping_s, timings.get(spec.name))
-            if run_status(space.run_dir(spec), configs[spec.name])[0] is Status.COMPLETE:   # never a truncated run
-                run_record.write_record(record, run_record.record_path(records_dir, spec.name))
-            out[spec.name] = record
+            out[spec.name] = _keep(spec, result, configs[spec.name], space, records_dir, timings)
     for spec in specs:
         if spec.name not in out and (found := recorded(spec, configs[spec.name], records_dir)) is not None:
             out[spec.name] = found
     return out
+
+
+def record_run(spec: RunSpec, config: Mapping[str, Any], space: Workspace, records_dir: Path) -> RunRecord | None:
+    """Evaluate a run's bag now: its CSVs and summary.json to ``<preset>/eval/<run>/`` and, for a
+    complete run, its record to ``records_dir`` (so a sweep stopped later keeps it); None (said) if
+    the bag cannot be evaluated."""
+    try:
+        result = _evaluate(space.run_dir(spec))
+    except (run_data.EvaluationError, bag.BagError) as err:
+        print(f'experiments: {spec.name}: not evaluated: {err}', file=sys.stderr)
+        return None
+    return _keep(spec, result, config, space, records_dir, space.load_timings())
+
+
+def _keep(spec: RunSpec, result: evaluate.Evaluation, config: Mapping[str, Any], space: Workspace,
+          records_dir: Path, timings: Mapping[str, float]) -> RunRecord:
+    evaluate.write_evaluation(result, space.evaluations / spec.name, with_plots=False)
+    commit, stepping_s = _run_info(space.run_dir(spec))
+    record = run_record.from_evaluation(result, config, commit, stepping_s, timings.get(spec.name))
+    if run_status(space.run_dir(spec), config)[0] is Status.COMPLETE:   # never a truncated run
+        run_record.write_record(record, run_record.record_path(records_dir, spec.name))
+    return record
 
 
 def recorded(spec: RunSpec, config: Mapping[str, Any], records_dir: Path) -> RunRecord | None:

@@ -50,8 +50,9 @@ from . import sweep
 from .experiment_plan import PRESETS, ExperimentError, plan_runs, resolve_controller, run_config
 from .experiment_report import Context, measure_throughput, refuse_dirty_tree, write_results
 from .experiment_runs import Outcome, Status, Workspace, dask_engine, execute, run_status
-from .experiment_tables import evaluate_runs
+from .experiment_tables import evaluate_runs, record_run
 from .experiment_tables import recorded as recorded_run
+from .run_record import RunRecord
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -112,12 +113,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         where = f'the cluster of {args.scheduler}' if args.scheduler else f'{args.jobs} local workers'
         print(f'experiments: preset {preset.name}, {len(specs)} runs ({len(recorded)} recorded in {records_dir}), '
               f'controller {controller.module}, on {where}, in {space.root}')
+        made: dict[str, RunRecord] = {}
+
+        def keep(outcome: Outcome) -> None:   # recorded as it completes: a sweep stopped later keeps it
+            name = outcome.spec.name
+            if (record := record_run(outcome.spec, configs[name], space, records_dir)) is not None:
+                made[name] = record
+
         ran = execute([s for s in specs if s.name not in recorded], configs, space, jobs=args.jobs,
-                      progress=not args.no_progress, engine=dask_engine(args.jobs, args.scheduler))
+                      progress=not args.no_progress, engine=dask_engine(args.jobs, args.scheduler), on_complete=keep)
         by_name = {o.spec.name: o for o in ran}
         outcomes = [by_name.get(s.name) or Outcome(s, Status.COMPLETE, f'skipped: recorded ({recorded[s.name].git_commit[:7]})',
                                                    False, 0.0) for s in specs]
-        evaluations = evaluate_runs(specs, configs, space, records_dir, args.jobs)
+        evaluations = evaluate_runs(specs, configs, space, records_dir, args.jobs, made)
     except ExperimentError as err:
         print(f'experiments: {err}', file=sys.stderr)
         return 2
