@@ -436,11 +436,31 @@ def test_the_closing_guard_removes_only_what_closes_in() -> None:
     robot = torch.zeros(2, dtype=torch.float64)
     ahead, beside = torch.tensor([[0.5, 0.0]], dtype=torch.float64), torch.tensor([[0.0, 0.5]], dtype=torch.float64)
     command = torch.tensor([1.0, 1.0], dtype=torch.float64)
-    torch.testing.assert_close(no_closing_within(command, robot, ahead, 0.9), torch.tensor([0.0, 1.0], dtype=torch.float64))
-    assert float(no_closing_within(command, robot, torch.cat([ahead, beside]), 0.9).norm()) == 0.0   # a corner
-    torch.testing.assert_close(no_closing_within(command, robot, ahead * 4, 0.9), command)            # 2 m away
+
+    def guard(v: torch.Tensor, humans: torch.Tensor, reach_m: float = 0.0) -> torch.Tensor:
+        return no_closing_within(v, robot, humans, 0.9, 0.6, reach_m)
+
+    torch.testing.assert_close(guard(command, ahead), torch.tensor([0.0, 1.0], dtype=torch.float64))
+    assert float(guard(command, torch.cat([ahead, beside])).norm()) == 0.0   # a corner
+    torch.testing.assert_close(guard(command, ahead * 4), command)            # 2 m away
     away = torch.tensor([-1.0, 0.2], dtype=torch.float64)
-    torch.testing.assert_close(no_closing_within(away, robot, ahead, 0.9), away)                     # leaving
+    torch.testing.assert_close(guard(away, ahead), away)                     # leaving
+
+
+def test_the_closing_guard_leaves_no_step_for_a_lunging_person_to_complete_a_contact() -> None:
+    """The contact it was built for: at 1.19 m a person lunged at 1.68 m/s while the robot closed at
+    0.49 m/s. With a reach of 2.2 m/s the robot closes at most until one such step would only touch."""
+    robot = torch.zeros(2, dtype=torch.float64)
+    person = torch.tensor([[1.19, 0.0]], dtype=torch.float64)
+    command = torch.tensor([0.49, 0.3], dtype=torch.float64)
+    reach_m = 2.2 * DT_S
+    guarded = no_closing_within(command, robot, person, 0.9, 0.6, reach_m)
+    closing = float(guarded[0])
+    assert closing == pytest.approx((1.19 - 0.6 - reach_m) / DT_S)           # 0.16 m/s of the 0.49
+    assert 1.19 - closing * DT_S - 1.68 * DT_S > 0.6                          # the lunge no longer meets it
+    assert float(guarded[1]) == pytest.approx(0.3)                            # sideways is untouched
+    torch.testing.assert_close(no_closing_within(command, robot, person * 2, 0.9, 0.6, reach_m), command)  # 2.4 m
+    assert float(no_closing_within(command, robot, person * 0.9, 0.9, 0.6, reach_m)[0]) == 0.0   # within reach: none
 
 
 @pytest.mark.parametrize("change,match", [

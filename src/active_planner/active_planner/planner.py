@@ -353,9 +353,11 @@ class ActivePlanner:
         return self.comfort.update(distance, base)
 
     def _without_closing(self, world: CrowdWorld, command: torch.Tensor) -> torch.Tensor:
-        """`command` with no component toward anyone within the safe distance (`no_closing_within`)."""
+        """`command` closing in on nobody within the safe distance, nor on anyone so far that one
+        step of theirs at `human_reach_mps` could complete a contact (`no_closing_within`)."""
         return no_closing_within(command, world.hist[-1, -1].double(), world.hist[-1, :-1].double(),
-                                 self.cost_config.safe_distance_m)
+                                 self.cost_config.safe_distance_m, self.cost_config.contact_distance_m,
+                                 self.config.human_reach_mps * DT_S)
 
     def _closes_in(self, world: CrowdWorld, command: np.ndarray) -> bool:
         velocity = torch.as_tensor(command, dtype=torch.float64)
@@ -385,29 +387,32 @@ class ActivePlanner:
         return command.numpy()
 
 
-def no_closing_within(command: torch.Tensor, robot: torch.Tensor, humans: torch.Tensor, distance_m: float,
-                      passes: int = 3) -> torch.Tensor:
-    """`command` (2,) without its component toward any human (N, 2) already within `distance_m`
-    of the robot (2,): wherever the plan's predictions put them next, the robot does not close in.
+def no_closing_within(command: torch.Tensor, robot: torch.Tensor, humans: torch.Tensor, safe_m: float,
+                      contact_m: float, reach_m: float, passes: int = 3) -> torch.Tensor:
+    """`command` (2,) m/s closing in on no human (N, 2) within `safe_m` of the robot (2,), and on the
+    others at most so fast that after one step a person covering `reach_m` toward the robot could
+    still not complete a contact (centre distance `contact_m`).
 
     The checked plan keeps clearances against the crowd's *predicted* motion; a person who
-    steps the other way (a noisy walker) can then meet a robot that keeps closing. Projections
-    are repeated for a few passes so that removing one closing component does not leave
-    another; the result never has a larger speed than the input.
+    steps the other way (a noisy walker) can then meet a robot that keeps closing: at 1.19 m a
+    person lunged at 1.68 m/s while the robot closed at 0.49 m/s, and they met the next step,
+    where the robot's 0.12 m decided it. Over-fast components are removed for a few passes so
+    that removing one does not leave another; the result never has a larger speed than the input.
     """
     offsets = humans - robot
     distances = offsets.norm(dim=-1)
-    near = (distances < distance_m) & (distances > 1e-6)
-    if not bool(near.any()):
+    allowed = torch.where(distances < safe_m, 0.0, ((distances - contact_m - reach_m) / DT_S).clamp(min=0.0))
+    binding = (allowed < command.norm()) & (distances > 1e-6)   # only these can be closed on too fast
+    if not bool(binding.any()):
         return command
-    directions = offsets[near] / distances[near].unsqueeze(-1)
+    directions, limits = offsets[binding] / distances[binding].unsqueeze(-1), allowed[binding]
     for _ in range(passes):
-        closing = directions @ command
-        if not bool((closing > 1e-9).any()):
+        excess = directions @ command - limits
+        if not bool((excess > 1e-9).any()):
             break
-        worst = int(torch.argmax(closing))
-        command = command - closing[worst] * directions[worst]
-    if bool((directions @ command > 1e-9).any()):   # boxed in: stand still
+        worst = int(torch.argmax(excess))
+        command = command - excess[worst] * directions[worst]
+    if bool((directions @ command - limits > 1e-9).any()):   # boxed in: stand still
         command = torch.zeros_like(command)
     return command
 

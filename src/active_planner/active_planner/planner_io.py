@@ -45,6 +45,7 @@ class PlannerConfig:
     yaw_gain: float = param(2.0, "yaw rate (rad/s) per radian between the robot's yaw and its direction of motion")
     max_yaw_rate_rps: float = param(2.0, "yaw-rate limit (rad/s)")
     max_gap_s: float = param(1.5 * DT_S, "a track unseen longer than this restarts its history (s)")
+    human_reach_mps: float = param(2.2, "the fastest a person may step toward the robot (m/s; the top preferred speed of the paper's personalities): the command never closes in on anyone so far that one such step could complete a contact")
 
     def validate(self) -> None:
         if self.mode not in MODES:
@@ -57,6 +58,8 @@ class PlannerConfig:
             raise PlannerError(f"finalists: must be 0 (all candidates) or >= {len(FIXED_ROWS)}, got {self.finalists}")
         require_positive(self, ("sample_spread", "max_speed_mps", "temperature", "carrot_lookahead_m", "waypoint_tolerance_m",
                      "yaw_gain", "max_yaw_rate_rps", "max_gap_s"))
+        if not (math.isfinite(self.human_reach_mps) and self.human_reach_mps >= 0.0):
+            raise PlannerError(f"human_reach_mps: must be finite and >= 0, got {self.human_reach_mps}")
 
 
 @dataclass(frozen=True)
