@@ -60,9 +60,10 @@ class Preset:
 
 
 PRESETS = {
-    # quick: long enough for the whole crowd to be seen by both robots (at 150 steps coverage
-    # decided BE), short enough for about half an hour
-    'quick': Preset('quick', steps=600, seeds=(0, 1, 2), grid_humans=(5, 10), side_humans=10,
+    # quick: long and paired enough to show the active robot's effect (600 steps and 3 seeds gave
+    # intervals spanning 0 on every cell; 1,000 steps and 5-10 seeds excluded 0 in-process), and
+    # about 50 minutes of 2 cores
+    'quick': Preset('quick', steps=1000, seeds=(0, 1, 2, 3, 4), grid_humans=(5, 10), side_humans=10,
                     side_seeds=(0,), crowd_humans=30, timeout_s=600.0, lockstep_timeout_s=10.0),
     'full': Preset('full', steps=2000, seeds=(0, 1, 2), grid_humans=(1, 5, 10, 30, 100), side_humans=30,
                    side_seeds=(0, 1, 2), crowd_humans=100, timeout_s=7200.0,
