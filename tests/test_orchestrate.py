@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -362,3 +363,21 @@ def test_a_run_reports_a_node_that_dies(tmp_path: Path, monkeypatch: pytest.Monk
     assert 'crasher line 30' in output
     assert 'stopped recorder: SIGINT' in output
     assert yaml.safe_load((tmp_path / 'talk-0' / 'run.yaml').read_text())['exit_code'] == 1
+
+
+def test_the_experiments_own_outputs_do_not_make_the_code_dirty(tmp_path: Path) -> None:
+    """A sweep rewrites its tracked records and report as it goes: its runs still name a clean commit."""
+    def git(*args: str) -> None:
+        subprocess.run(['git', '-C', str(tmp_path), *args], check=True, capture_output=True)
+
+    git('init', '-q')
+    (tmp_path / 'results' / 'quick').mkdir(parents=True)
+    for name in ('code.py', 'RESULTS.md', 'results/quick/run.json.gz'):
+        (tmp_path / name).write_text('v1')
+    git('add', '-A')
+    git('-c', 'user.name=t', '-c', 'user.email=t@localhost', 'commit', '-qm', 'one')
+    (tmp_path / 'RESULTS.md').write_text('v2')
+    (tmp_path / 'results' / 'quick' / 'run.json.gz').write_text('v2')
+    assert not orch.git_commit(tmp_path / 'results').endswith('+dirty')
+    (tmp_path / 'code.py').write_text('v2')
+    assert orch.git_commit(tmp_path / 'results').endswith('+dirty')

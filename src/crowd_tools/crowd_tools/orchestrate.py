@@ -164,15 +164,21 @@ class GraphProbe:
 
 # ---- one run ------------------------------------------------------------------------------
 
+# The experiments' own outputs: a sweep rewriting its tracked records and report changes no code.
+OUTPUTS_PATHSPEC = (':(exclude)results', ':(exclude)RESULTS.md')
+
+
 def git_commit(where: Path) -> str:
-    """The git commit of ``where`` ('+dirty' when the tree has changes), or 'unknown'."""
+    """The git commit of ``where`` ('+dirty' when the tree has changes other than the experiments'
+    outputs), or 'unknown'."""
     def git(*args: str) -> str:
         done = subprocess.run(['git', '-C', str(where), *args], capture_output=True,
                               text=True, check=False, timeout=10)
         return done.stdout.strip() if done.returncode == 0 else ''
     try:
         commit = git('rev-parse', 'HEAD')
-        dirty = git('status', '--porcelain', '--untracked-files=no')
+        dirty = git('-C', git('rev-parse', '--show-toplevel') or str(where), 'status', '--porcelain',
+                    '--untracked-files=no', '--', '.', *OUTPUTS_PATHSPEC)
     except (OSError, subprocess.TimeoutExpired):
         return 'unknown'
     return (commit + ('+dirty' if dirty else '')) if commit else 'unknown'
