@@ -253,7 +253,7 @@ def write_results(context: Context, specs: Sequence[RunSpec], evaluations: Mappi
         f'{context.elapsed_s / 60:.1f} min. Sum of the runs\' wall times: {total_run_s / 60:.1f} min '
         f'({total_run_s / max(len(specs), 1):.0f} s per run on average).',
         '- Code of the runs (their records\' commits): ' + ', '.join(
-            f'{commit[:12]} ({count} runs)' for commit, count in Counter(
+            f'{commit[:12]}{"+dirty" if commit.endswith("+dirty") else ""} ({count} runs)' for commit, count in Counter(
                 evaluations[s.name].git_commit for s in specs if s.name in evaluations).most_common()) + '.',
         '- Metrics (`crowd_tools.evaluate`, from the bags alone): PE = mean over P, E, N of the squared error '
         'of the expected PEN against the expressed true PEN; BE = belief entropy (nats); both at the last step, '
