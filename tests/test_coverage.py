@@ -22,6 +22,18 @@ def line(start, velocity, steps: int = 10) -> torch.Tensor:
 
 
 STRANGER_NATS = math.log(27) - 1.0   # a stranger's entropy above the known level
+RATE_RPS = 0.08                      # the circulating crowd's turn, counter-clockwise
+
+
+def rotation(angle: float) -> np.ndarray:
+    return np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
+
+
+def circulating_crowd() -> tuple[np.ndarray, np.ndarray]:
+    """12 people on the ring's 16 m circle and their velocities turning at RATE_RPS."""
+    angles = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    people = 16.0 * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    return people, RATE_RPS * np.stack([-people[:, 1], people[:, 0]], axis=1)
 
 
 def test_the_people_not_met_are_the_density_over_the_ground_not_looked_at_and_the_lost_are_what_was_left() -> None:
@@ -95,39 +107,30 @@ def test_heading_to_unexplored_ground_is_worth_more_and_each_cell_counts_once() 
 
 def test_the_map_turns_with_a_circulating_crowd() -> None:
     ring = make_scenario("ring")
-    rate = 0.08                                                    # rad/s counter-clockwise
-    angles = np.linspace(0, 2 * np.pi, 12, endpoint=False)
-    people = 16.0 * np.stack([np.cos(angles), np.sin(angles)], axis=1)
-    velocities = rate * np.stack([-people[:, 1], people[:, 0]], axis=1)
+    people, velocities = circulating_crowd()
     maps = {flow: CoverageMap(ring, CoverageConfig(flow_frame=flow)) for flow in (True, False)}
     robot = np.array([16.0, 0.0])
     for step in range(200):   # the robot walks with the crowd, at its rate
-        angle = rate * step * DT_S
-        turn = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
+        turn = rotation(RATE_RPS * step * DT_S)
         for coverage in maps.values():
             coverage.update(step * DT_S, turn @ robot, np.arange(len(people)), people @ turn.T, velocities @ turn.T)
-    assert maps[True].rate_rps == pytest.approx(rate, rel=0.05)
+    assert maps[True].rate_rps == pytest.approx(RATE_RPS, rel=0.05)
     seen_share = {flow: float(np.isfinite(m.last_seen_s).mean()) for flow, m in maps.items()}
     assert seen_share[True] < 0.6 < seen_share[False]             # with the flow, little new ground in the crowd's frame
 
 
 def test_a_person_lost_in_a_circulating_crowd_is_looked_for_where_the_crowd_carried_them() -> None:
     ring = make_scenario("ring")
-    rate = 0.08                                                    # rad/s counter-clockwise
-    angles = np.linspace(0, 2 * np.pi, 12, endpoint=False)
-    people = 16.0 * np.stack([np.cos(angles), np.sin(angles)], axis=1)
-    velocities = rate * np.stack([-people[:, 1], people[:, 0]], axis=1)
+    people, velocities = circulating_crowd()
     coverage = CoverageMap(ring, CoverageConfig())
     robot = np.array([16.0, 0.0])   # standing; person 0 walks past it and out of range
     for step in range(160):
-        angle = rate * step * DT_S
-        turn = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
+        turn = rotation(RATE_RPS * step * DT_S)
         in_view = np.arange(len(people)) if step < 40 else np.arange(1, len(people))   # 10 s, then lost
         left = np.where(in_view == 0, 2.0, 0.0)
         coverage.update(step * DT_S, robot, in_view, people[in_view] @ turn.T, velocities[in_view] @ turn.T, left)
     where = coverage.cells_now()[np.argmax(coverage.unseen_information(STRANGER_NATS))]
-    carried = (people[0] @ np.array([[math.cos(rate * 159 * DT_S), math.sin(rate * 159 * DT_S)],
-                                     [-math.sin(rate * 159 * DT_S), math.cos(rate * 159 * DT_S)]]))
+    carried = rotation(RATE_RPS * 159 * DT_S) @ people[0]
     assert np.linalg.norm(where - carried) < np.linalg.norm(where - people[0])   # carried on, not left behind
     assert np.linalg.norm(where - carried) <= 3.0
 
