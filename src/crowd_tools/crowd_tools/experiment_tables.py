@@ -38,7 +38,7 @@ def _run_info(run_dir: Path) -> tuple[str, float | None]:
 
 def evaluate_runs(specs: Sequence[RunSpec], configs: Mapping[str, Mapping[str, Any]], space: Workspace,
                   records_dir: Path, jobs: int, known: Mapping[str, RunRecord] | None = None) -> dict[str, RunRecord]:
-    """The record of every spec: ``known`` (made as its run completed), else from its bag where the run
+    """The record of every spec: ``known`` (read or made by this sweep already), else from its bag where the run
     has one (truncated ones included: they say so), else from a record in ``records_dir`` made with
     the same config (see record_run for what a bag's evaluation writes)."""
     out: dict[str, RunRecord] = dict(known or {})

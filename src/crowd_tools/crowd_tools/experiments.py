@@ -125,7 +125,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         by_name = {o.spec.name: o for o in ran}
         outcomes = [by_name.get(s.name) or Outcome(s, Status.COMPLETE, f'skipped: recorded ({recorded[s.name].git_commit[:7]})',
                                                    False, 0.0) for s in specs]
-        evaluations = evaluate_runs(specs, configs, space, records_dir, args.jobs, made)
+        evaluations = evaluate_runs(specs, configs, space, records_dir, args.jobs, {**recorded, **made})
     except ExperimentError as err:
         print(f'experiments: {err}', file=sys.stderr)
         return 2
