@@ -14,7 +14,7 @@ from active_planner.costs import CostInputs
 from active_planner.crowd_features import FeatureBuilder, WallSet
 from active_planner.errors import PlannerError
 from active_planner.model_ops import JACOBIAN_STEP, ModelOps
-from active_planner.planner import ActivePlanner, no_closing_within
+from active_planner.planner import ActivePlanner, evasive_command, no_closing_within, straight_clearance
 from active_planner.goals import LoopCarrot
 from active_planner.planner_io import CostConfig, PlannerConfig, PlannerObservation, body_command
 from active_planner.rollout import ConstantVelocityCrowd, CrowdWorld, RolloutConfig, make_learned_crowd
@@ -461,6 +461,71 @@ def test_the_closing_guard_leaves_no_step_for_a_lunging_person_to_complete_a_con
     assert float(guarded[1]) == pytest.approx(0.3)                            # sideways is untouched
     torch.testing.assert_close(no_closing_within(command, robot, person * 2, 0.9, 0.6, reach_m), command)  # 2.4 m
     assert float(no_closing_within(command, robot, person * 0.9, 0.9, 0.6, reach_m)[0]) == 0.0   # within reach: none
+
+
+def test_the_evasive_step_leaves_the_course_of_a_person_running_at_the_robot() -> None:
+    """The contact it was built for: a person 0.87 m away ran at the robot at 2.06 m/s while the robot
+    backed off at 0.13 m/s; on those courses they meet within one step. Stepping aside keeps them apart."""
+    robot, person = torch.zeros(2, dtype=torch.float64), torch.tensor([[0.87, 0.0]], dtype=torch.float64)
+    velocity = torch.tensor([[-2.06, 0.0]], dtype=torch.float64)
+    backing_off = torch.tensor([-0.13, 0.0], dtype=torch.float64)
+    assert float(straight_clearance(backing_off[None], robot, person, velocity, DT_S)[0, 0]) < 0.6
+    command, stepped = evasive_command(backing_off, robot, person, velocity, 0.6, 0.5, 1.5, make_scenario("room"))
+    assert stepped and float(command.norm()) <= 1.5 + 1e-9
+    assert float(straight_clearance(command[None], robot, person, velocity, 1.0)[0, 0]) > 0.6
+    velocities = torch.stack([command, backing_off, torch.zeros(2, dtype=torch.float64)])
+    closest = straight_clearance(velocities, robot, person, velocity, 0.5)[:, 0]
+    assert closest[0] > closest[1] and closest[0] > closest[2]
+
+
+def test_the_evasive_step_leaves_the_command_alone_when_no_course_meets_it() -> None:
+    robot = torch.zeros(2, dtype=torch.float64)
+    passing = torch.tensor([[2.0, 1.5]], dtype=torch.float64), torch.tensor([[-1.4, 0.0]], dtype=torch.float64)
+    command = torch.tensor([0.8, 0.0], dtype=torch.float64)
+    kept, stepped = evasive_command(command, robot, *passing, 0.6, 0.5, 1.5, make_scenario("room"))
+    assert not stepped and torch.equal(kept, command)
+
+
+def test_the_evasive_step_stays_in_the_free_space() -> None:
+    """Backed against the room's wall (x = 18 m) with a person running at the robot from inside, the
+    step aside runs along the wall, not through it."""
+    room = make_scenario("room")
+    robot = torch.tensor([17.5, 0.0], dtype=torch.float64)
+    person, velocity = torch.tensor([[16.0, 0.0]], dtype=torch.float64), torch.tensor([[2.2, 0.0]], dtype=torch.float64)
+    command, stepped = evasive_command(torch.zeros(2, dtype=torch.float64), robot, person, velocity, 0.6, 0.5, 1.5, room)
+    assert stepped
+    course = (robot + torch.arange(1, 5, dtype=torch.float64)[:, None] * DT_S * command).numpy()
+    assert bool(room.contains(course, 0.3).all())
+    assert abs(float(command[1])) > abs(float(command[0]))      # along the wall
+    assert float(straight_clearance(command[None], robot, person, velocity, 1.0)[0, 0]) > 0.6
+
+
+def test_the_planner_steps_aside_only_for_a_course_that_meets_it() -> None:
+    """Through `plan`: a person running at the standing robot from 1 m makes it step aside (`evaded`), and
+    with `evade_within_s` 0 it does not."""
+    model = shipped_model()
+    if model is None:
+        pytest.skip("no shipped model")
+    net, metadata = model
+    grid = grid27()
+    crowd = make_learned_crowd(net, metadata, grid, make_scenario("room"), RolloutConfig())
+    obs = PlannerObservation(stamp_s=1.0, robot_position=np.zeros(2), robot_velocity=np.zeros(2), robot_yaw=0.0,
+                             ids=np.array([4]), positions=np.array([[1.0, 0.0]]), velocities=np.array([[-2.2, 0.0]]),
+                             log_beliefs=uniform(1, len(grid)).numpy())
+    results = {}
+    for within_s in (0.5, 0.0):
+        planner = ActivePlanner(PlannerConfig(evade_within_s=within_s), CostConfig(), ComfortConfig(),
+                                make_scenario("room"), crowd)
+        results[within_s] = planner.plan(obs)
+    assert results[0.5].evaded and not results[0.0].evaded
+    for wrong in (-0.1, math.nan):
+        with pytest.raises(PlannerError, match="evade_within_s"):
+            PlannerConfig(evade_within_s=wrong).validate()
+    person, velocity = torch.tensor([[1.0, 0.0]], dtype=torch.float64), torch.tensor([[-2.2, 0.0]], dtype=torch.float64)
+    command = torch.as_tensor(results[0.5].command_mps, dtype=torch.float64)
+    assert float(straight_clearance(command[None], torch.zeros(2, dtype=torch.float64), person, velocity, 1.0)[0, 0]) > 0.6
+    assert float(straight_clearance(torch.as_tensor(results[0.0].command_mps)[None], torch.zeros(2, dtype=torch.float64),
+                                    person, velocity, 1.0)[0, 0]) < 0.6
 
 
 @pytest.mark.parametrize("change,match", [

@@ -44,6 +44,8 @@ from .planner_io import FIXED_ROWS, CostConfig, PlannerConfig, PlannerObservatio
 
 SCREEN_REACH_M = D_H_M + BODY_RADIUS_M                     # a human farther from a candidate is not affected by it
 SAFETY_TERMS = ("collision", "walls")   # the MPPI average is commanded only when it is no worse in these
+EVADE_MARGIN_M = 0.1     # the evasive step keeps straight courses this far beyond contact
+EVADE_DIRECTIONS = 24    # headings of the evasive step's velocities
 
 
 class ActivePlanner:
@@ -148,6 +150,7 @@ class ActivePlanner:
         path = self.sampler.evaluate(control_points[None])[0]
         first_action = (path[1] - path[0]) / DT_S
         command = self._command(world, first_action, prediction)
+        evaded = False
         if self.drive.drive == "differential":
             path = self._unicycle(obs, path[None])[0][0]
             # The base tracks the commanded step's end (the chosen curve's next point unless NN_f moved it).
@@ -158,6 +161,7 @@ class ActivePlanner:
             if world.num_humans and self._closes_in(world, command):   # the base cannot slide sideways: turn in place
                 command, body = np.zeros(2), np.zeros(2)
         else:
+            command, evaded = self._evaded(world, command)
             body, yaw_rate = body_command(command, obs.robot_yaw, self.config)
         self.previous = control_points
         timings["select"] = time.perf_counter() - mark
@@ -169,7 +173,7 @@ class ActivePlanner:
             total_cost=sum(chosen.values()), candidate_paths=paths.numpy(), candidate_costs=total.numpy(),
             w_active=w_active, num_humans=len(ids), num_affected=int(prediction.affected.any(dim=0).sum()),
             steps_done=prediction.steps_done, over_budget=prediction.steps_done < self.config.horizon_steps,
-            timings_s=timings, sought_id=sought, exploring=exploring)
+            timings_s=timings, sought_id=sought, exploring=exploring, evaded=evaded)
 
     def score(self, world: CrowdWorld, robot_paths: torch.Tensor, goal: np.ndarray, w_active: float,
               deadline: float | None = None, timings: dict[str, float] | None = None,
@@ -386,6 +390,16 @@ class ActivePlanner:
             command = self._without_closing(world, command)
         return command.numpy()
 
+    def _evaded(self, world: CrowdWorld, command: np.ndarray) -> tuple[np.ndarray, bool]:
+        """`evasive_command` on the commanded map-frame velocity (unchanged when nobody's course meets it)."""
+        if not (world.num_humans and self.config.evade_within_s > 0):
+            return command, False
+        evaded, stepped = evasive_command(torch.as_tensor(command, dtype=torch.float64), world.hist[-1, -1].double(),
+                                          world.hist[-1, :-1].double(), world.velocities[:-1].double(),
+                                          self.cost_config.contact_distance_m, self.config.evade_within_s,
+                                          self.config.max_speed_mps, self.scenario)
+        return evaded.numpy(), stepped
+
 
 def no_closing_within(command: torch.Tensor, robot: torch.Tensor, humans: torch.Tensor, safe_m: float,
                       contact_m: float, reach_m: float, passes: int = 3) -> torch.Tensor:
@@ -415,6 +429,60 @@ def no_closing_within(command: torch.Tensor, robot: torch.Tensor, humans: torch.
     if bool((directions @ command - limits > 1e-9).any()):   # boxed in: stand still
         command = torch.zeros_like(command)
     return command
+
+
+def straight_clearance(velocities: torch.Tensor, robot: torch.Tensor, humans: torch.Tensor,
+                       human_velocities: torch.Tensor, horizon_s: float) -> torch.Tensor:
+    """(V, N) m: each human's (N, 2) closest approach to the robot (2,) within `horizon_s`, all on straight
+    courses: the humans at their velocities (N, 2), the robot at each of `velocities` (V, 2)."""
+    start = humans - robot                                                        # (N, 2)
+    relative = human_velocities.unsqueeze(0) - velocities.unsqueeze(1)            # (V, N, 2)
+    when = (-(start * relative).sum(dim=-1) / relative.square().sum(dim=-1).clamp(min=1e-12)).clamp(0.0, horizon_s)
+    closest: torch.Tensor = (start + when.unsqueeze(-1) * relative).norm(dim=-1)
+    return closest
+
+
+def evasive_command(command: torch.Tensor, robot: torch.Tensor, humans: torch.Tensor, human_velocities: torch.Tensor,
+                    contact_m: float, within_s: float, max_speed_mps: float, scenario: Scenario) -> tuple[torch.Tensor, bool]:
+    """The command (2,) m/s, or a step aside when the robot's straight course on it comes nearer than
+    `EVADE_MARGIN_M` beyond contact to some person's straight course within `within_s` (nearer than it
+    is now, for a person already that near): of the velocities up to `max_speed_mps` (EVADE_DIRECTIONS
+    headings at half and full speed, standing still, the command itself), the nearest to the command
+    that keeps every course that clear for twice as long (or, for a person too fast for that, for
+    `within_s`) and keeps the robot in the free space; when none does, the one that falls least short
+    over `within_s`. Returns (command, whether it stepped aside).
+
+    The checked plan predicts people with the behaviour model, which has them avoid the robot, and the
+    closing guard only limits the robot's own approach: a noisy walker who turned and ran at a robot
+    that was backing off slowly (2.06 then 2.47 m/s from 0.87 m, against the robot's 0.13 m/s) met it
+    two steps later. Stepping off their course takes one step of a holonomic base.
+    """
+    needed = (humans - robot).norm(dim=-1).clamp(max=contact_m + EVADE_MARGIN_M) - 1e-9      # (N,)
+
+    def shortfall(velocities: torch.Tensor, horizon_s: float) -> torch.Tensor:
+        closest = straight_clearance(velocities, robot, humans, human_velocities, horizon_s)
+        worst: torch.Tensor = (needed - closest).amax(dim=-1)                      # (V,) > 0: too near
+        return worst
+
+    if float(shortfall(command[None], within_s)[0]) <= 0.0:
+        return command, False
+    angles = torch.arange(EVADE_DIRECTIONS, dtype=command.dtype) * (2.0 * math.pi / EVADE_DIRECTIONS)
+    ring = torch.stack([torch.cos(angles), torch.sin(angles)], dim=-1)
+    options = torch.cat([command[None], torch.zeros(1, 2, dtype=command.dtype),
+                         0.5 * max_speed_mps * ring, max_speed_mps * ring])
+    change = (options - command).norm(dim=-1)
+    for horizon_s in (2.0 * within_s, within_s):   # the longer look first; a person too fast for it, the shorter
+        short = shortfall(options, horizon_s)
+        times = torch.arange(1, max(int(math.ceil(horizon_s / DT_S - 1e-9)), 1) + 1, dtype=command.dtype) * DT_S
+        places = (robot + times[None, :, None] * options[:, None, :]).reshape(-1, 2).numpy()
+        inside = torch.as_tensor(scenario.contains(places, BODY_RADIUS_M).reshape(len(options), -1).all(axis=1))
+        keeps = (short <= 0.0) & inside
+        if bool(keeps.any()):
+            chosen = int(torch.argmin(torch.where(keeps, change, torch.inf)))
+            break
+    else:   # nothing keeps clear: the least shortfall over the shorter look, in the free space if possible
+        chosen = int(torch.argmin(torch.where(inside, short, torch.inf) if bool(inside.any()) else short))
+    return options[chosen], chosen != 0
 
 
 def _merge(batches: list[tuple[torch.Tensor, CrowdPrediction]]) -> CrowdPrediction:

@@ -46,6 +46,7 @@ class PlannerConfig:
     max_yaw_rate_rps: float = param(2.0, "yaw-rate limit (rad/s)")
     max_gap_s: float = param(1.5 * DT_S, "a track unseen longer than this restarts its history (s)")
     human_reach_mps: float = param(2.2, "the fastest a person may step toward the robot (m/s; the top preferred speed of the paper's personalities): the command never closes in on anyone so far that one such step could complete a contact")
+    evade_within_s: float = param(0.5, "a person whose straight course meets the robot's within this time makes the robot step aside: the command becomes the velocity nearest to it that keeps clear of everyone on their straight courses for twice as long, inside the free space (s; holonomic drive); 0 = off")
 
     def validate(self) -> None:
         if self.mode not in MODES:
@@ -58,8 +59,10 @@ class PlannerConfig:
             raise PlannerError(f"finalists: must be 0 (all candidates) or >= {len(FIXED_ROWS)}, got {self.finalists}")
         require_positive(self, ("sample_spread", "max_speed_mps", "temperature", "carrot_lookahead_m", "waypoint_tolerance_m",
                      "yaw_gain", "max_yaw_rate_rps", "max_gap_s"))
-        if not (math.isfinite(self.human_reach_mps) and self.human_reach_mps >= 0.0):
-            raise PlannerError(f"human_reach_mps: must be finite and >= 0, got {self.human_reach_mps}")
+        for name in ("human_reach_mps", "evade_within_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise PlannerError(f"{name}: must be finite and >= 0, got {value}")
 
 
 @dataclass(frozen=True)
@@ -131,6 +134,7 @@ class PlanResult:
     timings_s: dict[str, float] = field(default_factory=dict)
     sought_id: int = -1                # the track the carrot was moved to (`seek`), -1 for the goal's own
     exploring: bool = False            # the carrot was moved to the coverage map's best cell to look at (`seek_explore`)
+    evaded: bool = False               # a person's straight course met the robot's soon: the command stepped aside (`evade_within_s`)
 
 
 def nearest_people(obs: PlannerObservation, max_agents: int) -> tuple[PlannerObservation, int]:
