@@ -11,8 +11,8 @@ sample. Everything runs in-process (simulator, estimator, planner on one torch t
 last step over every human of the crowd (a human never observed counts with the uniform
 belief) and their means over every 10th step (PE_mean, BE_mean: how fast the beliefs
 converge, the paper's curves), #Itr = pair-steps closer than 0.3 d_H among the robot and the humans it tracks,
-collisions = robot-human contact onsets. Rows: one per run, one per cell (mean paired
-difference with its 95 % t-interval, reductions as in RESULTS.md), and the mean over cells.
+collisions = robot-human contact onsets, evaded = steps on which the planner's evasive step fired.
+Rows: one per run, one per cell (mean paired difference with its 95 % t-interval, reductions as in RESULTS.md), and the mean over cells.
 Results do not depend on compute speed (no deadline: the planner always finishes).
 """
 
@@ -84,11 +84,12 @@ def run_one(job: tuple[str, int, str, int, str, int, dict[str, dict[str, Any]], 
                 learned_humans=humans == "learned", costs=CostConfig(**overrides["costs"]),
                 coverage=CoverageConfig(**overrides["coverage"]), seek=SeekConfig(**overrides["seek"]),
                 estimator=overrides["estimator"])
-    interactions, contacts, walls, curve = 0, [], [], []
+    interactions, evaded, contacts, walls, curve = 0, 0, [], [], []
     started = time.perf_counter()
     for step in range(steps):
         result, wall, _ = loop.step()
         walls.append(wall)
+        evaded += int(result.evaded)
         sim = loop.sim
         visible = np.zeros(n, dtype=bool)
         visible[sim.visible_humans()] = True
@@ -99,7 +100,7 @@ def run_one(job: tuple[str, int, str, int, str, int, dict[str, dict[str, Any]], 
     pe, be, seen = crowd_metrics(loop, n)
     return dict(scenario=scenario, N=n, humans=humans, seed=seed, mode=mode, steps=steps,
                 PE=pe, BE=be, PE_mean=float(np.mean([c[0] for c in curve])), BE_mean=float(np.mean([c[1] for c in curve])),
-                itr=interactions, collisions=int(onsets(np.array(contacts)).sum()), seen=seen,
+                itr=interactions, collisions=int(onsets(np.array(contacts)).sum()), evaded=evaded, seen=seen,
                 planner_p50_ms=float(np.median(walls) * 1e3), wall_s=time.perf_counter() - started)
 
 
@@ -125,6 +126,7 @@ def cell_rows(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
             if metric == "itr":
                 row["itr_active"], row["itr_inactive"] = float(active.mean()), float(inactive.mean())
         row["collisions"] = sum(by_mode[m][s]["collisions"] for m in by_mode for s in seeds)
+        row["evaded"] = sum(by_mode[m][s]["evaded"] for m in by_mode for s in seeds)
         row["planner_p50_ms_active"] = float(np.median([by_mode["active"][s]["planner_p50_ms"] for s in seeds]))
         rows.append(row)
     return rows
@@ -147,6 +149,7 @@ def summary_rows(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:
         row["cells_BE_mean_lower_excl0"] = sum(1 for c in mine if _upper(c["dBE_mean_ci"]) < 0)
         row["cells_itr_higher"] = sum(1 for c in mine if c["itr_active"] > c["itr_inactive"])
         row["collisions"] = sum(c["collisions"] for c in mine)
+        row["evaded"] = sum(c["evaded"] for c in mine)
         rows.append(row)
     return rows
 
