@@ -14,7 +14,8 @@ from active_planner.costs import CostInputs
 from active_planner.crowd_features import FeatureBuilder, WallSet
 from active_planner.errors import PlannerError
 from active_planner.model_ops import JACOBIAN_STEP, ModelOps
-from active_planner.planner import ActivePlanner, evasive_command, no_closing_within, straight_clearance
+from active_planner.planner import (ActivePlanner, evasive_command, no_closing_within, straight_clearance,
+                                    turned_courses)
 from active_planner.goals import LoopCarrot
 from active_planner.planner_io import CostConfig, PlannerConfig, PlannerObservation, body_command
 from active_planner.rollout import ConstantVelocityCrowd, CrowdWorld, RolloutConfig, make_learned_crowd
@@ -486,6 +487,22 @@ def test_the_evasive_step_leaves_the_command_alone_when_no_course_meets_it() -> 
     assert not stepped and torch.equal(kept, command)
 
 
+def test_the_evasive_step_allows_for_a_walker_who_turns() -> None:
+    """A person passing 1.3 m beside a standing robot at 1.8 m/s never meets it straight on; turned by 60
+    degrees (2 sigma of the heading noise pi/6) they would within 0.5 s, and the robot steps aside."""
+    robot, still = torch.zeros(2, dtype=torch.float64), torch.zeros(2, dtype=torch.float64)
+    person, velocity = torch.tensor([[0.0, 1.3]], dtype=torch.float64), torch.tensor([[1.8, 0.0]], dtype=torch.float64)
+    room = make_scenario("room")
+    assert not evasive_command(still, robot, person, velocity, 0.6, 0.5, 1.5, room)[1]
+    humans, courses = turned_courses(person, velocity, math.pi / 3)
+    assert humans.shape == (3, 2) and torch.equal(humans[1], person[0])
+    torch.testing.assert_close(courses[1], torch.tensor([0.9, -1.8 * math.sin(math.pi / 3)], dtype=torch.float64))
+    command, stepped = evasive_command(still, robot, humans, courses, 0.6, 0.5, 1.5, room)
+    assert stepped
+    assert float(straight_clearance(command[None], robot, humans, courses, 0.5).min()) > 0.6
+    assert turned_courses(person, velocity, 0.0)[1] is velocity
+
+
 def test_the_evasive_step_stays_in_the_free_space() -> None:
     """Backed against the room's wall (x = 18 m) with a person running at the robot from inside, the
     step aside runs along the wall, not through it."""
@@ -521,6 +538,8 @@ def test_the_planner_steps_aside_only_for_a_course_that_meets_it() -> None:
     for wrong in (-0.1, math.nan):
         with pytest.raises(PlannerError, match="evade_within_s"):
             PlannerConfig(evade_within_s=wrong).validate()
+        with pytest.raises(PlannerError, match="evade_turn_rad"):
+            PlannerConfig(evade_turn_rad=wrong).validate()
     person, velocity = torch.tensor([[1.0, 0.0]], dtype=torch.float64), torch.tensor([[-2.2, 0.0]], dtype=torch.float64)
     command = torch.as_tensor(results[0.5].command_mps, dtype=torch.float64)
     assert float(straight_clearance(command[None], torch.zeros(2, dtype=torch.float64), person, velocity, 1.0)[0, 0]) > 0.6

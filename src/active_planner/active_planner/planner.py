@@ -27,6 +27,7 @@ import numpy as np
 import torch
 from personality_estimator.resample import SampledHistories
 from personality_estimator.scenarios import Scenario
+from personality_estimator.features import to_world
 from personality_estimator.units import BODY_RADIUS_M, D_H_M, DT_S
 
 from personality_estimator import belief
@@ -391,11 +392,14 @@ class ActivePlanner:
         return command.numpy()
 
     def _evaded(self, world: CrowdWorld, command: np.ndarray) -> tuple[np.ndarray, bool]:
-        """`evasive_command` on the commanded map-frame velocity (unchanged when nobody's course meets it)."""
+        """`evasive_command` on the commanded map-frame velocity (unchanged when nobody's course meets it),
+        each person on three straight courses: their velocity and it turned by -/+ `evade_turn_rad`."""
         if not (world.num_humans and self.config.evade_within_s > 0):
             return command, False
+        humans, courses = turned_courses(world.hist[-1, :-1].double(), world.velocities[:-1].double(),
+                                         self.config.evade_turn_rad)
         evaded, stepped = evasive_command(torch.as_tensor(command, dtype=torch.float64), world.hist[-1, -1].double(),
-                                          world.hist[-1, :-1].double(), world.velocities[:-1].double(),
+                                          humans, courses,
                                           self.cost_config.contact_distance_m, self.config.evade_within_s,
                                           self.config.max_speed_mps, self.scenario)
         return evaded.numpy(), stepped
@@ -429,6 +433,16 @@ def no_closing_within(command: torch.Tensor, robot: torch.Tensor, humans: torch.
     if bool((directions @ command - limits > 1e-9).any()):   # boxed in: stand still
         command = torch.zeros_like(command)
     return command
+
+
+def turned_courses(humans: torch.Tensor, velocities: torch.Tensor, turn_rad: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each human (N, 2) on three straight courses: their velocity (N, 2) and it turned by -/+ `turn_rad`
+    (one course when it is 0). Returns positions and velocities (3N or N, 2)."""
+    if turn_rad <= 0:
+        return humans, velocities
+    turned = [torch.as_tensor(to_world(velocities.numpy(), np.full(len(velocities), angle)), dtype=velocities.dtype)
+              for angle in (-turn_rad, turn_rad)]
+    return humans.repeat(3, 1), torch.cat([velocities, *turned])
 
 
 def straight_clearance(velocities: torch.Tensor, robot: torch.Tensor, humans: torch.Tensor,

@@ -47,6 +47,7 @@ class PlannerConfig:
     max_gap_s: float = param(1.5 * DT_S, "a track unseen longer than this restarts its history (s)")
     human_reach_mps: float = param(2.2, "the fastest a person may step toward the robot (m/s; the top preferred speed of the paper's personalities): the command never closes in on anyone so far that one such step could complete a contact")
     evade_within_s: float = param(0.5, "a person whose straight course meets the robot's within this time makes the robot step aside: the command becomes the velocity nearest to it that keeps clear of everyone on their straight courses for twice as long, inside the free space (s; holonomic drive); 0 = off")
+    evade_turn_rad: float = param(math.pi / 3, "the evasive step also follows each person on their velocity turned by -/+ this angle (rad; 2 sigma of the paper's heading noise pi/6): a walker may turn that sharply within a step; 0 = straight on only")
 
     def validate(self) -> None:
         if self.mode not in MODES:
@@ -59,6 +60,8 @@ class PlannerConfig:
             raise PlannerError(f"finalists: must be 0 (all candidates) or >= {len(FIXED_ROWS)}, got {self.finalists}")
         require_positive(self, ("sample_spread", "max_speed_mps", "temperature", "carrot_lookahead_m", "waypoint_tolerance_m",
                      "yaw_gain", "max_yaw_rate_rps", "max_gap_s"))
+        if not 0.0 <= self.evade_turn_rad < math.pi:   # NaN fails too
+            raise PlannerError(f"evade_turn_rad: must be in [0, pi), got {self.evade_turn_rad}")
         for name in ("human_reach_mps", "evade_within_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
