@@ -43,9 +43,11 @@ def git_commit() -> str:
 
 
 def git_dirty() -> bool | None:
-    """Whether the checkout has uncommitted changes to tracked files (None when git cannot say)."""
+    """Whether the checkout has uncommitted changes to tracked files other than the benchmarks' own results
+    (a run that follows another in one checkout measures the same code), None when git cannot say."""
     try:
-        result = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO_ROOT,
+        result = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
+                                 f":(exclude){RESULTS_DIR.relative_to(REPO_ROOT).as_posix()}"], cwd=REPO_ROOT,
                                 capture_output=True, text=True, check=True, timeout=10)
     except (OSError, subprocess.SubprocessError):
         return None

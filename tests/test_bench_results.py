@@ -64,3 +64,26 @@ def test_a_section_measured_on_another_cpu_is_dropped(tmp_path, at_commit, monke
     record = _read(_common.write_sections("p", {"latency": ([{"ms": 9.0}], {})}, results_dir=tmp_path))
     assert list(record["meta"]["sections"]) == ["latency"]
     assert record["machine"]["cpu_model"] == "CPU B"
+
+
+def test_the_dirty_flag_ignores_other_benchmarks_results_but_not_code(tmp_path, monkeypatch):
+    """A benchmark run after another in one checkout measures the same code: the first one's rewritten
+    result file does not make the second dirty; a changed source file does."""
+    import subprocess
+
+    def git(*args: str) -> None:
+        subprocess.run(["git", "-C", str(tmp_path), *args], check=True, capture_output=True)
+
+    (tmp_path / "benchmarks" / "results").mkdir(parents=True)
+    (tmp_path / "benchmarks" / "results" / "earlier.json").write_text("{}\n")
+    (tmp_path / "code.py").write_text("x = 1\n")
+    git("init", "-q")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "start")
+    monkeypatch.setattr(_common, "REPO_ROOT", tmp_path)
+    monkeypatch.setattr(_common, "RESULTS_DIR", tmp_path / "benchmarks" / "results")
+    assert _common.git_dirty() is False
+    (tmp_path / "benchmarks" / "results" / "earlier.json").write_text('{"rows": []}\n')
+    assert _common.git_dirty() is False
+    (tmp_path / "code.py").write_text("x = 2\n")
+    assert _common.git_dirty() is True
