@@ -25,9 +25,9 @@ from dataclasses import replace
 
 import numpy as np
 import torch
+from personality_estimator.features import to_world
 from personality_estimator.resample import SampledHistories
 from personality_estimator.scenarios import Scenario
-from personality_estimator.features import to_world
 from personality_estimator.units import BODY_RADIUS_M, D_H_M, DT_S
 
 from personality_estimator import belief
