@@ -92,6 +92,24 @@ def test_a_robot_that_has_looked_everywhere_looks_only_for_the_people_it_lost() 
     assert coverage.density_per_m2 == 0.0 and coverage.lost_nats == 0.0   # past density_memory_s: forgotten
 
 
+def test_a_map_where_nobody_has_been_seen_is_still_searched_for_the_people_expected() -> None:
+    ring = make_scenario("ring")
+    robot, nobody = np.array([16.0, 0.0]), (np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)))
+    searching = CoverageMap(ring, CoverageConfig(expected_people=2.0))
+    searching.update(0.0, robot, *nobody)
+    assert searching.density_per_m2 == 0.0 and searching.unmet_people == 2.0
+    worth = searching.unseen_information(STRANGER_NATS)
+    assert float(worth.sum()) == pytest.approx(2.0 * STRANGER_NATS)
+    assert np.all(worth[np.linalg.norm(searching.centres - robot, axis=1) <= 12.0] == 0.0)   # not where it looks now
+    target, rate = searching.exploration(robot, STRANGER_NATS, 1.5, 10.0)
+    assert rate > 0.0 and np.linalg.norm(target - robot) > 12.0            # toward the far side of the ring
+    searching.update(0.25, robot, np.array([3]), np.array([[20.0, 0.0]]), np.zeros((1, 2)))
+    assert searching.unmet_people >= 1.0                                  # one met, at least one more expected
+    blind = CoverageMap(ring, CoverageConfig(expected_people=0.0))
+    blind.update(0.0, robot, *nobody)
+    assert blind.unmet_people == 0.0 and blind.exploration(robot, STRANGER_NATS, 1.5, 10.0) is None
+
+
 def test_heading_to_unexplored_ground_is_worth_more_and_each_cell_counts_once() -> None:
     room = make_scenario("room")
     coverage = CoverageMap(room, CoverageConfig(w_coverage=1.0))
@@ -187,3 +205,5 @@ def test_planner_weighs_coverage_only_when_active() -> None:
 def test_bad_coverage_parameters_are_refused() -> None:
     with pytest.raises(PlannerError, match="forget_s"):
         CoverageMap(make_scenario("room"), CoverageConfig(forget_s=0.0))
+    with pytest.raises(PlannerError, match="expected_people"):
+        CoverageMap(make_scenario("room"), CoverageConfig(expected_people=math.nan))

@@ -16,7 +16,11 @@ not looked at, the density being the people met over the ground looked at, both 
 `density_memory_s`: who is in a crowd changes more slowly than where they are, and with the
 short `forget_s` window the ground looked at shrank to the disc around a person the robot
 stayed with, so one person read as a crowd (ring, one human: the robot left the only person to
-look for others). Each person counts once however long the robot stays with them. The people not met
+look for others). Each person counts once however long the robot stays with them. Before the
+robot has met `expected_people`, the ground not looked at holds at least the rest: with nobody met
+the density is 0, and in the ring with one (ORCA) human neither robot ever had them in range in 4
+of 5 seeds, the active one circling with the flow as far from the person as the waypoint loop
+kept it. The people not met
 lie in the cells not in view now, spread by 1 - exp(-age / forget_s) (never seen: 1): people
 walk in and out, so a cell looked at long ago may hold someone again. A person lost from view
 lies around where they were last seen, in the crowd's frame (the ring's crowd carries them on),
@@ -65,11 +69,14 @@ class CoverageConfig:
     lookahead_s: float = param(20.0, "the coarse horizon: each candidate's mean velocity held this long past its end (s)")
     lookahead_samples: int = param(6, "points along the coarse extension at which the sensing disc is placed")
     flow_frame: bool = param(True, "keep the map in the crowd's rotating frame about the map centre (rate fitted from the tracks)")
+    expected_people: float = param(1.0, "people the robot expects in the map at least: until it has met this many (within density_memory_s), the ground not looked at holds the rest, so a map where nobody has been seen yet is still searched; 0 = off")
     locate_lost: bool = param(True, "put what is left to learn about a person lost from view around where they were last seen (in the crowd's frame, spreading at their speed in it); off: over every cell not looked at lately")
 
     def validate(self) -> None:
-        if not (math.isfinite(self.w_coverage) and self.w_coverage >= 0):
-            raise PlannerError(f"w_coverage: must be finite and >= 0, got {self.w_coverage}")
+        for name in ("w_coverage", "expected_people"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise PlannerError(f"{name}: must be finite and >= 0, got {value}")
         require_positive(self, ("cell_m", "forget_s", "density_memory_s", "lookahead_s"))
         if self.lookahead_samples < 1:
             raise PlannerError(f"lookahead_samples: must be >= 1, got {self.lookahead_samples}")
@@ -144,6 +151,7 @@ class CoverageMap:
         looked = float(np.sum(stamp_s - self.last_seen_s <= memory))
         self.density_per_m2 = len(self._met) / (looked * self.cell_area_m2) if looked else 0.0
         self.unmet_people = self.density_per_m2 * (len(self.centres) - looked) * self.cell_area_m2
+        self.unmet_people = max(self.unmet_people, self.config.expected_people - len(self._met))
         in_view = set(ids.tolist())
         self.lost_nats = sum(nats for p, (_, nats) in self._met.items() if p not in in_view)
 
