@@ -10,6 +10,9 @@ from crowd_sim_node import conversions as sim_conversions  # noqa: E402
 from crowd_sim_node.simulation import SimConfig, Simulation  # noqa: E402
 from personality_estimator import conversions  # noqa: E402
 from personality_estimator.estimator import BeliefReport  # noqa: E402
+from active_planner import conversions as planner_conversions  # noqa: E402
+from active_planner.planner_io import PlanResult  # noqa: E402
+from std_msgs.msg import Header  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -44,3 +47,16 @@ def test_the_simulators_tracks_and_odometry_read_back_as_the_world_state():
     np.testing.assert_allclose(obs.velocities, sim.velocities[visible])
     np.testing.assert_allclose(obs.robot_position, sim.robot_position)
     np.testing.assert_allclose(obs.robot_velocity, sim.velocities[-1], atol=1e-12)  # body frame -> map frame
+
+
+def test_planner_diagnostics_carry_every_flag_of_the_step_and_a_stop_carries_none():
+    path = np.zeros((11, 2))
+    result = PlanResult(1.0, np.array([0.3, -0.2]), np.array([0.3, -0.2]), 0.0, np.zeros(2), 3, np.zeros((4, 2)), path,
+                        np.array([2.0, 0.0]), {"goal": 0.5, "collision": 0.25, "active": -0.1}, 0.65,
+                        np.zeros((16, 11, 2)), np.zeros(16), 1.0, 4, 2, 10, False, sought_id=7, exploring=False,
+                        evaded=True)
+    msg = planner_conversions.diagnostics_to_msg(result, Header(frame_id="map"), "active", 16, 0.004, False)
+    assert msg.evaded and not msg.exploring and msg.sought_id == 7 and msg.num_humans_considered == 4
+    assert msg.cost_total == pytest.approx(0.65) and msg.cost_active == pytest.approx(-0.1)
+    stopped = planner_conversions.diagnostics_to_msg(None, Header(frame_id="map"), "active", 16, 0.004, False, True)
+    assert not stopped.evaded and stopped.sought_id == -1 and stopped.inputs_late

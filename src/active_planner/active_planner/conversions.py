@@ -114,6 +114,7 @@ def diagnostics_to_msg(result: PlanResult | None, header: Header, mode: str, num
         msg.num_humans_considered = int(result.num_humans)
         msg.sought_id = int(result.sought_id)
         msg.exploring = bool(result.exploring)
+        msg.evaded = bool(result.evaded)
     return msg
 
 

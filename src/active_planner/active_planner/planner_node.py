@@ -401,6 +401,11 @@ class PlannerNode(Node):
             self.tails_s.append(max(start + compute_s - deadline, 0.0))
             self.get_logger().warning(f"step {stamp:.3f} s over budget: rollout cut at step {result.steps_done} "
                                       f"of {self.planner.config.horizon_steps}", throttle_duration_sec=LOG_THROTTLE_S)
+        if result is not None and result.evaded:
+            self.get_logger().info(f"step {stamp:.3f} s: someone's course meets the robot's within "
+                                   f"{self.planner.config.evade_within_s:.2f} s: evasive step to "
+                                   f"({result.command_mps[0]:.2f}, {result.command_mps[1]:.2f}) m/s",
+                                   throttle_duration_sec=LOG_THROTTLE_S)
         header = Header(stamp=odometry.header.stamp, frame_id=self.settings.planning_frame)
         self.diag_pub.publish(conversions.diagnostics_to_msg(result, header, self.planner.config.mode,
                                                              self.planner.config.num_samples, compute_s, over,

@@ -15,3 +15,4 @@ bool over_budget               # true when compute_time_s exceeded the step budg
 bool inputs_late               # lock-step: planned without this stamp's tracks or beliefs (beliefs_wait_s ran out)
 int64 sought_id                # the track id the carrot was steered to (active mode's seek), -1 for the goal's own carrot
 bool exploring                 # the carrot was steered to the coverage map's best cell to look for people not in view (seek_explore)
+bool evaded                    # the command was replaced by the evasive step: someone's course came within contact soon (evade_within_s)
