@@ -16,7 +16,6 @@ import importlib.metadata
 import json
 import os
 import platform
-import subprocess
 import sys
 from pathlib import Path
 from typing import Any
@@ -29,29 +28,18 @@ for _package in ("crowd_wiring", "crowd_bags", "personality_estimator", "crowd_s
     if _path not in sys.path:
         sys.path.insert(0, _path)
 
+from crowd_tools import provenance as code_provenance  # noqa: E402  (found through the paths above when run from a checkout)
+
 
 def git_commit() -> str:
     """Short commit hash of the checkout, or "uncommitted" when there is none."""
-    try:
-        result = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
-            cwd=REPO_ROOT, capture_output=True, text=True, check=True, timeout=10,
-        )  # fmt: skip
-    except (OSError, subprocess.SubprocessError):
-        return "uncommitted"
-    return result.stdout.strip() or "uncommitted"
+    return code_provenance.head(REPO_ROOT, short=True) or "uncommitted"
 
 
 def git_dirty() -> bool | None:
     """Whether the checkout has uncommitted changes to tracked files other than the benchmarks' own results
     (a run that follows another in one checkout measures the same code), None when git cannot say."""
-    try:
-        result = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
-                                 f":(exclude){RESULTS_DIR.relative_to(REPO_ROOT).as_posix()}"], cwd=REPO_ROOT,
-                                capture_output=True, text=True, check=True, timeout=10)
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return bool(result.stdout.strip())
+    return code_provenance.tree_changed(REPO_ROOT, excluded=(RESULTS_DIR.relative_to(REPO_ROOT).as_posix(),))
 
 
 def cpu_model() -> str:

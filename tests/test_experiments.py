@@ -14,7 +14,7 @@ import yaml
 from crowd_bags import bag
 from crowd_bags.bag import BagWriter, TopicSpec
 from crowd_tools import (experiment_plan, experiment_report, experiment_runs, experiment_tables, experiments, orchestrate,
-                         orchestrate_config, run_record, sweep)
+                         orchestrate_config, provenance, run_record, sweep)
 from crowd_tools.experiment_plan import RunSpec
 from crowd_tools.experiment_runs import Status
 
@@ -298,7 +298,7 @@ def test_results_markdown_has_the_paper_tables_and_small_plots(tmp_path: Path) -
 
 
 def test_the_report_is_refused_from_a_dirty_tree(monkeypatch, tmp_path: Path, capsys) -> None:
-    monkeypatch.setattr(orchestrate, 'git_commit', lambda where: '0123abc+dirty')
+    monkeypatch.setattr(provenance, 'git_commit', lambda where: '0123abc+dirty')
     started = []
     monkeypatch.setattr(experiments, 'execute', lambda *args, **kwargs: started.append(args))
     results = tmp_path / 'RESULTS.md'
@@ -307,7 +307,7 @@ def test_the_report_is_refused_from_a_dirty_tree(monkeypatch, tmp_path: Path, ca
     assert 'uncommitted changes' in err and '--allow-dirty' in err
     assert not started and not results.exists()
     experiment_report.refuse_dirty_tree(allow_dirty=True)  # the development override
-    monkeypatch.setattr(orchestrate, 'git_commit', lambda where: '0123abc')
+    monkeypatch.setattr(provenance, 'git_commit', lambda where: '0123abc')
     experiment_report.refuse_dirty_tree(allow_dirty=False)
 
 

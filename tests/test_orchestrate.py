@@ -14,7 +14,7 @@ import yaml
 
 from crowd_bags import bag, recovery
 from crowd_tools import orchestrate as orch
-from crowd_tools import orchestrate_config, orchestrate_processes
+from crowd_tools import orchestrate_config, orchestrate_processes, provenance
 from crowd_tools.orchestrate_config import OrchestrationError
 from crowd_tools.orchestrate_processes import NodeDied
 
@@ -378,6 +378,6 @@ def test_the_experiments_own_outputs_do_not_make_the_code_dirty(tmp_path: Path) 
     git('-c', 'user.name=t', '-c', 'user.email=t@localhost', 'commit', '-qm', 'one')
     (tmp_path / 'RESULTS.md').write_text('v2')
     (tmp_path / 'results' / 'quick' / 'run.json.gz').write_text('v2')
-    assert not orch.git_commit(tmp_path / 'results').endswith('+dirty')
+    assert not provenance.git_commit(tmp_path / 'results').endswith('+dirty')
     (tmp_path / 'code.py').write_text('v2')
-    assert orch.git_commit(tmp_path / 'results').endswith('+dirty')
+    assert provenance.git_commit(tmp_path / 'results').endswith('+dirty')

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import yaml
-from crowd_tools import orchestrate, orchestrate_config
+from crowd_tools import orchestrate, orchestrate_config, provenance
 from crowd_wiring.config import replace_checked
 
 from .game import GameConfig, GameError
@@ -113,7 +113,7 @@ def run_session(participant: Participant, *, out: Path, robot: str = "active", h
     steps = math.ceil(rules.total_s / dt_s - 1e-9)
     raw["run"].update(steps=steps, timeout_s=max(float(raw["run"].get("timeout_s", 0)), 3.0 * rules.total_s + 120.0))
     config = orchestrate_config.parse_config(raw)
-    info = {"config_file": str(config_path), "config": raw, "git_commit": orchestrate.git_commit(config_path.parent),
+    info = {"config_file": str(config_path), "config": raw, "git_commit": provenance.git_commit(config_path.parent),
             "command": list(sys.argv)}
     code = orchestrate.run(config, out, info, say=say)
     if (folder / SESSION_FILE).exists():

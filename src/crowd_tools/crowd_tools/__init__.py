@@ -8,5 +8,5 @@ loads none of them.
 __all__ = [
     "calibrate", "dataset", "errors", "evaluate", "experiment_plan", "experiment_report", "experiment_runs",
     "experiment_tables", "experiments", "main_job", "metrics", "orchestrate", "orchestrate_config",
-    "orchestrate_processes", "plots", "run_data", "run_record", "run_summary", "sweep"
+    "orchestrate_processes", "plots", "provenance", "run_data", "run_record", "run_summary", "sweep"
 ]

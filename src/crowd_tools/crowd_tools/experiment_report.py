@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import evaluate, metrics, orchestrate, plots
+from . import evaluate, metrics, plots, provenance
 from .experiment_plan import (MODES, NOISE_LEVELS_RAD, PRESETS, REPO, Controller, ExperimentError, Preset, RunSpec,
                               plan_runs)
 from .experiment_runs import Outcome, Status
@@ -153,7 +153,7 @@ def presets_table(throughput: Throughput | None, measured: Preset, runs: int, jo
 def refuse_dirty_tree(allow_dirty: bool) -> None:
     """Raise ExperimentError when the checkout has uncommitted changes: the report names the
     commit its numbers come from, and a dirty tree's numbers come from no commit."""
-    commit = orchestrate.git_commit(REPO)
+    commit = provenance.git_commit(REPO)
     if commit.endswith('+dirty') and not allow_dirty:
         raise ExperimentError(f'the checkout at {REPO} has uncommitted changes (git status), so the report '
                               f'could not name the code its numbers come from; commit or stash them, '
@@ -188,7 +188,7 @@ def _image(path: Path | None, results_md: Path, caption: str) -> list[str]:
 def write_results(context: Context, specs: Sequence[RunSpec], evaluations: Mapping[str, RunRecord],
                   results_md: Path, plots_dir: Path) -> Path:
     """RESULTS.md with the tables in the paper's layout and the plots (written to plots_dir)."""
-    commit = orchestrate.git_commit(REPO)    # before the plots: rewriting them makes the tree dirty
+    commit = provenance.git_commit(REPO)    # before the plots: rewriting them makes the tree dirty
     preset = context.preset
     by_exp: dict[str, list[RunSpec]] = {}
     for spec in specs:

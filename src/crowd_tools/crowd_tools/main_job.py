@@ -18,7 +18,7 @@ from pathlib import Path
 from collections.abc import Mapping
 from typing import Any, Sequence
 
-from . import evaluate, orchestrate, orchestrate_config, run_data
+from . import evaluate, orchestrate, orchestrate_config, provenance, run_data
 
 CONTROLLER = "planner_node"
 ROWS = (  # (summary key, label, format)
@@ -74,7 +74,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "name": f"{{scenario}}-n{{humans}}-seed{{seed}}-{stamp}-{mode}"}, [*args.sets, f"{CONTROLLER}.mode={mode}"])
             config = orchestrate_config.parse_config(raw)
             print(f"== {mode}")
-            info = {"config_file": str(config_path), "config": raw, "git_commit": orchestrate.git_commit(config_path.parent),
+            info = {"config_file": str(config_path), "config": raw, "git_commit": provenance.git_commit(config_path.parent),
                     "command": ["main_job", *(argv or sys.argv[1:])]}
             run_dir = args.out_dir / orchestrate_config.run_name(config, datetime.datetime.now(datetime.timezone.utc))
             code = orchestrate.run(config, args.out_dir, info)

@@ -24,7 +24,6 @@ import argparse
 import datetime
 import os
 import signal
-import subprocess
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -36,6 +35,7 @@ import yaml
 from crowd_bags import bag, recovery
 from crowd_wiring import topics
 
+from . import provenance
 from .errors import CrowdToolsError
 from .run_summary import estimation_summary
 from .orchestrate_processes import (POLL_S, NodeDied, NodeProcess, allocate_domain_id, clean_shared_memory, node_command,
@@ -163,26 +163,6 @@ class GraphProbe:
 
 
 # ---- one run ------------------------------------------------------------------------------
-
-# The experiments' own outputs: a sweep rewriting its tracked records and report changes no code.
-OUTPUTS_PATHSPEC = (':(exclude)results', ':(exclude)RESULTS.md')
-
-
-def git_commit(where: Path) -> str:
-    """The git commit of ``where`` ('+dirty' when the tree has changes other than the experiments'
-    outputs), or 'unknown'."""
-    def git(*args: str) -> str:
-        done = subprocess.run(['git', '-C', str(where), *args], capture_output=True,
-                              text=True, check=False, timeout=10)
-        return done.stdout.strip() if done.returncode == 0 else ''
-    try:
-        commit = git('rev-parse', 'HEAD')
-        dirty = git('-C', git('rev-parse', '--show-toplevel') or str(where), 'status', '--porcelain',
-                    '--untracked-files=no', '--', '.', *OUTPUTS_PATHSPEC)
-    except (OSError, subprocess.TimeoutExpired):
-        return 'unknown'
-    return (commit + ('+dirty' if dirty else '')) if commit else 'unknown'
-
 
 def _write_yaml(path: Path, data: Mapping[str, Any]) -> None:
     tmp = path.with_name(path.name + '.tmp')
@@ -373,7 +353,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             'scenario': args.scenario, 'humans': args.humans}, args.sets)
         config = parse_config(raw)
         record_info = {'config_file': str(config_path), 'config': raw,
-                       'git_commit': git_commit(config_path.resolve().parent),
+                       'git_commit': provenance.git_commit(config_path.resolve().parent),
                        'command': sys.argv if argv is None else ['crowd_run', *argv]}
         code = run(config, args.out_dir, record_info)
     except OrchestrationError as err:
