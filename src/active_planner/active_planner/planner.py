@@ -485,11 +485,14 @@ def evasive_command(command: torch.Tensor, robot: torch.Tensor, humans: torch.Te
     options = torch.cat([command[None], torch.zeros(1, 2, dtype=command.dtype),
                          0.5 * max_speed_mps * ring, max_speed_mps * ring])
     change = (options - command).norm(dim=-1)
-    for horizon_s in (2.0 * within_s, within_s):   # the longer look first; a person too fast for it, the shorter
+    looks = (2.0 * within_s, within_s)              # the longer look first; a person too fast for it, the shorter
+    steps = [max(int(math.ceil(horizon_s / DT_S - 1e-9)), 1) for horizon_s in looks]
+    times = torch.arange(1, steps[0] + 1, dtype=command.dtype) * DT_S
+    places = (robot + times[None, :, None] * options[:, None, :]).reshape(-1, 2).numpy()
+    free = torch.as_tensor(scenario.contains(places, BODY_RADIUS_M).reshape(len(options), -1))   # (V, steps)
+    for horizon_s, look_steps in zip(looks, steps):
         short = shortfall(options, horizon_s)
-        times = torch.arange(1, max(int(math.ceil(horizon_s / DT_S - 1e-9)), 1) + 1, dtype=command.dtype) * DT_S
-        places = (robot + times[None, :, None] * options[:, None, :]).reshape(-1, 2).numpy()
-        inside = torch.as_tensor(scenario.contains(places, BODY_RADIUS_M).reshape(len(options), -1).all(axis=1))
+        inside = free[:, :look_steps].all(dim=1)
         keeps = (short <= 0.0) & inside
         if bool(keeps.any()):
             chosen = int(torch.argmin(torch.where(keeps, change, torch.inf)))
