@@ -14,6 +14,7 @@ from active_planner.costs import CostInputs
 from active_planner.crowd_features import FeatureBuilder, WallSet
 from active_planner.errors import PlannerError
 from active_planner.model_ops import JACOBIAN_STEP, ModelOps
+from active_planner.coverage import CoverageConfig
 from active_planner.planner import (ActivePlanner, evasive_command, no_closing_within, straight_clearance,
                                     turned_courses)
 from active_planner.goals import LoopCarrot
@@ -575,7 +576,9 @@ def test_nobody_in_view_still_moves_to_the_carrot(which) -> None:
         crowd = make_learned_crowd(*loaded, grid27(), scene, RolloutConfig())
     else:       # an untrained NN_f would only add noise: plan without it
         crowd = make_learned_crowd(seeded_model(TINY), {}, grid27(), scene, RolloutConfig(**GAUSSIAN))
-    planner = ActivePlanner(PlannerConfig(final_filter=which == "shipped"), CostConfig(), ComfortConfig(), scene, crowd)
+    # nobody expected either (expected_people 0): the carrot is the loop's, not a place to look for people
+    planner = ActivePlanner(PlannerConfig(final_filter=which == "shipped"), CostConfig(), ComfortConfig(), scene, crowd,
+                            CoverageConfig(expected_people=0.0))
     robot, velocity = scene.waypoints[0].astype(float), np.zeros(2)
     for step in range(8):
         obs = PlannerObservation(step * DT_S, robot, velocity, 0.0, np.zeros(0, dtype=int), np.zeros((0, 2)),

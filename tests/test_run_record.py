@@ -15,7 +15,7 @@ import yaml
 from test_evaluate import scene_messages, write_bag
 from test_experiments import PATROL, TINY, threads
 
-from crowd_tools import evaluate, experiment_plan, experiment_runs, experiment_tables, experiments, orchestrate, run_record
+from crowd_tools import evaluate, experiment_plan, experiment_runs, experiment_tables, experiments, provenance, run_record
 from crowd_tools.experiment_runs import Status
 
 
@@ -92,7 +92,7 @@ def test_a_sweep_resumes_from_the_records_of_runs_whose_bags_are_gone(tmp_path: 
     """Part of a preset ran elsewhere: its records are here, its bags are not. Only the other runs
     are run, and the report counts every run."""
     monkeypatch.setitem(experiments.PRESETS, TINY.name, TINY)
-    monkeypatch.setattr(orchestrate, 'git_commit', lambda where: 'f00dfeed')
+    monkeypatch.setattr(provenance, 'git_commit', lambda where: 'f00dfeed')
     specs = experiment_plan.plan_runs(TINY)
     records = tmp_path / 'results' / 'runs'
     done_elsewhere = specs[: len(specs) // 2]
@@ -125,7 +125,7 @@ def test_a_sweep_stopped_midway_keeps_the_records_of_the_runs_it_completed(tmp_p
     """Records are written as runs complete: a sweep stopped (Ctrl-C, the machine taken back) has
     recorded what it finished, and the next sweep, with none of the bags, runs only the rest."""
     monkeypatch.setitem(experiments.PRESETS, TINY.name, TINY)
-    monkeypatch.setattr(orchestrate, 'git_commit', lambda where: 'f00dfeed')
+    monkeypatch.setattr(provenance, 'git_commit', lambda where: 'f00dfeed')
     scene = write_bag(tmp_path / 'scene', scene_messages(categories=('aggressive', 'shy')))
     specs = [s for s in experiment_plan.plan_runs(TINY) if not s.crowd_level]
     wanted = sorted({s.experiment for s in specs} - {'privacy'})
