@@ -73,7 +73,8 @@ train: setup
 	  python -m personality_estimator.train --data $(DATA_DIR)/orca_counterfactual.npz --out $(MODEL) \
 	    --init $(DATA_DIR)/behaviour_l1.pt --loss l1 --max-epochs 8 --patience-epochs 3 --batch-size 1024 \
 	    --learning-rate 1e-3 --num-threads 2 $(ARGS) && \
-	  python -m crowd_tools.calibrate --model $(MODEL) --data $(DATA_DIR)/orca_heldout.npz
+	  python -m crowd_tools.calibrate --model $(MODEL) --data $(DATA_DIR)/orca_heldout.npz && \
+	  python -m crowd_tools.calibrate --model $(MODEL) --distance-bands
 
 # The model for real pedestrians (estimator model_path 'walkers'): trained with the L1 loss, from
 # the simulation model's weights, on crowds in the walkers' personality space (speed, planning

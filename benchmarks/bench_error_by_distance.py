@@ -23,7 +23,6 @@ import argparse
 import itertools
 import multiprocessing
 import time
-from typing import Any
 
 import numpy as np
 import torch
@@ -31,64 +30,21 @@ from _common import print_table, write_result
 from active_planner.planner_io import PlannerConfig
 from active_planner.rollout import RolloutConfig
 from bench_planner import Loop, shipped
+from crowd_tools.calibrate import band_statistics, own_errors_by_distance
 from crowd_tools.dataset import ProbingRobot
-from personality_estimator.estimator import EstimatorConfig, Observation, PersonalityEstimator
-from personality_estimator.features import MIN_FACING_SPEED_MPS
-from personality_estimator.likelihood import cauchy_scale
 from tqdm import tqdm
 
-DISTANCE_BANDS_M = ((0.0, 1.5), (1.5, 3.0), (3.0, 6.0), (6.0, np.inf))
 
-
-def run_one(job: tuple[str, str, int, int, int]) -> list[tuple[float, float, float, float]]:
-    """(distance m, speed error m/s, cosine loss, observed speed m/s) per tracked person and step."""
+def run_one(job: tuple[str, str, int, int, int]) -> np.ndarray:
+    """`own_errors_by_distance`'s samples of one run."""
     humans, driver, n, seed, steps = job
     torch.set_num_threads(1)
     model, metadata, _ = shipped(None)
     loop = Loop("room", n, model, metadata, PlannerConfig(mode="active", seed=seed), RolloutConfig(), seed=seed,
                 learned_humans=humans == "learned", estimator=dict(goal_hypotheses=12))
-    sim = loop.sim
-    truth = np.array([h.expression.pen_expressed for h in sim.humans])
-    # every person's own personality as the grid: row p of person p's predictions is theirs
-    own = PersonalityEstimator(EstimatorConfig(scenario="room", forget_after_s=0.0, likelihood="gaussian", sigma_mps=1.0),
-                               model=model, metadata={}, grid=truth)
-    probe = ProbingRobot(sim, np.random.default_rng(seed)) if driver == "probing" else None
-    samples: list[tuple[float, float, float, float]] = []
-    distance_then: dict[int, float] = {}
-    for _ in range(steps):
-        ids = sim.visible_humans()
-        obs = Observation(sim.time_s, ids, sim.positions[ids].copy(), sim.velocities[ids].copy(),
-                          sim.robot_position.copy(), sim.velocities[-1].copy())
-        predicted = own.predictions()
-        for k, person in enumerate(ids.tolist()):
-            if person in predicted and person in distance_then:
-                seen, guess = obs.velocities[k], predicted[person][person]
-                speed, guess_speed = float(np.linalg.norm(seen)), float(np.linalg.norm(guess))
-                cosine = float(np.dot(seen, guess)) / max(speed * guess_speed, 1e-9)
-                samples.append((distance_then[person], guess_speed - speed, 1.0 - cosine, speed))
-        distance_then = {p: float(np.linalg.norm(sim.positions[p] - sim.robot_position)) for p in ids.tolist()}
-        own.update(obs)
-        if probe is None:
-            loop.step()
-        else:
-            loop.estimator.update(obs)
-            sim.step(probe.command(), 0.0)
-    return samples
-
-
-def band_rows(humans: str, driver: str, samples: np.ndarray) -> list[dict[str, Any]]:
-    rows = []
-    for low, high in DISTANCE_BANDS_M:
-        inside = (samples[:, 0] >= low) & (samples[:, 0] < high)
-        moving = inside & (samples[:, 3] >= MIN_FACING_SPEED_MPS)
-        rows.append(dict(humans=humans, robot=driver, robot_m=f"{low:g}-{high:g}", samples=int(inside.sum()),
-                         speed_scale_mps=cauchy_scale(samples[inside, 1]) if inside.sum() > 2 else float("nan"),
-                         heading_alpha=1.0 / max(float(samples[moving, 2].mean()), 1e-9) if moving.any() else float("nan")))
-    far = rows[-1]
-    for row in rows:
-        row["speed_scale_ratio"] = row["speed_scale_mps"] / far["speed_scale_mps"]
-        row["alpha_ratio"] = far["heading_alpha"] / row["heading_alpha"]
-    return rows
+    if driver == "probing":
+        return own_errors_by_distance(model, loop.sim, ProbingRobot(loop.sim, np.random.default_rng(seed)).command, steps)
+    return own_errors_by_distance(model, loop.sim, lambda: None, steps, on_step=lambda _: loop.step())
 
 
 def main() -> None:
@@ -108,8 +64,8 @@ def main() -> None:
         runs = list(tqdm(pool.imap(run_one, jobs), total=len(jobs), desc="error by distance"))
     rows = []
     for humans, driver in groups:
-        mine = [np.array(samples) for job, samples in zip(jobs, runs) if job[:2] == (humans, driver) and samples]
-        rows += band_rows(humans, driver, np.concatenate(mine))
+        mine = [samples for job, samples in zip(jobs, runs) if job[:2] == (humans, driver)]
+        rows += [dict(humans=humans, robot=driver, **row) for row in band_statistics(np.concatenate(mine))]
     print_table(rows)
     _, metadata, label = shipped(None)
     calibration = metadata.get("calibration", {})

@@ -187,6 +187,25 @@ def test_exact_rollout_matches_a_naive_reference(likelihood) -> None:
     assert bool(prediction.affected.all())
 
 
+@pytest.mark.parametrize("belief_scoring", ["exact", "linear"])
+def test_the_distance_bands_credit_close_probing_with_less_information(belief_scoring) -> None:
+    """Bands that widen the likelihood within 3 m of the robot: a person the candidate comes that close to
+    is worth less to it, and one who stays beyond every edge is worth what they were without bands."""
+    model, grid = seeded_model(TINY), grid27()
+    scene = make_scenario("room")
+    bands = {"edges_m": [3.0], "speed_scale_ratio": [4.0, 1.0], "alpha_ratio": [4.0, 1.0]}
+    config = replace(EXACT, likelihood="speed_heading", sigma_mps=0.2, alpha=20.0, belief_scoring=belief_scoring)
+    world, paths = small_world(), candidate_paths()
+    plain = make_learned_crowd(model, {}, grid, scene, config).predict(world, paths)
+    banded = make_learned_crowd(model, {"calibration": {"robot_distance_bands": bands}}, grid, scene, config).predict(
+        world, paths)
+    near = (paths[:, :, None] - plain.paths[:, :, :].double()).norm(dim=-1).amin(dim=1) < 3.0     # (K, N)
+    assert bool(near.any())
+    assert bool((banded.expected_information[near] < plain.expected_information[near] - 1e-6).all())
+    torch.testing.assert_close(banded.expected_information[:, 3], plain.expected_information[:, 3])
+    assert bool((banded.expected_information <= plain.expected_information + 1e-9).all())
+
+
 def test_the_gate_is_exact_for_humans_out_of_reach() -> None:
     model, grid = seeded_model(TINY), grid27()
     scene = make_scenario("room")

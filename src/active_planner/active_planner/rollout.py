@@ -42,9 +42,10 @@ import torch
 from personality_estimator import belief
 from crowd_wiring.config import param
 from personality_estimator.errors import ConfigError
-from personality_estimator.estimator import LIKELIHOODS, EstimatorConfig, likelihood_scales
+from personality_estimator.estimator import LIKELIHOODS, EstimatorConfig, distance_bands, likelihood_scales
 from personality_estimator.features import MIN_FACING_SPEED_MPS, NEIGHBOUR_CHANNELS
-from personality_estimator.likelihood import LIKELIHOOD_SCALES, named_log_likelihood, pairwise_divergence
+from personality_estimator.likelihood import (LIKELIHOOD_SCALES, RobotDistanceBands, banded_log_likelihood,
+                                              banded_pairwise_divergence)
 from personality_estimator.model import BehaviourModel, Encoding
 from personality_estimator.scenarios import Scenario
 from personality_estimator.units import BODY_RADIUS_M, D_H_M, D_R_M, DT_S, MAX_NEIGHBOURS, T_H
@@ -76,6 +77,7 @@ class RolloutConfig:
     likelihood: str = param("speed_heading", "tentative-belief likelihood: 'speed_heading' (Gaussian speed term: scoring noise-free predicted actions gives about the information expected under zero-mean noise), 'robust' (the estimator's; on noise-free actions its sharp Cauchy core overstates the information), 'gaussian' or 'cosine'")
     sigma_mps: float = param(0.0, "scale of the speed term (robust, speed_heading) or of the velocity error (gaussian), m/s; 0 = calibrated in the model file")
     alpha: float = param(0.0, "sharpness of the heading term (robust, speed_heading, cosine); 0 = calibrated in the model file")
+    robot_distance_bands: bool = param(True, "widen the likelihood's scales by each predicted person's distance to the candidate's robot, by the model file's calibrated bands, as the estimator does: close probing is not credited with evidence the model cannot deliver")
 
     def validate(self) -> None:
         if self.likelihood not in LIKELIHOODS:
@@ -166,7 +168,7 @@ class LearnedCrowd:
     """The behaviour model as the planner's crowd predictor (see the module docstring)."""
 
     def __init__(self, model: BehaviourModel, grid: torch.Tensor, builder: FeatureBuilder, config: RolloutConfig,
-                 scales: dict[str, float]) -> None:
+                 scales: dict[str, float], bands: RobotDistanceBands | None = None) -> None:
         config.validate()
         for name in LIKELIHOOD_SCALES[config.likelihood]:
             if not scales.get(name, 0.0) > 0:
@@ -179,6 +181,7 @@ class LearnedCrowd:
         self.builder = builder
         self.config = config
         self.scales = scales
+        self.bands = bands
         self.ops = ModelOps(model, grid)
 
     @property
@@ -228,20 +231,27 @@ class LearnedCrowd:
         capped = terms.mu * (self.config.max_human_speed_mps / speed.clamp(min=1e-9)).clamp(max=1.0)
         return rotate_to_world(capped, inputs.facing)
 
-    def _scores(self, terms: HeadTerms, divergence: bool) -> tuple[torch.Tensor, torch.Tensor | None]:
+    def _scores(self, terms: HeadTerms, divergence: bool, distance: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Exact scores (S, M) of the action at phi_hat against every personality's prediction, and
-        with `divergence` the pairwise divergences (S, M, M) between the personalities' predictions."""
+        with `divergence` the pairwise divergences (S, M, M) between the personalities' predictions;
+        each row under the scales of its distance to the robot (S,) m."""
         predicted = self.ops.predict_all(terms)
-        log_likelihood = named_log_likelihood(self.config.likelihood, terms.mu, predicted, self.scales).double()
+        log_likelihood = banded_log_likelihood(self.config.likelihood, terms.mu, predicted, self.scales, self.bands,
+                                               distance).double()
         if not divergence:
             return log_likelihood, None
-        return log_likelihood, pairwise_divergence(self.config.likelihood, predicted, self.scales)
+        return log_likelihood, banded_pairwise_divergence(self.config.likelihood, predicted, self.scales, self.bands,
+                                                          distance)
 
-    def _information(self, terms: HeadTerms, phi_term: torch.Tensor) -> torch.Tensor:
-        """Linearised scoring: F (S, 3, 3) with log-likelihood(phi) ~ -1/2 (phi - phi_hat)^T F (phi - phi_hat)."""
+    def _information(self, terms: HeadTerms, phi_term: torch.Tensor, distance: torch.Tensor) -> torch.Tensor:
+        """Linearised scoring: F (S, 3, 3) with log-likelihood(phi) ~ -1/2 (phi - phi_hat)^T F (phi - phi_hat),
+        each row under the scales of its distance to the robot (S,) m."""
         jacobian = self.ops.jacobian(terms, phi_term).double()                               # (S, 2, 3)
+        speed_ratio, alpha_ratio = (self.bands.ratios(distance) if self.bands is not None else
+                                    (torch.ones(len(distance), dtype=torch.float64),) * 2)
+        speed_weight = (1.0 / speed_ratio.square())[:, None, None]
         if self.config.likelihood == "gaussian":
-            return jacobian.transpose(1, 2) @ jacobian / self.scales["sigma_mps"] ** 2
+            return speed_weight * (jacobian.transpose(1, 2) @ jacobian) / self.scales["sigma_mps"] ** 2
         mu = terms.mu.double()
         speed: torch.Tensor = mu.norm(dim=-1)   # Tensor.norm carries no return type
         unit = mu / speed.clamp(min=1e-12)[:, None]
@@ -249,12 +259,12 @@ class LearnedCrowd:
         # Cosine loss to second order: only the turn of the action counts, scaled by 1/|mu|^2.
         across = jacobian - unit[:, :, None] * along
         weight = torch.where(speed >= MIN_FACING_SPEED_MPS, self.scales["alpha"] / speed.clamp(min=1e-12) ** 2, 0.0)
-        information = weight[:, None, None] * (across.transpose(1, 2) @ across)
+        information = (weight / alpha_ratio)[:, None, None] * (across.transpose(1, 2) @ across)
         if self.config.likelihood == "speed_heading":
-            information = information + along.transpose(1, 2) @ along / self.scales["sigma_speed_mps"] ** 2
+            information = information + speed_weight * (along.transpose(1, 2) @ along) / self.scales["sigma_speed_mps"] ** 2
         elif self.config.likelihood == "robust":   # the Cauchy term's curvature at zero error: 2 weight / s^2
             curvature = 2.0 * self.scales["weight"] / self.scales["robust_speed_scale_mps"] ** 2
-            information = information + curvature * (along.transpose(1, 2) @ along)
+            information = information + curvature * speed_weight * (along.transpose(1, 2) @ along)
         return information
 
     # ---- the rollout -------------------------------------------------------------------------
@@ -314,6 +324,7 @@ class LearnedCrowd:
             w, i = torch.cat([nominal_rows, cw + 1]), torch.cat([everyone, ci])
             velocity = (worlds[w, T_H + t, i] - worlds[w, T_H + t - 1, i]) / DT_S if t else world.velocities[:n]
             inputs = self.builder.build(worlds, t, velocity, w, i)
+            robot_distance = (worlds[w, T_H + t, i] - worlds[w, T_H + t, n]).norm(dim=-1)          # (S,) m
             timer.lap("features")
             encoding = self._encode(inputs, n, cw, ci, deviation <= config.code_reuse_tolerance_mps)
             terms = self.ops.heads(encoding, phi_term[i])
@@ -329,13 +340,15 @@ class LearnedCrowd:
             scored = ((t - first[cw, ci]) % config.belief_stride == 0).nonzero(as_tuple=True)[0]
             pairs, weight = (cw[scored], ci[scored]), min(config.belief_stride, steps - t)
             if information is None:
-                log_likelihood, divergence = self._scores(_rows(terms, torch.cat([everyone, n + scored])), expected)
+                rows = torch.cat([everyone, n + scored])
+                log_likelihood, divergence = self._scores(_rows(terms, rows), expected, robot_distance[rows])
                 pair_sum[pairs] += weight * log_likelihood[n:]
                 if pair_divergence is not None and divergence is not None:   # both come with `expected`
                     pair_divergence[pairs] += (weight * visible[:, t][pairs])[:, None, None] * divergence[n:]
             else:
-                log_likelihood, divergence = self._scores(_rows(terms, everyone), expected)
-                step_information = weight * self._information(_rows(terms, n + scored), phi_term[ci[scored]])
+                log_likelihood, divergence = self._scores(_rows(terms, everyone), expected, robot_distance[:n])
+                step_information = weight * self._information(_rows(terms, n + scored), phi_term[ci[scored]],
+                                                              robot_distance[n + scored])
                 information[pairs] += step_information
                 if information_seen is not None:
                     information_seen[pairs] += visible[:, t][pairs][:, None, None] * step_information
@@ -395,9 +408,10 @@ def make_learned_crowd(model: BehaviourModel, metadata: dict[str, Any], grid: to
     try:
         scales = likelihood_scales(EstimatorConfig(likelihood=config.likelihood, sigma_mps=config.sigma_mps,
                                                    alpha=config.alpha), metadata)
+        bands = distance_bands(config.robot_distance_bands, metadata)
     except ConfigError as err:
         raise PlannerError(str(err)) from err
-    return LearnedCrowd(model, grid, FeatureBuilder(WallSet.from_polygons(scenario.polygons)), config, scales)
+    return LearnedCrowd(model, grid, FeatureBuilder(WallSet.from_polygons(scenario.polygons)), config, scales, bands)
 
 
 def uniform_log_beliefs(num_humans: int, num_personalities: int) -> torch.Tensor:

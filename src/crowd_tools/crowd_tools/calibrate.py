@@ -17,6 +17,14 @@ model file's metadata ("calibration"), where the estimator finds it when its sig
 alpha parameters are 0, with the velocity errors per category and heading source
 ("heldout_quality").
 
+`--distance-bands` adds how much wider the model's errors are near the robot: a held-out ORCA
+crowd (room and ring, their own seeds) with the training set's probing robot, which meets people
+head-on, crosses in front of them and stands in their path; per band of a person's distance to
+the robot, the Cauchy speed scale and the heading sharpness of the errors at the person's own
+personality, as ratios to the band beyond the last edge (ratios below 1 are kept at 1: a band
+is never made sharper than the calibration). They go into the calibration as
+"robot_distance_bands", which the estimator and the planner's information term apply.
+
 `--bag` calibrates for one data source instead (a tracker, a recorded scene): it runs the
 estimator over the bag's `tracked_agents` (no robot) and takes each scored person's errors
 at the grid personality that explains their track best in hindsight, since a real person's
@@ -45,13 +53,16 @@ from personality_estimator.errors import EstimatorError
 from personality_estimator.estimator import EstimatorConfig, PersonalityEstimator
 from personality_estimator.observation import Observation
 from personality_estimator.features import MIN_FACING_SPEED_MPS
-from personality_estimator.likelihood import cauchy_scale
+from personality_estimator.likelihood import RobotDistanceBands, cauchy_scale
 from personality_estimator.model import BehaviourModel, load_model, save_model
 from personality_estimator.training_set import HEADING_SOURCE_NAMES, TrainingSet
 
 from crowd_sim_node.simulation import SimConfig, Simulation
 
 CORRELATION_MAX_LAG_STEPS = 60
+DISTANCE_BAND_EDGES_M = (1.5, 3.0, 6.0)
+# Held-out crowds for the distance bands: their own seeds, unlike every benchmark's (from 0).
+DISTANCE_BAND_SEEDS = (1000, 1001, 1002, 1003)
 SOURCE_MIN_STEPS = 8   # a person scored on fewer steps says little about the errors' correlation
 
 
@@ -127,6 +138,78 @@ def integrated_autocorrelation(tracks: Sequence[np.ndarray]) -> float:
             lags = [float(np.mean(x[:-lag] * x[lag:])) / variance for lag in range(1, CORRELATION_MAX_LAG_STEPS)]
             taus.append(1.0 + 2.0 * sum(lags))
     return float(np.clip(np.median(taus), 1.0, None)) if taus else 1.0
+
+
+def own_errors_by_distance(model: BehaviourModel, sim: Simulation, command: Any, steps: int,
+                           on_step: Any = None) -> np.ndarray:
+    """(S, 4): distance to the robot when predicted (m), speed error (predicted - observed, m/s),
+    cosine loss and observed speed (m/s) of every tracked person's next velocity at their own
+    personality, over `steps` steps of `sim` with the robot driven by `command()` (map-frame
+    velocity); `on_step(observation)` is called on each step before the robot moves (e.g. a
+    planner beside it, which then drives the robot itself: `command` returns None)."""
+    truth = np.array([h.expression.pen_expressed for h in sim.humans])
+    # every person's own personality as the grid: row p of person p's predictions is theirs
+    own = PersonalityEstimator(EstimatorConfig(scenario=sim.config.scenario, forget_after_s=0.0, likelihood="gaussian",
+                                               sigma_mps=1.0), model=model, metadata={}, grid=truth)
+    samples: list[tuple[float, float, float, float]] = []
+    distance_then: dict[int, float] = {}
+    for _ in range(steps):
+        ids = sim.visible_humans()
+        obs = Observation(sim.time_s, ids, sim.positions[ids].copy(), sim.velocities[ids].copy(),
+                          sim.robot_position.copy(), sim.velocities[-1].copy())
+        predicted = own.predictions()
+        for k, person in enumerate(ids.tolist()):
+            if person in predicted and person in distance_then:
+                seen, guess = obs.velocities[k], predicted[person][person]
+                speed, guess_speed = float(np.linalg.norm(seen)), float(np.linalg.norm(guess))
+                cosine = float(np.dot(seen, guess)) / max(speed * guess_speed, 1e-9)
+                samples.append((distance_then[person], guess_speed - speed, 1.0 - cosine, speed))
+        distance_then = {p: float(np.linalg.norm(sim.positions[p] - sim.robot_position)) for p in ids.tolist()}
+        own.update(obs)
+        if on_step is not None:
+            on_step(obs)
+        velocity = command()
+        if velocity is not None:
+            sim.step(velocity, 0.0)
+    return np.array(samples, dtype=float).reshape(-1, 4)
+
+
+def band_statistics(samples: np.ndarray, edges_m: Sequence[float] = DISTANCE_BAND_EDGES_M) -> list[dict[str, Any]]:
+    """Per band of `own_errors_by_distance`'s samples: count, Cauchy speed scale (m/s), heading sharpness
+    (1 / mean cosine loss of people faster than MIN_FACING_SPEED_MPS), and both as ratios to the last band
+    (speed_scale_ratio > 1 and alpha_ratio > 1: wider errors than beyond the last edge)."""
+    bounds = [0.0, *edges_m, np.inf]
+    rows = []
+    for low, high in zip(bounds[:-1], bounds[1:]):
+        inside = (samples[:, 0] >= low) & (samples[:, 0] < high)
+        moving = inside & (samples[:, 3] >= MIN_FACING_SPEED_MPS)
+        rows.append(dict(robot_m=f"{low:g}-{high:g}", samples=int(inside.sum()),
+                         speed_scale_mps=cauchy_scale(samples[inside, 1]) if inside.sum() > 2 else float("nan"),
+                         heading_alpha=1.0 / max(float(samples[moving, 2].mean()), 1e-9) if moving.any() else float("nan")))
+    far = rows[-1]
+    for row in rows:
+        row["speed_scale_ratio"] = row["speed_scale_mps"] / far["speed_scale_mps"]
+        row["alpha_ratio"] = far["heading_alpha"] / row["heading_alpha"]
+    return rows
+
+
+def robot_distance_bands(model: BehaviourModel, steps: int = 600, humans: int = 10,
+                         seeds: Sequence[int] = DISTANCE_BAND_SEEDS) -> tuple[RobotDistanceBands, list[dict[str, Any]]]:
+    """The bands (see the module docstring) and their statistics, from held-out ORCA crowds in the
+    room and the ring with the probing robot."""
+    from .dataset import ProbingRobot    # the training set's robot; dataset imports nothing from here
+
+    parts = []
+    for scenario in ("room", "ring"):
+        for seed in seeds:
+            sim = Simulation(SimConfig(scenario=scenario, num_humans=humans, seed=seed))
+            parts.append(own_errors_by_distance(model, sim, ProbingRobot(sim, np.random.default_rng(seed)).command, steps))
+    rows = band_statistics(np.concatenate(parts))
+    if any(row["samples"] < 30 for row in rows):
+        raise EstimatorError(f"distance bands: too few samples per band ({[row['samples'] for row in rows]})")
+    bands = RobotDistanceBands(DISTANCE_BAND_EDGES_M, tuple(max(1.0, row["speed_scale_ratio"]) for row in rows),
+                               tuple(max(1.0, row["alpha_ratio"]) for row in rows))
+    return bands, rows
 
 
 def calibrate(model: BehaviourModel, data: TrainingSet) -> dict[str, Any]:
@@ -236,6 +319,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument("--data", type=Path, help="held-out training set (.npz)")
     source.add_argument("--bag", type=Path, help="a bag of tracked agents from one source (tracker, scene)")
+    source.add_argument("--distance-bands", action="store_true",
+                        help="add the robot-distance bands to the model file's calibration (held-out ORCA crowds)")
     parser.add_argument("--out", type=Path, help="with --bag: the ROS parameters file to write")
     parser.add_argument("--topic", default=topics.TRACKS, help="with --bag: the tracks topic in the bag")
     args = parser.parse_args(argv)
@@ -244,7 +329,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             parser.error("--bag needs --out (the parameters file to write)")
         return _calibrate_bag(args.bag, args.out, args.model, args.topic)
     if args.model is None:
-        parser.error("--data needs --model (the weights file to calibrate)")
+        parser.error("--data and --distance-bands need --model (the weights file to calibrate)")
+    if args.distance_bands:
+        return _calibrate_bands(args.model)
     try:
         model, metadata = load_model(args.model)
         result = calibrate(model, TrainingSet.load(args.data))
@@ -261,6 +348,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     for key, q in result["heldout_quality"].items():
         print(f"  {key:22s} heading {q['heading_error_deg_mean']:6.2f} deg  speed {q['speed_error_mps_mean']:.3f} m/s"
               f"  rms {q['velocity_rms_mps']:.3f} m/s  n={q['count']}")
+    return 0
+
+
+def _calibrate_bands(model_path: Path) -> int:
+    try:
+        model, metadata = load_model(model_path)
+        if "calibration" not in metadata:
+            raise EstimatorError(f"{model_path} has no calibration yet: calibrate it with --data first")
+        bands, rows = robot_distance_bands(model)
+    except EstimatorError as err:
+        print(f"calibrate: {err}", file=sys.stderr)
+        return 2
+    metadata["calibration"]["robot_distance_bands"] = bands.to_dict()
+    metadata["robot_distance_band_statistics"] = rows
+    save_model(model_path, model, model.config, metadata)
+    print(f"calibrated {model_path}: robot-distance bands below {', '.join(f'{e:g}' for e in bands.edges_m)} m and beyond")
+    for row, speed, alpha in zip(rows, bands.speed_scale_ratio, bands.alpha_ratio):
+        print(f"  {row['robot_m']:>8s} m  n={row['samples']:5d}  speed scale {row['speed_scale_mps']:.3f} m/s (x{speed:.2f})"
+              f"  heading alpha {row['heading_alpha']:5.1f} (/{alpha:.2f})")
     return 0
 
 

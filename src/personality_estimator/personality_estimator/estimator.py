@@ -22,11 +22,11 @@ import torch
 from . import belief, personality
 from .belief import MIN_LOG_PROB, BeliefConfig
 from crowd_wiring.config import param
-from .errors import ConfigError
+from .errors import ConfigError, EstimatorError
 from .features import MIN_FACING_SPEED_MPS, Features, build_features, estimate_heading, facing_yaw, to_world
 from .geometry import Walls, cast_rays, nearest_rows
 from .goal_headings import GoalHeadingBeliefs, GoalHeadingConfig, expand_headings
-from .likelihood import LIKELIHOOD_SCALES, named_log_likelihood
+from .likelihood import LIKELIHOOD_SCALES, RobotDistanceBands, banded_log_likelihood
 from .model import BehaviourModel, load_model, personality_space_of
 from .observation import Observation, check_observation
 from .resample import TickResampler
@@ -54,6 +54,7 @@ class EstimatorConfig:
     sigma_mps: float = param(0.0, "scale of the speed term (robust, speed_heading) or of the velocity error (gaussian), m/s; 0 = calibrated in the model file")
     alpha: float = param(0.0, "sharpness of the heading term (robust, speed_heading, cosine); 0 = calibrated in the model file")
     error_correlation_steps: float = param(0.0, "robust: the model steps over which a person's errors stay correlated (their speed term counts 1 / this per step); 0 = calibrated in the model file")
+    robot_distance_bands: bool = param(True, "widen the likelihood's scales for a person near the robot by the model file's calibrated bands (the model predicts reactions to a close robot less well); false = one set of scales at every distance (the paper's)")
     forgetting: float = param(0.0, "mix each belief toward uniform by this fraction before an update (0 = static personality)")
     min_log_prob: float = param(MIN_LOG_PROB, "floor of every log-probability after an update: keeps each personality reachable; a higher floor forgets the evidence beyond it")
     forget_after_s: float = param(60.0, "drop a track unseen for this long (s): a tracker reuses ids, and a reused id must not inherit a stranger's belief; 0 = keep every belief forever (a simulator's ids)")
@@ -139,6 +140,17 @@ def likelihood_scales(config: EstimatorConfig, metadata: dict[str, Any]) -> dict
     return scales
 
 
+def distance_bands(enabled: bool, metadata: dict[str, Any]) -> RobotDistanceBands | None:
+    """The model file's calibrated robot-distance bands when `enabled` and it has them, else None."""
+    entry = metadata.get("calibration", {}).get("robot_distance_bands")
+    if not enabled or entry is None:
+        return None
+    try:
+        return RobotDistanceBands.from_dict(entry)
+    except EstimatorError as err:
+        raise ConfigError(f"robot_distance_bands: the model file's {err}") from err
+
+
 class PersonalityEstimator:
     """Per-person beliefs over M personalities from a stream of Observations."""
 
@@ -153,6 +165,7 @@ class PersonalityEstimator:
         self.model = model.eval()
         self.metadata = metadata or {}
         self.scales = likelihood_scales(config, self.metadata)
+        self.bands = distance_bands(config.robot_distance_bands, self.metadata)
         self.space = personality_space_of(self.metadata)   # what a PEN of this model's means in ORCA terms
         if grid is None:
             grid, self.labels = make_grid(config, self.space)
@@ -170,6 +183,7 @@ class PersonalityEstimator:
         self._predicted_per_goal: dict[int, np.ndarray] = {}   # id -> (M, H, 2) with goal hypotheses
         self.dropped_agents = 0          # people dropped beyond max_agents, over all messages
         self._predicted: dict[int, np.ndarray] = {}       # id -> (M, 2) map-frame velocity for the next update
+        self._robot_distance: dict[int, float] = {}       # id -> distance to the robot (m) when predicted; NaN = no robot
         self._predicted_stamp = -math.inf
         self._scorable: set[int] = set()                  # ids whose prediction came from a full, unpadded history
         self._stamp = -math.inf
@@ -234,13 +248,15 @@ class PersonalityEstimator:
         if not rows.any():
             return rows, log_likelihood
         observed = torch.as_tensor(np.asarray(obs.velocities, dtype=float)[rows])
+        distance = np.array([self._robot_distance[int(i)] for i in ids[rows]])
         if self.goal_beliefs is None:
             predicted = torch.as_tensor(np.stack([self._predicted[int(i)] for i in ids[rows]]))
-            scores = named_log_likelihood(self.config.likelihood, observed, predicted, self.scales)
+            scores = banded_log_likelihood(self.config.likelihood, observed, predicted, self.scales, self.bands, distance)
         else:
             per_goal = torch.as_tensor(np.stack([self._predicted_per_goal[int(i)] for i in ids[rows]]))  # (R, M, H, 2)
             count, m, h = per_goal.shape[:3]
-            flat = named_log_likelihood(self.config.likelihood, observed, per_goal.reshape(count, m * h, 2), self.scales)
+            flat = banded_log_likelihood(self.config.likelihood, observed, per_goal.reshape(count, m * h, 2),
+                                         self.scales, self.bands, distance)
             scores = self.goal_beliefs.score(ids[rows], flat.reshape(count, m, h))
         log_likelihood[torch.as_tensor(rows)] = scores
         return rows, log_likelihood
@@ -254,6 +270,9 @@ class PersonalityEstimator:
         self._predicted_stamp = obs.stamp_s
         if len(ids) == 0:
             return
+        positions = np.asarray(obs.positions, dtype=float)
+        robot = np.full(2, np.nan) if obs.robot_position is None else np.asarray(obs.robot_position, dtype=float)
+        self._robot_distance = dict(zip(np.asarray(ids).tolist(), np.linalg.norm(positions - robot, axis=1).tolist()))
         hist, velocities = self.histories.arrays(ids, np.asarray(obs.velocities, dtype=float), obs.robot_velocity)
         features = observed_features(hist, velocities, len(ids), self.walls, self.model.config.own_speed)
         # A track shorter than the history is padded as if the person had stood still before it began:

@@ -7,6 +7,9 @@ and converted; results are torch tensors.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Any, Callable
+
 import numpy as np
 import torch
 
@@ -162,6 +165,106 @@ def pairwise_divergence(name: str, predicted: torch.Tensor, scales: dict[str, fl
     if name == "robust":
         return scales["weight"] * torch.log1p(((speed_i - speed_j) / scales["robust_speed_scale_mps"]).square()) + heading
     raise EstimatorError(f"unknown likelihood {name!r}")
+
+
+# The scales of a speed (m/s), which a band widens by its speed ratio; "alpha" is divided by its
+# alpha ratio; "weight" (1 / the correlation time) stays.
+SPEED_SCALES = ("robust_speed_scale_mps", "sigma_speed_mps", "sigma_mps")
+
+
+@dataclass(frozen=True)
+class RobotDistanceBands:
+    """How much wider the model's errors are by a person's distance to the robot.
+
+    The likelihood's scales are calibrated on people with no robot near; a person the robot
+    comes close to reacts in ways the model predicts less well (`crowd_tools.calibrate
+    --distance-bands` measures it), so there the same scales are too sharp and a misreading
+    becomes certainty. Band b covers distances below edges_m[b] (and at or above the edge
+    before); the last band, beyond the last edge, is the calibration's own (ratios 1).
+    """
+
+    edges_m: tuple[float, ...]
+    speed_scale_ratio: tuple[float, ...]    # one per band: the speed scales are multiplied by it
+    alpha_ratio: tuple[float, ...]          # one per band: the heading sharpness is divided by it
+
+    def __post_init__(self) -> None:
+        count = len(self.edges_m) + 1
+        if len(self.speed_scale_ratio) != count or len(self.alpha_ratio) != count:
+            raise EstimatorError(f"robot distance bands: {len(self.edges_m)} edges need {count} ratios each, got "
+                                 f"{len(self.speed_scale_ratio)} and {len(self.alpha_ratio)}")
+        if list(self.edges_m) != sorted(self.edges_m) or not all(e > 0 for e in self.edges_m):
+            raise EstimatorError(f"robot distance bands: edges must be ascending and > 0, got {self.edges_m}")
+        if not all(np.isfinite(r) and r > 0 for r in (*self.speed_scale_ratio, *self.alpha_ratio)):
+            raise EstimatorError("robot distance bands: every ratio must be finite and > 0")
+
+    @classmethod
+    def from_dict(cls, entry: dict[str, Any]) -> "RobotDistanceBands":
+        """From the model file's calibration["robot_distance_bands"] (see `to_dict`)."""
+        try:
+            return cls(tuple(float(e) for e in entry["edges_m"]), tuple(float(r) for r in entry["speed_scale_ratio"]),
+                       tuple(float(r) for r in entry["alpha_ratio"]))
+        except (KeyError, TypeError, ValueError) as err:
+            raise EstimatorError(f"robot distance bands: malformed entry {entry!r} ({err})") from err
+
+    def to_dict(self) -> dict[str, list[float]]:
+        return {"edges_m": list(self.edges_m), "speed_scale_ratio": list(self.speed_scale_ratio),
+                "alpha_ratio": list(self.alpha_ratio)}
+
+    def band(self, distance_m: torch.Tensor | np.ndarray) -> torch.Tensor:
+        """Band index of each distance (m); NaN (no robot) is the last band."""
+        distance = torch.nan_to_num(torch.as_tensor(distance_m, dtype=torch.float64), nan=float("inf"))
+        return torch.bucketize(distance, torch.tensor(self.edges_m, dtype=torch.float64), right=True)
+
+    def ratios(self, distance_m: torch.Tensor | np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """Each distance's (speed scale ratio, alpha ratio), float64 tensors."""
+        band = self.band(distance_m)
+        return (torch.tensor(self.speed_scale_ratio, dtype=torch.float64)[band],
+                torch.tensor(self.alpha_ratio, dtype=torch.float64)[band])
+
+    def scales(self, scales: dict[str, float], band: int) -> dict[str, float]:
+        """`scales` as band `band` widens them."""
+        widened = dict(scales)
+        for name in SPEED_SCALES:
+            if name in widened:
+                widened[name] = widened[name] * self.speed_scale_ratio[band]
+        if "alpha" in widened:
+            widened["alpha"] = widened["alpha"] / self.alpha_ratio[band]
+        return widened
+
+
+def banded_log_likelihood(name: str, observed: torch.Tensor | np.ndarray, predicted: torch.Tensor | np.ndarray,
+                          scales: dict[str, float], bands: RobotDistanceBands | None,
+                          distance_m: torch.Tensor | np.ndarray | None) -> torch.Tensor:
+    """`named_log_likelihood` with each row's scales widened by its person's band of `distance_m` (N,)
+    to the robot; without bands or distances, the scales as given."""
+    observed_t, predicted_t = _check(observed, predicted)
+    return _by_band(lambda rows, s: named_log_likelihood(name, observed_t[rows], predicted_t[rows], s),
+                    (len(observed_t), predicted_t.shape[1]), predicted_t.dtype, scales, bands, distance_m)
+
+
+def banded_pairwise_divergence(name: str, predicted: torch.Tensor, scales: dict[str, float],
+                               bands: RobotDistanceBands | None,
+                               distance_m: torch.Tensor | np.ndarray | None) -> torch.Tensor:
+    """`pairwise_divergence` (S, M, M) for predicted (S, M, 2), each row under its band's scales."""
+    predicted = torch.as_tensor(predicted)
+    return _by_band(lambda rows, s: pairwise_divergence(name, predicted[rows], s), tuple(predicted.shape[:-1]) +
+                    (predicted.shape[-2],), predicted.dtype, scales, bands, distance_m)
+
+
+def _by_band(score: Callable[[Any, dict[str, float]], torch.Tensor], shape: tuple[int, ...], dtype: torch.dtype,
+             scales: dict[str, float], bands: RobotDistanceBands | None,
+             distance_m: torch.Tensor | np.ndarray | None) -> torch.Tensor:
+    everyone = slice(None)
+    if bands is None or distance_m is None:
+        return score(everyone, scales)
+    band = bands.band(distance_m)
+    if len(band) != shape[0]:
+        raise EstimatorError(f"distance_m must have one entry per row ({shape[0]}), got {len(band)}")
+    out = torch.empty(shape, dtype=dtype)
+    for b in torch.unique(band).tolist():
+        rows = band == b
+        out[rows] = score(rows, bands.scales(scales, int(b))).to(dtype)
+    return out
 
 
 def cauchy_scale(errors: np.ndarray, iterations: int = 60) -> float:
