@@ -150,8 +150,8 @@ class CoverageMap:
         self._last_place = {p: place for p, place in self._last_place.items() if p in self._met}
         looked = float(np.sum(stamp_s - self.last_seen_s <= memory))
         self.density_per_m2 = len(self._met) / (looked * self.cell_area_m2) if looked else 0.0
-        self.unmet_people = self.density_per_m2 * (len(self.centres) - looked) * self.cell_area_m2
-        self.unmet_people = max(self.unmet_people, self.config.expected_people - len(self._met))
+        self.unmet_people = max(self.density_per_m2 * (len(self.centres) - looked) * self.cell_area_m2,
+                                self.config.expected_people - len(self._met))
         in_view = set(ids.tolist())
         self.lost_nats = sum(nats for p, (_, nats) in self._met.items() if p not in in_view)
 
