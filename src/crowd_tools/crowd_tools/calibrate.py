@@ -179,7 +179,7 @@ def band_statistics(samples: np.ndarray, edges_m: Sequence[float] = DISTANCE_BAN
     (1 / mean cosine loss of people faster than MIN_FACING_SPEED_MPS), and both as ratios to the last band
     (speed_scale_ratio > 1 and alpha_ratio > 1: wider errors than beyond the last edge)."""
     bounds = [0.0, *edges_m, np.inf]
-    rows = []
+    rows: list[dict[str, Any]] = []
     for low, high in zip(bounds[:-1], bounds[1:]):
         inside = (samples[:, 0] >= low) & (samples[:, 0] < high)
         moving = inside & (samples[:, 3] >= MIN_FACING_SPEED_MPS)
