@@ -94,6 +94,14 @@ def velocity_errors(predicted: np.ndarray, target: np.ndarray) -> dict[str, floa
     }
 
 
+def own_personality_estimator(model: BehaviourModel, sim: Simulation) -> PersonalityEstimator:
+    """An estimator whose grid is `sim`'s people's true PEN: row p of person p's predictions is
+    the prediction at their own personality (uncalibrated scales: only its predictions are used)."""
+    truth = np.array([h.expression.pen_expressed for h in sim.humans])
+    config = EstimatorConfig(scenario=sim.config.scenario, forget_after_s=0.0, likelihood="gaussian", sigma_mps=1.0)
+    return PersonalityEstimator(config, model=model, metadata={}, grid=truth)
+
+
 def error_correlation_steps(model: BehaviourModel, steps: int = 400, humans: int = 30, seed: int = 11,
                             personality_space: str = "paper", stop_rate_per_min: float = 0.0,
                             inertia_s: float = 0.0) -> float:
@@ -105,10 +113,7 @@ def error_correlation_steps(model: BehaviourModel, steps: int = 400, humans: int
     """
     sim = Simulation(SimConfig(scenario="room", num_humans=humans, seed=seed, personality_space=personality_space,
                                stop_rate_per_min=stop_rate_per_min, inertia_s=inertia_s))
-    truth = np.array([h.expression.pen_expressed for h in sim.humans])
-    # The "grid" is every person's true PEN: row i of person i's predictions is its own.
-    estimator = PersonalityEstimator(EstimatorConfig(likelihood="gaussian", sigma_mps=1.0), model=model, metadata={},
-                                     grid=truth)
+    estimator = own_personality_estimator(model, sim)
     errors = []
     for _ in range(steps):
         sim.step(np.zeros(2), 0.0)
@@ -147,10 +152,7 @@ def own_errors_by_distance(model: BehaviourModel, sim: Simulation, command: Any,
     personality, over `steps` steps of `sim` with the robot driven by `command()` (map-frame
     velocity); `on_step(observation)` is called on each step before the robot moves (e.g. a
     planner beside it, which then drives the robot itself: `command` returns None)."""
-    truth = np.array([h.expression.pen_expressed for h in sim.humans])
-    # every person's own personality as the grid: row p of person p's predictions is theirs
-    own = PersonalityEstimator(EstimatorConfig(scenario=sim.config.scenario, forget_after_s=0.0, likelihood="gaussian",
-                                               sigma_mps=1.0), model=model, metadata={}, grid=truth)
+    own = own_personality_estimator(model, sim)
     samples: list[tuple[float, float, float, float]] = []
     distance_then: dict[int, float] = {}
     for _ in range(steps):
