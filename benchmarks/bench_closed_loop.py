@@ -13,6 +13,8 @@ belief) and their means over every 10th step (PE_mean, BE_mean: how fast the bel
 converge, the paper's curves), #Itr = pair-steps closer than 0.3 d_H among the robot and the humans it tracks,
 collisions = robot-human contact onsets, evaded = steps on which the planner's evasive step fired.
 Rows: one per run, one per cell (mean paired difference with its 95 % t-interval, reductions as in RESULTS.md), and the mean over cells.
+The robot-distance bands follow the humans as in the experiments (`distance_bands_for`: off for
+learned-model humans, on for ORCA) unless `--set` names them.
 Results do not depend on compute speed (no deadline: the planner always finishes).
 """
 
@@ -36,6 +38,7 @@ from active_planner.seek import SeekConfig
 from bench_planner import Loop, shipped
 from personality_estimator import belief
 from personality_estimator.estimator import EstimatorConfig
+from crowd_tools.experiment_plan import distance_bands_for
 from crowd_tools.metrics import (mean_ci, observed_interactions, onsets, paired_reduction,
                                            prediction_error, in_contact)
 from tqdm import tqdm
@@ -80,10 +83,11 @@ def run_one(job: tuple[str, int, str, int, str, int, dict[str, dict[str, Any]], 
     torch.set_num_threads(1)
     model, metadata, _ = shipped(model_path)
     planner_config = PlannerConfig(mode=mode, seed=seed, **overrides["planner"])
-    loop = Loop(scenario, n, model, metadata, planner_config, RolloutConfig(**overrides["rollout"]), seed=seed,
-                learned_humans=humans == "learned", costs=CostConfig(**overrides["costs"]),
+    bands = {"robot_distance_bands": distance_bands_for(humans)}   # as the experiments set them; --set overrides
+    loop = Loop(scenario, n, model, metadata, planner_config, RolloutConfig(**{**bands, **overrides["rollout"]}),
+                seed=seed, learned_humans=humans == "learned", costs=CostConfig(**overrides["costs"]),
                 coverage=CoverageConfig(**overrides["coverage"]), seek=SeekConfig(**overrides["seek"]),
-                estimator=overrides["estimator"])
+                estimator={**bands, **overrides["estimator"]})
     interactions, evaded, contacts, walls, curve = 0, 0, [], [], []
     started = time.perf_counter()
     for step in range(steps):
@@ -190,7 +194,10 @@ def main() -> None:
     print_table(summary)
     rows = ([{"section": "run", **r} for r in runs] + [{"section": "cell", **c} for c in cells]
             + [{"section": "summary", **s} for s in summary])
+    bands = {humans: overrides["estimator"].get("robot_distance_bands", distance_bands_for(humans))
+             for humans in args.humans.split(",")}
     meta = dict(steps=args.steps, seeds=args.seeds, overrides=overrides, model=args.model or "shipped",
+                estimator_robot_distance_bands=bands,
                 jobs=args.jobs, duration_s=time.perf_counter() - started,
                 planner=PlannerConfig(**overrides["planner"]).__dict__, costs=CostConfig(**overrides["costs"]).__dict__,
                 rollout=RolloutConfig(**overrides["rollout"]).__dict__,

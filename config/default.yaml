@@ -61,6 +61,7 @@ estimator_node:
     num_personalities: 27
     likelihood: robust    # robust (default: heavy-tailed speed + heading), speed_heading, gaussian (velocity error) or cosine (the paper's)
     goal_hypotheses: 12   # the simulated crowd detours toward goals the robot cannot see: integrate the goal out (README: "The unknown goal")
+    robot_distance_bands: false   # learned-model humans react to the robot by the model itself: no wider errors near it (README: "Robot-distance bands")
     crowd_level: false    # true: only category proportions leave the node
 
 planner_node:
@@ -68,3 +69,4 @@ planner_node:
     # wall time (not use_sim_time): its wait for the step's beliefs must tick while lock-step holds the sim clock
     scenario: room        # set from run.scenario
     mode: active          # active, inactive (w_active = 0) or comfort; make run runs active and inactive
+    robot_distance_bands: false   # as the estimator's: the learned-model humans' errors do not grow near the robot

@@ -49,9 +49,11 @@ estimator_node:
     num_personalities: null
     likelihood: null
     crowd_level: null
+    robot_distance_bands: null   # ORCA humans: the population the bands are calibrated on
 
 planner_node:
   ros__parameters:
+    robot_distance_bands: null
     mode: active          # crowd_study.play --robot comfort: comfort mode with the player as the user
     sync: latest
     time_budget_s: 0.2

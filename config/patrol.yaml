@@ -17,6 +17,10 @@ sim_node:
     motion_model: null
     heading_noise_rad: null
 
+estimator_node:
+  ros__parameters:        # ORCA humans: the population the robot-distance bands are calibrated on
+    robot_distance_bands: null
+
 planner_node: null
 
 patrol_node:

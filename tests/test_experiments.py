@@ -65,6 +65,13 @@ def test_run_configs_parse_and_carry_the_run() -> None:
         beliefs_recorded = any(t.name == 'personality/beliefs' for t in parsed.record)
         assert beliefs_recorded != spec.crowd_level  # a crowd-level estimator publishes none
         assert config['estimator_node']['ros__parameters']['crowd_level'] == spec.crowd_level
+        # the likelihood widens near the robot only for the humans the bands were calibrated on (ORCA)
+        bands = spec.motion_model == 'orca'
+        assert config['estimator_node']['ros__parameters']['robot_distance_bands'] is bands
+        assert config['planner_node']['ros__parameters']['robot_distance_bands'] is bands
+    assert {s.motion_model for s in specs} == {'learned', 'orca'}
+    with pytest.raises(experiment_plan.ExperimentError, match="'social_force' is not one of learned, orca"):
+        experiment_plan.distance_bands_for('social_force')
     patrol = experiment_plan.run_config(specs[0], PATROL, TINY, ['sim_node.model_path=/m.pt', 'run.graph_timeout_s=9'])
     assert 'mode' not in patrol['patrol_node']['ros__parameters']
     assert patrol['sim_node']['ros__parameters']['model_path'] == '/m.pt' and patrol['run']['graph_timeout_s'] == 9

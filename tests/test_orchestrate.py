@@ -48,7 +48,10 @@ def test_patrol_and_game_are_overlays_of_the_one_graph_definition() -> None:
     params = orchestrate_config.node_parameters(patrol, Path('/tmp/bag'))
     assert 'planner_node' not in params and 'motion_model' not in params['sim_node']   # ORCA humans, the default
     default = orchestrate_config.parse_config(orchestrate_config.load_config(REPO / 'config' / 'default.yaml'))
-    assert params['estimator_node'] == orchestrate_config.node_parameters(default, Path('/tmp/bag'))['estimator_node']
+    default_estimator = orchestrate_config.node_parameters(default, Path('/tmp/bag'))['estimator_node']
+    # the one difference: ORCA people are the bands' own population, learned-model humans are not
+    assert default_estimator.pop('robot_distance_bands') is False and 'robot_distance_bands' not in params['estimator_node']
+    assert params['estimator_node'] == default_estimator
 
 
 def test_an_overlay_merges_mappings_replaces_the_rest_and_null_removes(tmp_path: Path) -> None:

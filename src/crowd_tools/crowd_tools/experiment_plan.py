@@ -41,6 +41,22 @@ class ExperimentError(CrowdToolsError):
     """A bad preset, controller or option; the message names it."""
 
 
+# Whether the likelihood widens near the robot (the estimator's and the planner's
+# robot_distance_bands), by what the simulated humans are. The bands are calibrated on ORCA people,
+# whose reactions to a close robot the model predicts 2-3 times worse; learned-model humans react
+# by the model itself, and their errors do not grow near the robot (error_by_distance.json: ratios
+# 0.75-1.31 of the far band's), so there the bands would only discount good evidence.
+DISTANCE_BANDS_BY_MOTION_MODEL = {'learned': False, 'orca': True}
+
+
+def distance_bands_for(motion_model: str) -> bool:
+    """robot_distance_bands for humans moved by ``motion_model`` (learned or orca)."""
+    if motion_model not in DISTANCE_BANDS_BY_MOTION_MODEL:
+        msg = f'motion model {motion_model!r} is not one of {", ".join(DISTANCE_BANDS_BY_MOTION_MODEL)}'
+        raise ExperimentError(msg)
+    return DISTANCE_BANDS_BY_MOTION_MODEL[motion_model]
+
+
 @dataclass(frozen=True)
 class Preset:
     """How much of the paper's experiments one command runs."""
@@ -151,9 +167,10 @@ def run_config(spec: RunSpec, controller: Controller, preset: Preset, sets: Sequ
     # recorder logs unstamped messages at the latest stamp seen, so a wall-clock stamp would skew
     # the bag. The controller stays on wall time: its input-wait timer must tick while lock-step
     # holds the sim clock still (it stamps its outputs with the odometry's stamp).
+    bands = distance_bands_for(spec.motion_model)
     control: dict[str, Any] = {'scenario': spec.scenario}
-    if controller.takes_mode:
-        control.update(seed=spec.seed, mode=spec.mode)
+    if controller.takes_mode:   # the planner: its information term scores as the estimator does
+        control.update(seed=spec.seed, mode=spec.mode, robot_distance_bands=bands)
     base = orchestrate_config.load_config(orchestrate.REPO_CONFIG)
     nodes = [node for node in base['run']['nodes'] if node['name'] != GRAPH_CONTROLLER]
     changes: dict[str, Any] = {
@@ -165,7 +182,8 @@ def run_config(spec: RunSpec, controller: Controller, preset: Preset, sets: Sequ
         SIM: {orchestrate_config.PARAMS_KEY: {
             'lockstep_timeout_s': preset.lockstep_timeout_s, 'crowd': spec.crowd, 'motion_model': spec.motion_model,
             'heading_noise_rad': spec.heading_noise_rad}},
-        ESTIMATOR: {orchestrate_config.PARAMS_KEY: {'scenario': spec.scenario, 'crowd_level': spec.crowd_level}},
+        ESTIMATOR: {orchestrate_config.PARAMS_KEY: {'scenario': spec.scenario, 'crowd_level': spec.crowd_level,
+                                                     'robot_distance_bands': bands}},
         GRAPH_CONTROLLER: None,
         controller.name: {orchestrate_config.PARAMS_KEY: control},
     }
