@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 from types import SimpleNamespace
@@ -293,6 +294,14 @@ def test_results_markdown_has_the_paper_tables_and_small_plots(tmp_path: Path) -
     md = experiment_report.write_results(context, specs, evaluations, tmp_path / 'RESULTS.md', tmp_path / 'results')
     text = md.read_text()
     assert 'patrol controller drives the robot in both modes' in text
+    assert '- Lock-step faults: not reported by these runs\' records.' in text
+    clean = {'lockstep_timeouts': 0, 'planner_steps': 1000, 'planner_over_budget': 0, 'planner_inputs_late': 0}
+    late = {**clean, 'lockstep_timeouts': 3, 'planner_inputs_late': 2}
+    line = experiment_report.faults_line([dataclasses.replace(per_person, faults=f) for f in (clean, clean)])
+    assert line.startswith('- Lock-step faults (run.yaml\'s `faults`, 2 of 2 runs): 0 steps') and 'no result here depends' in line
+    line = experiment_report.faults_line([dataclasses.replace(per_person, faults=f) for f in (clean, late)] + [per_person])
+    assert '2 of 3 runs): 3 steps the simulator took' in line and '2 planned without' in line and 'of 2000 planner steps' in line
+    assert line.endswith('those steps depend on the machine\'s speed and load.')
     assert '### ring' in text and '| mean over cells |' in text
     assert f'| tiny | {len(specs)} | 4 | [1, 5] | 3.0 min (measured: one invocation running every run' in text
     # the same bag stands for every seed and both modes

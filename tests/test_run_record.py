@@ -19,11 +19,14 @@ from crowd_tools import evaluate, experiment_plan, experiment_runs, experiment_t
 from crowd_tools.experiment_runs import Status
 
 
+FAULTS = {'lockstep_timeouts': 2, 'planner_steps': 5, 'planner_over_budget': 0, 'planner_inputs_late': 1}
+
+
 def _record(tmp_path: Path, config: dict[str, Any], crowd_level: bool = False) -> run_record.RunRecord:
     bag_dir = tmp_path / f'bag-{crowd_level}'
     if not bag_dir.exists():
         write_bag(bag_dir, scene_messages(categories=('aggressive', 'shy'), crowd_level=crowd_level))
-    return run_record.from_evaluation(evaluate.evaluate_bag(bag_dir), config, 'abc1234', 12.5, 20.0)
+    return run_record.from_evaluation(evaluate.evaluate_bag(bag_dir), config, 'abc1234', 12.5, 20.0, FAULTS)
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -62,6 +65,19 @@ def test_a_record_reads_back_as_it_was_written_and_rewriting_it_changes_no_byte(
     run_record.write_record(back, path)
     assert path.read_bytes() == first
     assert not list(path.parent.glob('.*'))   # no staging file left
+
+
+def test_a_record_keeps_the_runs_faults_and_one_written_before_them_reads_without(tmp_path: Path) -> None:
+    path = run_record.write_record(_record(tmp_path, {'run': {'name': 'x'}}), tmp_path / 'x.json.gz')
+    assert run_record.read_record(path).faults == FAULTS
+    body = json.loads(gzip.decompress(path.read_bytes()))
+    del body['faults']
+    path.write_bytes(gzip.compress(json.dumps(body).encode()))
+    assert run_record.read_record(path).faults is None
+    body['faults'] = ['timeouts']
+    path.write_bytes(gzip.compress(json.dumps(body).encode()))
+    with pytest.raises(run_record.RecordError, match='x.json.gz: malformed record: TypeError: faults'):
+        run_record.read_record(path)
 
 
 def test_a_bad_record_is_refused_naming_the_file(tmp_path: Path, capsys) -> None:

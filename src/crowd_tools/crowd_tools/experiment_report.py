@@ -160,6 +160,25 @@ def refuse_dirty_tree(allow_dirty: bool) -> None:
                               f'or pass --allow-dirty for a development report marked +dirty')
 
 
+def faults_line(records: Sequence[RunRecord]) -> str:
+    """The Setup line that says whether any run depended on the machine's speed or load."""
+    reported = [r.faults for r in records if r.faults is not None]
+    if not reported:
+        return '- Lock-step faults: not reported by these runs\' records.'
+    total = Counter[str]()
+    for faults in reported:
+        total.update({k: max(v, 0) for k, v in faults.items()})
+    unknown = sum(f.get('lockstep_timeouts', 0) < 0 for f in reported)
+    clean = all(f.get(k, 0) == 0 for f in reported for k in ('lockstep_timeouts', 'planner_over_budget', 'planner_inputs_late'))
+    return (f'- Lock-step faults (run.yaml\'s `faults`, {len(reported)} of {len(records)} runs): '
+            f'{total["lockstep_timeouts"]} steps the simulator took without the command or the estimate'
+            + (f' ({unknown} runs without a simulator log)' if unknown else '')
+            + f', {total["planner_inputs_late"]} planned without their stamp\'s tracks or beliefs, '
+            f'{total["planner_over_budget"]} cut by the time budget, of {total["planner_steps"]} planner steps'
+            + ('; so no result here depends on the machine\'s speed or load.' if clean and not unknown else
+               '; those steps depend on the machine\'s speed and load.'))
+
+
 @dataclass(frozen=True)
 class Context:
     """What the report says about how it was made."""
@@ -255,6 +274,7 @@ def write_results(context: Context, specs: Sequence[RunSpec], evaluations: Mappi
         '- Code of the runs (their records\' commits): ' + ', '.join(
             f'{commit[:12]}{"+dirty" if commit.endswith("+dirty") else ""} ({count} runs)' for commit, count in Counter(
                 evaluations[s.name].git_commit for s in specs if s.name in evaluations).most_common()) + '.',
+        faults_line([evaluations[s.name] for s in specs if s.name in evaluations]),
         '- Metrics (`crowd_tools.evaluate`, from the bags alone): PE = mean over P, E, N of the squared error '
         'of the expected PEN against the expressed true PEN; BE = belief entropy (nats); both at the last step, '
         'averaged over every human of the crowd, a human never observed counting with the uniform belief over the '

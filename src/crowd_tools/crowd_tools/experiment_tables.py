@@ -10,7 +10,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from crowd_bags import bag
 from personality_estimator import personality
@@ -25,15 +24,14 @@ def _evaluate(run_dir: Path) -> evaluate.Evaluation:
     return evaluate.evaluate_bag(run_dir)
 
 
-def _run_info(run_dir: Path) -> tuple[str, float | None]:
-    """(git commit, stepping wall time) from a run's run.yaml."""
-    try:
-        info = yaml.safe_load((run_dir / 'run.yaml').read_text())
-    except (OSError, yaml.YAMLError):
-        info = None
-    info = info if isinstance(info, dict) else {}
+def _run_info(run_dir: Path) -> tuple[str, float | None, dict[str, int] | None]:
+    """(git commit, stepping wall time, faults) from a run's run.yaml."""
+    info = run_data.run_info(run_dir)
     stepping = info.get('wall_s')
-    return str(info.get('git_commit', 'unknown')), float(stepping) if isinstance(stepping, (int, float)) else None
+    faults = info.get('faults')
+    counts = {str(k): int(v) for k, v in faults.items() if isinstance(v, int)} if isinstance(faults, dict) else None
+    return (str(info.get('git_commit', 'unknown')), float(stepping) if isinstance(stepping, (int, float)) else None,
+            counts)
 
 
 def evaluate_runs(specs: Sequence[RunSpec], configs: Mapping[str, Mapping[str, Any]], space: Workspace,
@@ -75,8 +73,8 @@ def record_run(spec: RunSpec, config: Mapping[str, Any], space: Workspace, recor
 def _keep(spec: RunSpec, result: evaluate.Evaluation, config: Mapping[str, Any], space: Workspace,
           records_dir: Path, timings: Mapping[str, float]) -> RunRecord:
     evaluate.write_evaluation(result, space.evaluations / spec.name, with_plots=False)
-    commit, stepping_s = _run_info(space.run_dir(spec))
-    record = run_record.from_evaluation(result, config, commit, stepping_s, timings.get(spec.name))
+    commit, stepping_s, faults = _run_info(space.run_dir(spec))
+    record = run_record.from_evaluation(result, config, commit, stepping_s, timings.get(spec.name), faults)
     if run_status(space.run_dir(spec), config)[0] is Status.COMPLETE:   # never a truncated run
         run_record.write_record(record, run_record.record_path(records_dir, spec.name))
     return record

@@ -127,10 +127,10 @@ def _metadata_counts(bag_path: Path) -> dict[str, int]:
         return {}
 
 
-def _run_info(bag_path: Path) -> dict[str, Any]:
-    """The run.yaml beside the bag ({} when there is none or it is unreadable)."""
+def run_info(run_dir: Path) -> dict[str, Any]:
+    """The run's run.yaml, as the orchestrator left it ({} when there is none or it is unreadable)."""
     try:
-        info = yaml.safe_load((bag_path.parent / 'run.yaml').read_text())
+        info = yaml.safe_load((run_dir / 'run.yaml').read_text())
     except (OSError, yaml.YAMLError):
         return {}
     return info if isinstance(info, dict) else {}
@@ -150,7 +150,7 @@ def truncation_reasons(bag_path: Path, recovery: recovery.RecoveryReport | None,
     missing = int(steps[-1] - steps[0] + 1 - len(steps))
     if missing:
         reasons.append(f'{missing} ground-truth steps missing between steps {steps[0]} and {steps[-1]}')
-    info = _run_info(bag_path)
+    info = run_info(bag_path.parent)
     if info.get('exit_code', 0) != 0:
         reasons.append(f'run.yaml: the run exited with code {info["exit_code"]}')
     recorder = ((info.get('config') or {}).get('run') or {}).get('recorder', 'recorder')

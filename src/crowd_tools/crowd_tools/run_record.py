@@ -61,6 +61,9 @@ class RunRecord:
     has_beliefs: bool
     proportion_names: tuple[str, ...]
     stages: tuple[PenStage, ...]     # early and last (evaluate.early_row)
+    # run.yaml's faults (orchestrate.run_faults: lock-step timeouts, planner steps over budget or
+    # planned without their inputs): what would make the run depend on the machine; None: not reported
+    faults: Mapping[str, int] | None = None
 
     @property
     def steps(self) -> np.ndarray:
@@ -86,7 +89,8 @@ def curve_rows(num_steps: int) -> np.ndarray:
 
 
 def from_evaluation(evaluation: evaluate.Evaluation, config: Mapping[str, Any], git_commit: str,
-                    stepping_s: float | None, total_s: float | None) -> RunRecord:
+                    stepping_s: float | None, total_s: float | None,
+                    faults: Mapping[str, int] | None = None) -> RunRecord:
     """The record of an evaluated bag."""
     data = evaluation.data
     rows = curve_rows(len(data.steps))
@@ -102,7 +106,8 @@ def from_evaluation(evaluation: evaluate.Evaluation, config: Mapping[str, Any], 
         per_step={k: np.asarray(v)[rows] for k, v in evaluation.per_step.items()},
         belief_true=np.asarray(data.belief_true, dtype=float)[rows], followed=evaluate.followed_human(data),
         true_category=np.asarray(data.true_category), three_category_crowd=bool(data.three_category_crowd),
-        has_beliefs=bool(data.has_beliefs), proportion_names=names, stages=tuple(stages))
+        has_beliefs=bool(data.has_beliefs), proportion_names=names, stages=tuple(stages),
+        faults=dict(faults) if faults is not None else None)
 
 
 def _listed(values: Any) -> Any:
@@ -132,6 +137,7 @@ def write_record(record: RunRecord, path: Path) -> Path:
         'true_category': _listed(record.true_category), 'three_category_crowd': record.three_category_crowd,
         'has_beliefs': record.has_beliefs, 'proportion_names': list(record.proportion_names),
         'stages': [{'step': s.step, 'pen': _listed(s.pen), 'category': _listed(s.category)} for s in record.stages],
+        'faults': record.faults,
     }
     path.parent.mkdir(parents=True, exist_ok=True)
     staging = path.with_name(f'.{path.name}.tmp-{os.getpid()}')
@@ -166,9 +172,18 @@ def read_record(path: Path) -> RunRecord:
             three_category_crowd=bool(body['three_category_crowd']), has_beliefs=bool(body['has_beliefs']),
             proportion_names=tuple(body['proportion_names']),
             stages=tuple(PenStage(int(s['step']), np.array(s['pen'], dtype=float).reshape(-1, 3),
-                                  np.array(s['category'], dtype=np.int64)) for s in body['stages']))
+                                  np.array(s['category'], dtype=np.int64)) for s in body['stages']),
+            faults=_faults(body.get('faults')))   # records written before faults were kept have none
     except (KeyError, TypeError, ValueError, AttributeError) as err:
         raise RecordError(f'{path}: malformed record: {type(err).__name__}: {err}') from err
+
+
+def _faults(value: Any) -> dict[str, int] | None:
+    if value is None:
+        return None
+    if not isinstance(value, dict):
+        raise TypeError(f'faults: a mapping of counts, got {type(value).__name__}')
+    return {str(k): int(v) for k, v in value.items()}
 
 
 def record_path(records_dir: Path, name: str) -> Path:
