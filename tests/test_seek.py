@@ -39,7 +39,8 @@ def test_a_stranger_is_sought_before_a_known_person_and_a_near_one_before_a_far_
     row = seeker.choose(0.0, ids, np.array([[9.0, 0.0], [3.0, 0.0]]), np.stack([STRANGER, STRANGER]), robot)
     assert row == 1
     rates = seeker.rates(np.array([[9.0, 0.0], [3.0, 0.0]]), np.stack([STRANGER, STRANGER]), robot)
-    expected = (math.log(M) - 1.0) / (np.array([9.0, 3.0]) / 1.5 + 10.0)   # entropy left / (travel + probe)
+    left = math.log(M) - SeekConfig().seek_known_entropy_nats
+    expected = left / (np.array([9.0, 3.0]) / 1.5 + 10.0)   # entropy left / (travel + probe)
     assert rates == pytest.approx(expected)
 
 

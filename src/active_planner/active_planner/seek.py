@@ -37,7 +37,9 @@ class SeekConfig:
     """When and whom the active robot seeks (field names double as planner-node ROS parameters)."""
 
     seek: bool = param(True, "active mode: steer the carrot toward the tracked person most worth probing (belief entropy per second of travel and probing); off: the waypoint loop or goal only")
-    seek_known_entropy_nats: float = param(1.0, "a person whose belief entropy is below this counts as known and is not sought (nats; a stranger has log M)")
+    # 1 nat let the active robot leave people there and lose them: its final entropies settled at
+    # 0.81-1.01 nats in the ring with one person, where the passive robot passing by reached 0-0.3
+    seek_known_entropy_nats: float = param(0.25, "a person whose belief entropy is below this counts as known and is not sought (nats; a stranger has log M)")
     seek_probe_time_s: float = param(10.0, "the time to probe a person, added to the travel time in the information rate (s)")
     seek_standoff_m: float = param(1.5, "the carrot lies this far ahead of the sought person along their walking direction (m)")
     seek_switch_ratio: float = param(1.25, "another person is sought only when their rate exceeds the sought one's this many times (no dithering)")
