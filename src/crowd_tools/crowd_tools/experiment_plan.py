@@ -170,7 +170,11 @@ def run_config(spec: RunSpec, controller: Controller, preset: Preset, sets: Sequ
     bands = distance_bands_for(spec.motion_model)
     control: dict[str, Any] = {'scenario': spec.scenario}
     if controller.takes_mode:   # the planner: its information term scores as the estimator does
-        control.update(seed=spec.seed, mode=spec.mode, robot_distance_bands=bands)
+        # and its wait for a stamp's beliefs is a stall guard too, as the sim's wait for the command
+        # (at the node's 0.5 s a busy host made 1-2 steps per run plan without them), half of it so
+        # that the plan still meets the sim's wait
+        control.update(seed=spec.seed, mode=spec.mode, robot_distance_bands=bands,
+                       beliefs_wait_s=preset.lockstep_timeout_s / 2)
     base = orchestrate_config.load_config(orchestrate.REPO_CONFIG)
     nodes = [node for node in base['run']['nodes'] if node['name'] != GRAPH_CONTROLLER]
     changes: dict[str, Any] = {
