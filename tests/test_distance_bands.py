@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 from crowd_sim_node.simulation import SimConfig, Simulation
-from crowd_tools.calibrate import band_statistics
+from crowd_tools.calibrate import band_statistics, own_errors_by_distance
 from personality_estimator.errors import ConfigError, EstimatorError
 from personality_estimator.estimator import EstimatorConfig, Observation, PersonalityEstimator
 from personality_estimator.likelihood import (RobotDistanceBands, banded_log_likelihood, banded_pairwise_divergence,
@@ -113,3 +113,21 @@ def test_band_statistics_find_the_wider_errors_near_the_robot():
         assert row["alpha_ratio"] == pytest.approx(5.0, rel=0.15)
     assert rows[2]["speed_scale_ratio"] == pytest.approx(1.0, rel=0.15)
     assert rows[3]["speed_scale_ratio"] == 1.0 and rows[3]["alpha_ratio"] == 1.0
+
+
+def test_errors_by_wall_distance_measure_from_the_nearest_wall():
+    model = BehaviourModel(ModelConfig(state_hidden=8, ray_channels=2, ray_code_size=8, neighbour_hidden=8,
+                                       latent_size=8, head_hidden=8, filter_hidden=8))
+    samples = {}
+    for to in ("robot", "wall"):
+        sim = Simulation(SimConfig(scenario="room", num_humans=6, seed=3))
+        samples[to] = own_errors_by_distance(model, sim, lambda: np.zeros(2), 12, to=to)
+    assert samples["wall"].shape == samples["robot"].shape and len(samples["wall"]) > 0
+    # the same people at the same steps: only the distance column differs
+    np.testing.assert_allclose(samples["wall"][:, 1:], samples["robot"][:, 1:])
+    assert (samples["wall"][:, 0] >= 0).all() and (samples["wall"][:, 0] <= 18.0).all()   # the room is 36 m wide
+    assert not np.allclose(samples["wall"][:, 0], samples["robot"][:, 0])
+    rows = band_statistics(samples["wall"], (0.75, 1.5, 3.0), label="wall_m")
+    assert [row["wall_m"] for row in rows] == ["0-0.75", "0.75-1.5", "1.5-3", "3-inf"]
+    with pytest.raises(EstimatorError, match="to must be robot or wall, got 'door'"):
+        own_errors_by_distance(model, Simulation(SimConfig(scenario="room", num_humans=1)), lambda: None, 1, to="door")

@@ -146,12 +146,14 @@ def integrated_autocorrelation(tracks: Sequence[np.ndarray]) -> float:
 
 
 def own_errors_by_distance(model: BehaviourModel, sim: Simulation, command: Any, steps: int,
-                           on_step: Any = None) -> np.ndarray:
-    """(S, 4): distance to the robot when predicted (m), speed error (predicted - observed, m/s),
-    cosine loss and observed speed (m/s) of every tracked person's next velocity at their own
-    personality, over `steps` steps of `sim` with the robot driven by `command()` (map-frame
-    velocity); `on_step(observation)` is called on each step before the robot moves (e.g. a
-    planner beside it, which then drives the robot itself: `command` returns None)."""
+                           on_step: Any = None, to: str = "robot") -> np.ndarray:
+    """(S, 4): distance to the robot (`to` "robot") or to the nearest wall ("wall") when predicted (m),
+    speed error (predicted - observed, m/s), cosine loss and observed speed (m/s) of every tracked
+    person's next velocity at their own personality, over `steps` steps of `sim` with the robot
+    driven by `command()` (map-frame velocity); `on_step(observation)` is called on each step before
+    the robot moves (e.g. a planner beside it, which then drives the robot itself: `command` returns None)."""
+    if to not in ("robot", "wall"):
+        raise EstimatorError(f"own_errors_by_distance: to must be robot or wall, got {to!r}")
     own = own_personality_estimator(model, sim)
     samples: list[tuple[float, float, float, float]] = []
     distance_then: dict[int, float] = {}
@@ -166,7 +168,9 @@ def own_errors_by_distance(model: BehaviourModel, sim: Simulation, command: Any,
                 speed, guess_speed = float(np.linalg.norm(seen)), float(np.linalg.norm(guess))
                 cosine = float(np.dot(seen, guess)) / max(speed * guess_speed, 1e-9)
                 samples.append((distance_then[person], guess_speed - speed, 1.0 - cosine, speed))
-        distance_then = {p: float(np.linalg.norm(sim.positions[p] - sim.robot_position)) for p in ids.tolist()}
+        distance = (sim.walls.distance_to(sim.positions[ids]) if to == "wall"
+                    else np.linalg.norm(sim.positions[ids] - sim.robot_position, axis=1))
+        distance_then = dict(zip(ids.tolist(), distance.tolist()))
         own.update(obs)
         if on_step is not None:
             on_step(obs)
@@ -176,18 +180,20 @@ def own_errors_by_distance(model: BehaviourModel, sim: Simulation, command: Any,
     return np.array(samples, dtype=float).reshape(-1, 4)
 
 
-def band_statistics(samples: np.ndarray, edges_m: Sequence[float] = DISTANCE_BAND_EDGES_M) -> list[dict[str, Any]]:
-    """Per band of `own_errors_by_distance`'s samples: count, Cauchy speed scale (m/s), heading sharpness
-    (1 / mean cosine loss of people faster than MIN_FACING_SPEED_MPS), and both as ratios to the last band
-    (speed_scale_ratio > 1 and alpha_ratio > 1: wider errors than beyond the last edge)."""
+def band_statistics(samples: np.ndarray, edges_m: Sequence[float] = DISTANCE_BAND_EDGES_M,
+                    label: str = "robot_m") -> list[dict[str, Any]]:
+    """Per band of `own_errors_by_distance`'s samples (its `label` column names the band): count, Cauchy
+    speed scale (m/s), heading sharpness (1 / mean cosine loss of people faster than MIN_FACING_SPEED_MPS),
+    and both as ratios to the last band (speed_scale_ratio > 1 and alpha_ratio > 1: wider errors than
+    beyond the last edge)."""
     bounds = [0.0, *edges_m, np.inf]
     rows: list[dict[str, Any]] = []
     for low, high in zip(bounds[:-1], bounds[1:]):
         inside = (samples[:, 0] >= low) & (samples[:, 0] < high)
         moving = inside & (samples[:, 3] >= MIN_FACING_SPEED_MPS)
-        rows.append(dict(robot_m=f"{low:g}-{high:g}", samples=int(inside.sum()),
-                         speed_scale_mps=cauchy_scale(samples[inside, 1]) if inside.sum() > 2 else float("nan"),
-                         heading_alpha=1.0 / max(float(samples[moving, 2].mean()), 1e-9) if moving.any() else float("nan")))
+        rows.append({label: f"{low:g}-{high:g}", "samples": int(inside.sum()),
+                     "speed_scale_mps": cauchy_scale(samples[inside, 1]) if inside.sum() > 2 else float("nan"),
+                     "heading_alpha": 1.0 / max(float(samples[moving, 2].mean()), 1e-9) if moving.any() else float("nan")})
     far = rows[-1]
     for row in rows:
         row["speed_scale_ratio"] = row["speed_scale_mps"] / far["speed_scale_mps"]
