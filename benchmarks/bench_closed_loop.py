@@ -78,16 +78,23 @@ def crowd_metrics(loop: Loop, n: int) -> tuple[float, float, float]:
             float(seen.mean()))
 
 
+def band_overrides(humans: str, overrides: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """The estimator's and the rollout's overrides with robot_distance_bands as the experiments set it for
+    `humans` (`distance_bands_for`); a `--set` of it wins."""
+    bands = {"robot_distance_bands": distance_bands_for(humans)}
+    return {section: {**bands, **overrides[section]} for section in ("estimator", "rollout")}
+
+
 def run_one(job: tuple[str, int, str, int, str, int, dict[str, dict[str, Any]], str | None]) -> dict[str, Any]:
     scenario, n, humans, seed, mode, steps, overrides, model_path = job
     torch.set_num_threads(1)
     model, metadata, _ = shipped(model_path)
     planner_config = PlannerConfig(mode=mode, seed=seed, **overrides["planner"])
-    bands = {"robot_distance_bands": distance_bands_for(humans)}   # as the experiments set them; --set overrides
-    loop = Loop(scenario, n, model, metadata, planner_config, RolloutConfig(**{**bands, **overrides["rollout"]}),
+    banded = band_overrides(humans, overrides)
+    loop = Loop(scenario, n, model, metadata, planner_config, RolloutConfig(**banded["rollout"]),
                 seed=seed, learned_humans=humans == "learned", costs=CostConfig(**overrides["costs"]),
                 coverage=CoverageConfig(**overrides["coverage"]), seek=SeekConfig(**overrides["seek"]),
-                estimator={**bands, **overrides["estimator"]})
+                estimator=banded["estimator"])
     interactions, evaded, contacts, walls, curve = 0, 0, [], [], []
     started = time.perf_counter()
     for step in range(steps):
@@ -194,10 +201,10 @@ def main() -> None:
     print_table(summary)
     rows = ([{"section": "run", **r} for r in runs] + [{"section": "cell", **c} for c in cells]
             + [{"section": "summary", **s} for s in summary])
-    bands = {humans: overrides["estimator"].get("robot_distance_bands", distance_bands_for(humans))
+    bands = {humans: {section: values["robot_distance_bands"] for section, values in band_overrides(humans, overrides).items()}
              for humans in args.humans.split(",")}
     meta = dict(steps=args.steps, seeds=args.seeds, overrides=overrides, model=args.model or "shipped",
-                estimator_robot_distance_bands=bands,
+                robot_distance_bands=bands,   # per humans and section: what the runs used (rollout= below is --set's only)
                 jobs=args.jobs, duration_s=time.perf_counter() - started,
                 planner=PlannerConfig(**overrides["planner"]).__dict__, costs=CostConfig(**overrides["costs"]).__dict__,
                 rollout=RolloutConfig(**overrides["rollout"]).__dict__,
