@@ -115,7 +115,7 @@ class ActivePlanner:
         self._stamp = obs.stamp_s
         if self.coverage.config.w_coverage > 0 or self._explores():   # else no map work on the hot path
             self.coverage.update(obs.stamp_s, np.asarray(obs.robot_position, dtype=float), ids, obs.positions,
-                                 obs.velocities, self.seeker.information_left(np.asarray(obs.log_beliefs, dtype=float)))
+                                 obs.velocities, self.seeker.worth_finding(np.asarray(obs.log_beliefs, dtype=float)))
         hist, velocities = self.histories.arrays(ids, np.asarray(obs.velocities, dtype=float).reshape(-1, 2),
                                                  np.asarray(obs.robot_velocity, dtype=float))
         world = CrowdWorld(torch.as_tensor(hist, dtype=torch.float32), torch.as_tensor(velocities, dtype=torch.float32),

@@ -40,6 +40,9 @@ class SeekConfig:
     # 1 nat let the active robot leave people there and lose them: its final entropies settled at
     # 0.81-1.01 nats in the ring with one person, where the passive robot passing by reached 0-0.3
     seek_known_entropy_nats: float = param(0.25, "a person whose belief entropy is below this counts as known and is not sought (nats; a stranger has log M)")
+    # the coverage map's worth at 0.25 too: a large crowd's lost people then each kept 0.75 nats more,
+    # summed over the 20-odd out of view (ring, 30 humans: explored 666 of 1,000 steps, sought 11 people)
+    seek_find_known_entropy_nats: float = param(1.0, "what finding people not in view is worth (the coverage map: strangers and people lost from view) counts belief entropy above this (nats)")
     seek_probe_time_s: float = param(10.0, "the time to probe a person, added to the travel time in the information rate (s)")
     seek_standoff_m: float = param(1.5, "the carrot lies this far ahead of the sought person along their walking direction (m)")
     seek_switch_ratio: float = param(1.25, "another person is sought only when their rate exceeds the sought one's this many times (no dithering)")
@@ -48,10 +51,16 @@ class SeekConfig:
     seek_explore: bool = param(True, "active mode: also weigh looking for people not in view (the coverage map's best cell, in nats/s like a person) against seeking one in view")
 
     def validate(self) -> None:
-        require_positive(self, ("seek_known_entropy_nats", "seek_probe_time_s", "seek_standoff_m", "seek_radius_m",
+        require_positive(self, ("seek_known_entropy_nats", "seek_find_known_entropy_nats", "seek_probe_time_s", "seek_standoff_m", "seek_radius_m",
                                 "seek_give_up_s"))
         if not (math.isfinite(self.seek_switch_ratio) and self.seek_switch_ratio >= 1.0):
             raise PlannerError(f"seek_switch_ratio: must be finite and >= 1, got {self.seek_switch_ratio}")
+
+
+def _entropy_above(log_beliefs: np.ndarray, level_nats: float) -> np.ndarray:
+    entropy = belief.entropy(torch.as_tensor(np.asarray(log_beliefs, dtype=float))).numpy()
+    above: np.ndarray = np.maximum(entropy - level_nats, 0.0)
+    return above
 
 
 class Seeker:
@@ -71,13 +80,16 @@ class Seeker:
 
     def information_left(self, log_beliefs: np.ndarray) -> np.ndarray:
         """(N,) nats: each person's belief entropy above `seek_known_entropy_nats` (0 for the known)."""
-        entropy = belief.entropy(torch.as_tensor(np.asarray(log_beliefs, dtype=float))).numpy()
-        left: np.ndarray = np.maximum(entropy - self.config.seek_known_entropy_nats, 0.0)
-        return left
+        return _entropy_above(log_beliefs, self.config.seek_known_entropy_nats)
+
+    def worth_finding(self, log_beliefs: np.ndarray) -> np.ndarray:
+        """(N,) nats: what finding each person again once lost from view is worth, their belief entropy
+        above `seek_find_known_entropy_nats`."""
+        return _entropy_above(log_beliefs, self.config.seek_find_known_entropy_nats)
 
     def stranger_nats(self, num_personalities: int) -> float:
-        """What is left to learn about a person never met (the prior's entropy above the known level)."""
-        return max(math.log(max(num_personalities, 1)) - self.config.seek_known_entropy_nats, 0.0)
+        """What finding a person never met is worth (the prior's entropy above `seek_find_known_entropy_nats`)."""
+        return max(math.log(max(num_personalities, 1)) - self.config.seek_find_known_entropy_nats, 0.0)
 
     def rates(self, positions: np.ndarray, log_beliefs: np.ndarray,
               robot_position: np.ndarray) -> np.ndarray:
