@@ -102,7 +102,38 @@ def test_the_target_is_in_the_way_of_a_walking_person_and_beside_a_standing_one(
     assert standing == pytest.approx([2.5, 0.0])
 
 
-@pytest.mark.parametrize("field, value", [("seek_probe_time_s", 0.0), ("seek_standoff_m", math.nan),
+def between(low: float, high: float) -> np.ndarray:
+    """A belief whose entropy lies between `low` and `high` nats."""
+    for weight in np.linspace(0.5, 0.999, 200):
+        probabilities = np.full(M, (1.0 - weight) / (M - 1))
+        probabilities[0] = weight
+        if low < float(entropy(torch.as_tensor(np.log(probabilities)))) < high:
+            return np.log(probabilities)
+    raise AssertionError("no such belief")
+
+
+def test_a_person_nearly_known_is_probed_in_view_but_not_hunted_for_once_lost() -> None:
+    config = SeekConfig(seek_known_entropy_nats=0.25, seek_find_known_entropy_nats=1.0)
+    seeker = Seeker(config, robot_speed_mps=1.5)
+    nearly = between(0.4, 0.9)
+    assert float(seeker.information_left(nearly[None])[0]) > 0.0       # still worth probing while in view
+    assert float(seeker.worth_finding(nearly[None])[0]) == 0.0         # not worth looking for
+    assert float(seeker.worth_finding(STRANGER[None])[0]) == pytest.approx(math.log(M) - 1.0)
+    assert seeker.stranger_nats(M) == pytest.approx(math.log(M) - 1.0)
+    # the active planner's map holds nothing for them once they are out of view (at one level: what was left)
+    lost = {}
+    for find_level in (1.0, 0.25):
+        planner = ActivePlanner(PlannerConfig(num_samples=16), CostConfig(), ComfortConfig(), make_scenario("room"),
+                                ConstantVelocityCrowd(), seek=SeekConfig(seek_find_known_entropy_nats=find_level))
+        planner.plan(observation(0.0, START, START + np.array([-6.0, 0.0]), nearly))
+        planner.plan(PlannerObservation(0.25, START, np.zeros(2), 0.0, np.zeros(0, dtype=int), np.zeros((0, 2)),
+                                        np.zeros((0, 2)), np.zeros((0, M))))
+        lost[find_level] = planner.coverage.lost_nats
+    assert lost[1.0] == 0.0
+    assert lost[0.25] == pytest.approx(float(seeker.information_left(nearly[None])[0]))
+
+
+@pytest.mark.parametrize("field, value", [("seek_probe_time_s", 0.0), ("seek_find_known_entropy_nats", 0.0), ("seek_standoff_m", math.nan),
                                           ("seek_switch_ratio", 0.5), ("seek_give_up_s", -1.0)])
 def test_bad_parameters_are_refused_by_name(field: str, value: float) -> None:
     with pytest.raises(PlannerError, match=field):

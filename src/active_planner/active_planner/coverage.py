@@ -11,9 +11,9 @@ by 0.96 rad in 300 steps, carrying cells out through the walls where no robot co
 
 What the people not in view are worth, in nats: the people not met yet, each at a stranger's
 worth, plus what is left to learn about the people met but lost from view (their entropy above
-the known level when last seen). The people not met yet are the crowd's density times the ground
-not looked at, the density being the people met over the ground looked at, both within
-`density_memory_s`: who is in a crowd changes more slowly than where they are, and with the
+the seeking layer's finding level, `seek_find_known_entropy_nats`, when last seen). The people
+not met yet are the crowd's density times the ground not looked at, the density being the people
+met over the ground looked at, both within `density_memory_s`: who is in a crowd changes more slowly than where they are, and with the
 short `forget_s` window the ground looked at shrank to the disc around a person the robot
 stayed with, so one person read as a crowd (ring, one human: the robot left the only person to
 look for others). Each person counts once however long the robot stays with them. Before the
