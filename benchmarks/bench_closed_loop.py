@@ -11,7 +11,9 @@ sample. Everything runs in-process (simulator, estimator, planner on one torch t
 last step over every human of the crowd (a human never observed counts with the uniform
 belief) and their means over every 10th step (PE_mean, BE_mean: how fast the beliefs
 converge, the paper's curves), #Itr = pair-steps closer than 0.3 d_H among the robot and the humans it tracks,
-collisions = robot-human contact onsets, evaded = steps on which the planner's evasive step fired.
+collisions = robot-human contact onsets, evaded = steps on which the planner's evasive step fired,
+explored / sought = steps on which the seeking layer sent the carrot to the coverage map's best
+cell / to a tracked person (the active robot's; 0 for the inactive one).
 Rows: one per run, one per cell (mean paired difference with its 95 % t-interval, reductions as in RESULTS.md), and the mean over cells.
 The robot-distance bands follow the humans as in the experiments (`distance_bands_for`: off for
 learned-model humans, on for ORCA) unless `--set` names them.
@@ -95,12 +97,14 @@ def run_one(job: tuple[str, int, str, int, str, int, dict[str, dict[str, Any]], 
                 seed=seed, learned_humans=humans == "learned", costs=CostConfig(**overrides["costs"]),
                 coverage=CoverageConfig(**overrides["coverage"]), seek=SeekConfig(**overrides["seek"]),
                 estimator=banded["estimator"])
-    interactions, evaded, contacts, walls, curve = 0, 0, [], [], []
+    interactions, evaded, explored, sought, contacts, walls, curve = 0, 0, 0, 0, [], [], []
     started = time.perf_counter()
     for step in range(steps):
         result, wall, _ = loop.step()
         walls.append(wall)
         evaded += int(result.evaded)
+        explored += int(result.exploring)
+        sought += int(result.sought_id >= 0)
         sim = loop.sim
         visible = np.zeros(n, dtype=bool)
         visible[sim.visible_humans()] = True
@@ -111,7 +115,8 @@ def run_one(job: tuple[str, int, str, int, str, int, dict[str, dict[str, Any]], 
     pe, be, seen = crowd_metrics(loop, n)
     return dict(scenario=scenario, N=n, humans=humans, seed=seed, mode=mode, steps=steps,
                 PE=pe, BE=be, PE_mean=float(np.mean([c[0] for c in curve])), BE_mean=float(np.mean([c[1] for c in curve])),
-                itr=interactions, collisions=int(onsets(np.array(contacts)).sum()), evaded=evaded, seen=seen,
+                itr=interactions, collisions=int(onsets(np.array(contacts)).sum()), evaded=evaded,
+                explored=explored, sought=sought, seen=seen,
                 planner_p50_ms=float(np.median(walls) * 1e3), wall_s=time.perf_counter() - started)
 
 
@@ -138,6 +143,8 @@ def cell_rows(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 row["itr_active"], row["itr_inactive"] = float(active.mean()), float(inactive.mean())
         row["collisions"] = sum(by_mode[m][s]["collisions"] for m in by_mode for s in seeds)
         row["evaded"] = sum(by_mode[m][s]["evaded"] for m in by_mode for s in seeds)
+        for count in ("explored", "sought"):
+            row[f"{count}_active"] = float(np.mean([by_mode["active"][s][count] for s in seeds]))
         row["planner_p50_ms_active"] = float(np.median([by_mode["active"][s]["planner_p50_ms"] for s in seeds]))
         rows.append(row)
     return rows
