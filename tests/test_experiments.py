@@ -72,6 +72,7 @@ def test_run_configs_parse_and_carry_the_run() -> None:
         assert config['planner_node']['ros__parameters']['robot_distance_bands'] is bands
         # lock-step never plans without its stamp's beliefs on a merely busy host
         assert config['planner_node']['ros__parameters']['beliefs_wait_s'] == TINY.lockstep_timeout_s / 2
+        assert config['estimator_node']['ros__parameters']['odometry_wait_s'] == TINY.lockstep_timeout_s / 2
     assert {s.motion_model for s in specs} == {'learned', 'orca'}
     with pytest.raises(experiment_plan.ExperimentError, match="'social_force' is not one of learned, orca"):
         experiment_plan.distance_bands_for('social_force')

@@ -176,7 +176,7 @@ def test_the_planner_graph_gives_the_same_bag_under_a_cpu_hog(tmp_path: Path) ->
         hog.start()
     try:
         sets = ('--set', 'planner_node.time_budget_s=0.001', '--set', 'sim_node.lockstep_timeout_s=20.0',
-                '--set', 'planner_node.beliefs_wait_s=10.0')
+                '--set', 'planner_node.beliefs_wait_s=10.0', '--set', 'estimator_node.odometry_wait_s=10.0')
         procs = [_start(tmp_path, name, 4, 30, *sets, humans=5, config='default.yaml') for name in ('a', 'b')]
         outputs = [_finish(proc) for proc in procs]
     finally:

@@ -40,9 +40,13 @@ def test_sim_node_rejects_invalid_parameters_by_name(ros, params, match):
         make(ros, SimNode, **params)
 
 
-def test_estimator_node_rejects_invalid_parameters_by_name(ros):
-    with pytest.raises(ConfigError, match="likelihood"):
-        make(ros, EstimatorNode, likelihood="psychic")
+@pytest.mark.parametrize("params,match", [
+    ({"likelihood": "psychic"}, "likelihood"),
+    ({"odometry_wait_s": 0.0}, "odometry_wait_s"),
+])
+def test_estimator_node_rejects_invalid_parameters_by_name(ros, params, match):
+    with pytest.raises(ConfigError, match=match):
+        make(ros, EstimatorNode, **params)
 
 
 def test_a_misspelt_parameter_stops_the_node_naming_the_closest_one(ros):

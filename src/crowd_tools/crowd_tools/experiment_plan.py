@@ -186,8 +186,10 @@ def run_config(spec: RunSpec, controller: Controller, preset: Preset, sets: Sequ
         SIM: {orchestrate_config.PARAMS_KEY: {
             'lockstep_timeout_s': preset.lockstep_timeout_s, 'crowd': spec.crowd, 'motion_model': spec.motion_model,
             'heading_noise_rad': spec.heading_noise_rad}},
+        # the estimator's wait for a stamp's odometry too: past it the tracks go with an earlier one
         ESTIMATOR: {orchestrate_config.PARAMS_KEY: {'scenario': spec.scenario, 'crowd_level': spec.crowd_level,
-                                                     'robot_distance_bands': bands}},
+                                                     'robot_distance_bands': bands,
+                                                     'odometry_wait_s': preset.lockstep_timeout_s / 2}},
         GRAPH_CONTROLLER: None,
         controller.name: {orchestrate_config.PARAMS_KEY: control},
     }

@@ -33,7 +33,6 @@ from .scenarios import open_world
 INPUT_QOS = topics.profile(topics.Qos.STATE)
 OUTPUT_QOS = topics.profile(topics.Qos.STATE)
 LATCHED_QOS = topics.profile(topics.Qos.LATCHED)
-PAIRING_WAIT_S = 0.5  # release a tracks message whose odometry never came after this wall time
 LOG_THROTTLE_S = 5.0
 
 
@@ -47,6 +46,9 @@ class EstimatorNodeConfig:
     map_topic: str = param("", "a latched nav_msgs/OccupancyGrid topic (e.g. /map) whose occupied cells are the walls; empty = the configured walls")
     max_clock_skew_s: float = param(5.0, "refuse an input stamped more than this ahead of the node's clock (s); 0 = no check")
     torch_threads: int = param(1, "torch intra-op threads (the graph shares few cores)")
+    # a lock-step run waits as long as the simulator does: at 0.5 s a busy host paired a tracks
+    # message with the step before's odometry, and one person's belief differed between two runs
+    odometry_wait_s: float = param(0.5, "a tracks message whose odometry of the same stamp has not come within this wall time is used with the latest earlier odometry (s)")
 
     def validate(self) -> None:
         if self.min_crowd_size < 1 or self.torch_threads < 1:
@@ -54,6 +56,8 @@ class EstimatorNodeConfig:
                               f"{self.torch_threads}")
         if not (math.isfinite(self.max_clock_skew_s) and self.max_clock_skew_s >= 0):
             raise ConfigError(f"max_clock_skew_s: must be finite and >= 0, got {self.max_clock_skew_s}")
+        if not (math.isfinite(self.odometry_wait_s) and self.odometry_wait_s > 0):
+            raise ConfigError(f"odometry_wait_s: must be finite and > 0, got {self.odometry_wait_s}")
 
 
 PARAMETERS = parameter_defaults(EstimatorNodeConfig, EstimatorConfig)   # what the orchestrator checks a run against
@@ -89,7 +93,7 @@ class EstimatorNode(Node):
         if self.settings.map_topic:   # no walls until the map comes: a built-in world's would be phantoms
             self.estimator.use_walls(open_world().walls)
             self.create_subscription(OccupancyGrid, self.settings.map_topic, self.on_map, LATCHED_QOS)
-        self.create_timer(PAIRING_WAIT_S / 2, self.on_pairing_timer)
+        self.create_timer(self.settings.odometry_wait_s / 2, self.on_pairing_timer)
         self.get_logger().info(f"estimating over {description}; crowd_level={self.settings.crowd_level}")
 
     def acceptable(self, topic: str, header: Header, check_stamp: bool = True) -> bool:
@@ -126,7 +130,7 @@ class EstimatorNode(Node):
             self.process(tracks, odometry)
 
     def on_pairing_timer(self) -> None:
-        if self.pairing.num_pending and time.monotonic() - self.last_tracks_wall > PAIRING_WAIT_S:
+        if self.pairing.num_pending and time.monotonic() - self.last_tracks_wall > self.settings.odometry_wait_s:
             for tracks, odometry in self.pairing.drain():
                 self.process(tracks, odometry)
 
