@@ -46,8 +46,8 @@ class EstimatorNodeConfig:
     map_topic: str = param("", "a latched nav_msgs/OccupancyGrid topic (e.g. /map) whose occupied cells are the walls; empty = the configured walls")
     max_clock_skew_s: float = param(5.0, "refuse an input stamped more than this ahead of the node's clock (s); 0 = no check")
     torch_threads: int = param(1, "torch intra-op threads (the graph shares few cores)")
-    # a lock-step run waits as long as the simulator does: at 0.5 s a busy host paired a tracks
-    # message with the step before's odometry, and one person's belief differed between two runs
+    # a lock-step run waits as long as the simulator does: past the wait a busy host would pair a
+    # tracks message with the step before's odometry, and the estimate would depend on its load
     odometry_wait_s: float = param(0.5, "a tracks message whose odometry of the same stamp has not come within this wall time is used with the latest earlier odometry (s)")
 
     def validate(self) -> None:
