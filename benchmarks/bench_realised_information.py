@@ -28,8 +28,8 @@ import torch
 from _common import print_table, write_result
 from active_planner.planner_io import PlannerConfig
 from active_planner.rollout import RolloutConfig
+from bench_closed_loop import band_overrides
 from bench_planner import Loop, shipped
-from crowd_tools.experiment_plan import distance_bands_for
 from personality_estimator import belief
 from personality_estimator.units import DT_S
 from tqdm import tqdm
@@ -44,10 +44,9 @@ def run_one(job: tuple[str, int, str, str, int, int]) -> np.ndarray:
     scenario, n, humans, mode, seed, steps = job
     torch.set_num_threads(1)
     model, metadata, _ = shipped(None)
-    bands = distance_bands_for(humans)
-    loop = Loop(scenario, n, model, metadata, PlannerConfig(mode=mode, seed=seed), RolloutConfig(robot_distance_bands=bands),
-                seed=seed, learned_humans=humans == "learned",
-                estimator=dict(goal_hypotheses=12, robot_distance_bands=bands))
+    banded = band_overrides(humans, {"estimator": {"goal_hypotheses": 12}, "rollout": {}})
+    loop = Loop(scenario, n, model, metadata, PlannerConfig(mode=mode, seed=seed), RolloutConfig(**banded["rollout"]),
+                seed=seed, learned_humans=humans == "learned", estimator=banded["estimator"])
     before: dict[int, float] = {}
     samples = []
     for _ in range(steps):
