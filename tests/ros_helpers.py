@@ -117,11 +117,12 @@ class LiveRobot:
 
 
 def latency_summary(latencies: list[tuple[float, float]], window_s: float) -> dict[str, float]:
-    """p50 / p95 / max command latency (s) over the whole run and p95 over its first and last `window_s`."""
+    """p50 / p95 / max command latency (s) over the whole run, p95 over its first `window_s` and p50 and p95
+    over its last."""
     arrivals = np.array([a for a, _ in latencies])
     values = np.array([v for _, v in latencies])
     first = values[arrivals <= arrivals[0] + window_s]
     last = values[arrivals >= arrivals[-1] - window_s]
     return {"commands": len(values), "p50_s": float(np.percentile(values, 50)), "p95_s": float(np.percentile(values, 95)),
             "max_s": float(values.max()), "p95_first_s": float(np.percentile(first, 95)),
-            "p95_last_s": float(np.percentile(last, 95))}
+            "p50_last_s": float(np.percentile(last, 50)), "p95_last_s": float(np.percentile(last, 95))}

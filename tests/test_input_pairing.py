@@ -31,6 +31,23 @@ def test_lockstep_plans_each_odometry_in_order_once_its_own_tracks_and_beliefs_a
     assert inputs.next_ready(11.0, wait_s=0.5) is None and inputs.dropped_odometries == 0
 
 
+def test_lockstep_waiting_for_the_grid_plans_no_odometry_before_it_came() -> None:
+    """A slow estimator's grid must not leave the first steps planned on the constant-velocity crowd."""
+    inputs = PlannerInputs(live=False, wait_for_grid=True)
+    inputs.add_odometry(0.0, "odom0", arrived_s=10.0)
+    inputs.tracks.add(0.0, "tracks0")
+    assert inputs.next_ready(None, wait_s=0.5) is None               # tracks there, the grid not yet
+    assert inputs.next_ready(10.2, wait_s=0.5) is None
+    inputs.have_grid = True
+    ready = inputs.next_ready(None, wait_s=0.5)
+    assert (ready.odometry, ready.complete) == ("odom0", True)
+    inputs = PlannerInputs(live=False, wait_for_grid=True)
+    inputs.add_odometry(0.0, "odom0", arrived_s=10.0)
+    inputs.tracks.add(0.0, "tracks0")
+    late = inputs.next_ready(10.6, wait_s=0.5)                        # no grid within the wait: flagged late
+    assert (late.odometry, late.complete) == ("odom0", False)
+
+
 def test_latest_keeps_only_the_newest_odometry_and_counts_the_dropped_ones() -> None:
     inputs = PlannerInputs(live=True)
     for k in range(4):

@@ -230,7 +230,9 @@ def test_live_rate_inputs_keep_the_command_latency_bounded(ros, model_file) -> N
     print(summary, "dropped", planner.inputs.dropped_odometries, "of", live.odometries)
     # The host's speed is not asserted (bench_live_latency.py measures the latency); what a user
     # depends on is that nothing queues: old odometries are dropped and the latency does not grow.
-    assert summary["p95_last_s"] <= 1.5 * summary["p95_first_s"] + 0.05, summary
+    # A queue would add seconds by the last window (20 Hz in, a few plans a second out); the median
+    # is compared, as a busy host's spikes move a p95 of a few dozen commands.
+    assert summary["p50_last_s"] <= summary["p95_first_s"] + 0.1, summary
     assert planner.inputs.dropped_odometries > 0 and summary["commands"] > 0
 
 

@@ -1,9 +1,10 @@
 """Which tracks and beliefs the planner node plans each odometry on (ROS-free; messages are opaque).
 
 lockstep (the simulator): every odometry waits, in stamp order, until the tracks and beliefs of
-its own stamp are there (without any beliefs yet, none are waited for), or until its wait is
-over; it is then planned on the latest tracks and beliefs at or before its stamp, and a step
-whose inputs were not all there is flagged. latest (a live robot): only the newest odometry,
+its own stamp are there (without any beliefs yet, none are waited for) and, where the grid is
+waited for, the estimator's personality grid has come, or until its wait is over; it is then
+planned on the latest tracks and beliefs at or before its stamp, and a step whose inputs were
+not all there is flagged. latest (a live robot): only the newest odometry,
 tracks and beliefs are kept; an odometry replaced before it was planned is dropped and counted.
 """
 
@@ -22,14 +23,15 @@ class ReadyOdometry(NamedTuple):
     stamp_s: float
     odometry: Any
     arrived_s: float     # wall clock (time.perf_counter) when it arrived
-    complete: bool       # its own stamp's tracks (and beliefs, once any came) were there
+    complete: bool       # its own stamp's tracks (and beliefs, once any came, and the grid) were there
 
 
 class PlannerInputs:
     """The node's inputs between plans, paired by `sync`."""
 
-    def __init__(self, live: bool, kept_stamps: int = KEPT_STAMPS) -> None:
+    def __init__(self, live: bool, kept_stamps: int = KEPT_STAMPS, wait_for_grid: bool = False) -> None:
         self.live = live
+        self.have_grid = not wait_for_grid     # lockstep: set once the estimator's grid came
         keep = 1 if live else kept_stamps
         self.tracks: StampedStore[Any] = StampedStore(keep)
         self.beliefs: StampedStore[dict[int, np.ndarray]] = StampedStore(keep)
@@ -51,7 +53,7 @@ class PlannerInputs:
         if not self._pending:
             return None
         stamp, (odometry, arrived) = next(iter(self._pending.items()))
-        complete = stamp in self.tracks and (stamp in self.beliefs or not len(self.beliefs))
+        complete = self.have_grid and stamp in self.tracks and (stamp in self.beliefs or not len(self.beliefs))
         if not complete and not (now_s is not None and now_s - arrived > wait_s):
             return None
         del self._pending[stamp]

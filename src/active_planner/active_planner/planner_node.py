@@ -3,7 +3,8 @@
 Two ways to pair inputs (`sync`):
 - lockstep (the simulator, the default): every robot/odom message gets exactly one cmd_vel
   (the simulator waits for it). For determinism it plans on the tracked agents and beliefs of
-  the odometry's own stamp, waiting up to `beliefs_wait_s` (wall time) for them; after that
+  the odometry's own stamp, and (`wait_for_grid`) on the learned crowd of the estimator's grid,
+  waiting up to `beliefs_wait_s` (wall time) for them; after that
   it plans with the latest it has, says so, and flags the step `inputs_late` in its diagnostics
   (the run's faults count them: such a step depended on the machine's speed). Plans are never cut by the wall clock, so the
   commands do not depend on how fast the machine is (the same seed gives the same bag).
@@ -12,7 +13,7 @@ Two ways to pair inputs (`sync`):
   dropped and counted (logged every DROP_LOG_PERIOD_S), and a plan is cut `time_budget_s`
   after its odometry arrived, so the command latency stays bounded. A stop is commanded while
   robot/odom or tracked_agents are older than `stale_after_s` on the node's clock.
-Either way: until the estimator's grid arrives the crowd is predicted at constant velocity (no
+Either way: until the estimator's grid arrives (lockstep waits for it) the crowd is predicted at constant velocity (no
 information term); a malformed input, or one in a frame other than `planning_frame`, is
 logged on one throttled line and answered with a stop; `planner/stop` (std_msgs/Bool) true
 stops the robot until it says false; a zero command goes out when the node shuts down. The
@@ -107,7 +108,7 @@ class PlannerNode(Node):
         self.live = self.settings.sync == "latest"
         self.num_personalities = 1
         self.grid: np.ndarray | None = None      # the estimator's, once it came
-        self.inputs = PlannerInputs(self.live)
+        self.inputs = PlannerInputs(self.live, wait_for_grid=self.settings.wait_for_grid and not self.live)
         self.odometry_since_tick = False     # latest: an odometry was taken since the last timer tick
         self.tails_s: deque[float] = deque(maxlen=TAIL_WINDOW)   # latest: how long recent cut plans ran past their deadline
         self._dropped_logged = 0
@@ -202,6 +203,9 @@ class PlannerNode(Node):
         self.num_personalities = len(grid)
         reuse = "" if crowd.reuses_codes else " (model internals changed: pair codes are not reused)"
         self.get_logger().info(f"predicting the crowd with the learned model over M={len(grid)} personalities{reuse}")
+        self.inputs.have_grid = True
+        if not self.live:
+            self.plan_ready(waited_out=False)
 
     def on_odometry(self, msg: Odometry) -> None:
         if self.settings.robot_pose_source == "odometry":
@@ -344,7 +348,7 @@ class PlannerNode(Node):
                                                self.settings.beliefs_wait_s)) is not None:
             if not ready.complete:
                 self.get_logger().warning(
-                    f"step {ready.stamp_s:.3f} s: tracks or beliefs of this stamp missing after "
+                    f"step {ready.stamp_s:.3f} s: tracks or beliefs of this stamp{'' if self.inputs.have_grid else ' or personality/grid'} missing after "
                     f"{self.settings.beliefs_wait_s:.2f} s; planning with the latest", throttle_duration_sec=LOG_THROTTLE_S)
             self.step(ready.stamp_s, ready.odometry, ready.arrived_s, inputs_late=not ready.complete)
 

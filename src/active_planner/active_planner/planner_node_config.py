@@ -31,6 +31,7 @@ class PlannerNodeConfig:
     model_path: str = param("", "behaviour-model weights (.pt); empty = the model shipped with personality_estimator")
     time_budget_s: float = param(0.25, "latest: a plan is cut short (the best so far is commanded) this long after its odometry arrived (wall s); lockstep plans are never cut, so results do not depend on compute speed")
     beliefs_wait_s: float = param(0.5, "lockstep: wait this long for the tracks and beliefs of an odometry's stamp (wall s)")
+    wait_for_grid: bool = param(True, "lockstep: no odometry is planned before the estimator's personality/grid has come (each waits up to beliefs_wait_s, then is flagged late), so a slow start never plans the first steps on the constant-velocity crowd; false for a graph without an estimator")
     torch_threads: int = param(1, "torch intra-op threads (the graph shares few cores)")
     planning_frame: str = param("map", "frame every input must be in (the odometry with robot_pose_source odometry, the tracks, goal_pose, goal_path, the robot pose); others are refused")
     base_frame_id: str = param("base_link", "the robot's body frame: frame_id of a twist_stamped command, and the odometry's child frame with robot_pose_source pose")
