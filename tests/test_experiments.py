@@ -298,10 +298,19 @@ def test_results_markdown_has_the_paper_tables_and_small_plots(tmp_path: Path) -
     text = md.read_text()
     assert 'patrol controller drives the robot in both modes' in text
     assert '- Lock-step faults: not reported by these runs\' records.' in text
-    clean = {'lockstep_timeouts': 0, 'planner_steps': 1000, 'planner_over_budget': 0, 'planner_inputs_late': 0}
+    clean = {'lockstep_timeouts': 0, 'planner_steps': 1000, 'planner_over_budget': 0, 'planner_inputs_late': 0,
+             'estimator_odometry_late': 0}
     late = {**clean, 'lockstep_timeouts': 3, 'planner_inputs_late': 2}
     line = experiment_report.faults_line([dataclasses.replace(per_person, faults=f) for f in (clean, clean)])
     assert line.startswith('- Lock-step faults (run.yaml\'s `faults`, 2 of 2 runs): 0 steps') and 'no result here depends' in line
+    assert 'older records' not in line
+    older = {k: v for k, v in clean.items() if k != 'estimator_odometry_late'}   # a record from before it was counted
+    line = experiment_report.faults_line([dataclasses.replace(per_person, faults=f) for f in (clean, older)])
+    assert '(1 older records do not count these)' in line and 'no result here depends' in line
+    paired = {**clean, 'estimator_odometry_late': 1}
+    line = experiment_report.faults_line([dataclasses.replace(per_person, faults=paired)])
+    assert '1 tracks messages the estimator paired with an earlier odometry' in line
+    assert line.endswith('those steps depend on the machine\'s speed and load.')
     line = experiment_report.faults_line([dataclasses.replace(per_person, faults=f) for f in (clean, late)] + [per_person])
     assert '2 of 3 runs): 3 steps the simulator took' in line and '2 planned without' in line and 'of 2000 planner steps' in line
     assert line.endswith('those steps depend on the machine\'s speed and load.')

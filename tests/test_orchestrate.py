@@ -17,6 +17,7 @@ from crowd_tools import orchestrate as orch
 from crowd_tools import orchestrate_config, orchestrate_processes, provenance
 from crowd_tools.orchestrate_config import OrchestrationError
 from crowd_tools.orchestrate_processes import NodeDied
+from personality_estimator.pairing import ODOMETRY_LATE_LINE
 
 REPO = Path(__file__).resolve().parents[1]
 TESTS = Path(__file__).resolve().parent
@@ -271,8 +272,8 @@ def test_wait_until_times_out_with_a_fresh_reason() -> None:
 
 # ---- the bag after a run ------------------------------------------------------------------
 
-def _killed_recording(path: Path, steps: int) -> None:
-    """A bag whose writer died: flushed every message, then the file cut short."""
+def _clock_recording(path: Path, steps: int, closed: bool = False) -> None:
+    """A bag of /clock; unless `closed`, one whose writer died: flushed every message, no summary."""
     typestore = bag.make_typestore()
     Clock, Time = (typestore.types[t] for t in ('rosgraph_msgs/msg/Clock',
                                                   'builtin_interfaces/msg/Time'))
@@ -283,12 +284,29 @@ def _killed_recording(path: Path, steps: int) -> None:
         msg = Clock(clock=Time(sec=k // 4, nanosec=(k % 4) * 250_000_000))
         writer.write('/clock', k * 250_000_000,
                      bytes(typestore.serialize_cdr(msg, 'rosgraph_msgs/msg/Clock')))
-    writer.flush()  # no close(): no summary, as after a SIGKILL
+    writer.flush()
+    if closed:
+        writer.close()   # else no summary, as after a SIGKILL
+
+
+def test_run_faults_count_the_sim_timeouts_and_the_estimators_odometry_waits(tmp_path: Path) -> None:
+    _clock_recording(tmp_path / 'bag', 3, closed=True)
+    logs = tmp_path / 'logs'
+    logs.mkdir()
+    (logs / 'sim_node.log').write_text(f'[WARN] no cmd_vel for step 4 within 1.00 s; {orch.LOCKSTEP_TIMEOUT_LINE}\n')
+    (logs / 'estimator_node.log').write_text(
+        ''.join(f'[WARN] tracked_agents at {k}.000 s: no robot/odom of its stamp within 0.50 s; {ODOMETRY_LATE_LINE}\n'
+                for k in range(2)) + '[INFO] estimating\n')
+    assert orch.run_faults(tmp_path / 'bag', logs, 'sim_node') == {
+        'lockstep_timeouts': 1, 'planner_steps': 0, 'planner_over_budget': 0, 'planner_inputs_late': 0,
+        'estimator_odometry_late': 2}
+    (logs / 'sim_node.log').unlink()
+    assert orch.run_faults(tmp_path / 'bag', logs, 'sim_node')['lockstep_timeouts'] == -1   # unknown, not 0
 
 
 def test_a_killed_recorders_bag_is_recovered_and_summarised(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    _killed_recording(tmp_path / 'bag', 9)
+    _clock_recording(tmp_path / 'bag', 9)
     monkeypatch.setattr(orch, 'SUMMARIES', [orch.bag_summary, lambda path: [f'extra {path.name}']])
     lines: list[str] = []
     assert orch.finish_bag(tmp_path / 'bag', 'SIGKILL', 0, lines.append) == 0
@@ -299,7 +317,7 @@ def test_a_killed_recorders_bag_is_recovered_and_summarised(
 
 def test_a_bag_nobody_closed_is_recovered_from_the_command_line(tmp_path: Path,
                                                                 capsys: pytest.CaptureFixture[str]) -> None:
-    _killed_recording(tmp_path / 'bag', 5)
+    _clock_recording(tmp_path / 'bag', 5)
     with pytest.raises(bag.BagError):
         bag.message_counts(tmp_path / 'bag')              # no summary: unreadable as it is
     assert recovery.main([str(tmp_path / 'bag')]) == 0
@@ -309,7 +327,7 @@ def test_a_bag_nobody_closed_is_recovered_from_the_command_line(tmp_path: Path,
 
 
 def test_a_failing_summary_fails_the_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    _killed_recording(tmp_path / 'bag', 3)
+    _clock_recording(tmp_path / 'bag', 3)
     lines: list[str] = []
     # The recorder stopped on SIGINT, so nobody recovers the bag: reading it fails.
     assert orch.finish_bag(tmp_path / 'bag', 'SIGINT', 0, lines.append) == orch.EXIT_FAILED

@@ -185,8 +185,8 @@ def test_the_planner_graph_gives_the_same_bag_under_a_cpu_hog(tmp_path: Path) ->
     for name, output in zip('ab', outputs):
         faults = yaml.safe_load((tmp_path / name / 'run.yaml').read_text())['faults']
         assert faults == {'lockstep_timeouts': 0, 'planner_steps': 31, 'planner_over_budget': 0,
-                          'planner_inputs_late': 0}, output
-        assert 'lock-step timeouts: 0   planner over budget: 0 of 31 steps   inputs late: 0' in output
+                          'planner_inputs_late': 0, 'estimator_odometry_late': 0}, output
+        assert 'lock-step timeouts: 0   planner over budget: 0 of 31 steps   inputs late: 0   odometry late: 0' in output
     for topic in ('personality/beliefs', 'tracked_agents', 'planner/diagnostics'):
         assert _payloads(tmp_path / 'a' / 'bag', topic) == _payloads(tmp_path / 'b' / 'bag', topic), topic
     # The planner's zero command at shutdown reaches the bag only if the recorder is still up:

@@ -160,6 +160,8 @@ def test_estimator_node_skips_bad_messages_and_keeps_estimating(ros):
         assert stamps == pytest.approx([0.25 * (k + 1) for k in range(T_H + 6)])
         # the ticks after the lead-in up to t0 + 1.25, the interpolated ones included, are all scored
         assert [b.num_updates for b in beliefs[T_H + 4].beliefs] == [4, 4]
+        # no odometry at all: each message went with the next one's arrival, the last once its wait ran out
+        assert estimator.odometry_late == 1
         for belief in beliefs[4].beliefs:
             assert abs(sum(belief.probabilities) - 1.0) < 1e-5 and math.isfinite(belief.entropy_nats)
     finally:

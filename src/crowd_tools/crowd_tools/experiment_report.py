@@ -169,13 +169,17 @@ def faults_line(records: Sequence[RunRecord]) -> str:
     for faults in reported:
         total.update({k: max(v, 0) for k, v in faults.items()})
     unknown = sum(f.get('lockstep_timeouts', 0) < 0 for f in reported)
+    uncounted = sum('estimator_odometry_late' not in f for f in reported)   # records made before it was counted
     # an unknown count (-1: no simulator log) is not clean either
-    clean = all(f.get(k, 0) == 0 for f in reported for k in ('lockstep_timeouts', 'planner_over_budget', 'planner_inputs_late'))
+    clean = all(f.get(k, 0) == 0 for f in reported
+                for k in ('lockstep_timeouts', 'planner_over_budget', 'planner_inputs_late', 'estimator_odometry_late'))
     return (f'- Lock-step faults (run.yaml\'s `faults`, {len(reported)} of {len(records)} runs): '
             f'{total["lockstep_timeouts"]} steps the simulator took without the command or the estimate'
             + (f' ({unknown} runs without a simulator log)' if unknown else '')
             + f', {total["planner_inputs_late"]} planned without their stamp\'s tracks or beliefs, '
-            f'{total["planner_over_budget"]} cut by the time budget, of {total["planner_steps"]} planner steps'
+            f'{total["planner_over_budget"]} cut by the time budget, of {total["planner_steps"]} planner steps, '
+            f'{total["estimator_odometry_late"]} tracks messages the estimator paired with an earlier odometry'
+            + (f' ({uncounted} older records do not count these)' if uncounted else '')
             + ('; so no result here depends on the machine\'s speed or load.' if clean else
                '; those steps depend on the machine\'s speed and load.'))
 

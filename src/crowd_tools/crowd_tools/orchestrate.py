@@ -34,6 +34,7 @@ import yaml
 
 from crowd_bags import bag, recovery
 from crowd_wiring import topics
+from personality_estimator.pairing import ODOMETRY_LATE_LINE
 
 from . import provenance
 from .errors import CrowdToolsError
@@ -261,26 +262,34 @@ def run(config: RunConfig, out_dir: Path, record_info: Mapping[str, Any],
     say(clean_shared_memory())
     code = finish_bag(bag_path, stops.get(config.recorder), code, say)
     if bag_path.exists():
-        info['faults'] = run_faults(bag_path, run_dir / 'logs' / f'{config.sim}.log')
+        info['faults'] = run_faults(bag_path, run_dir / 'logs', config.sim)
         _write_yaml(run_dir / 'run.yaml', info)
         say(f"lock-step timeouts: {info['faults']['lockstep_timeouts']}   planner over budget: "
             f"{info['faults']['planner_over_budget']} of {info['faults']['planner_steps']} steps   "
-            f"inputs late: {info['faults']['planner_inputs_late']}")
+            f"inputs late: {info['faults']['planner_inputs_late']}   "
+            f"odometry late: {info['faults']['estimator_odometry_late']}")
     return code
 
 
-def run_faults(bag_path: Path, sim_log: Path) -> dict[str, int]:
+def run_faults(bag_path: Path, logs_dir: Path, sim: str) -> dict[str, int]:
     """What made a run depend on the machine: the sim's lock-step timeouts (steps taken without
     the command or the estimate, from its log), the planner's steps cut by its time budget and
-    its lock-step steps planned without their stamp's tracks or beliefs."""
+    its lock-step steps planned without their stamp's tracks or beliefs, and the tracks the
+    estimator paired with an earlier odometry once its wait ran out (from every node's log)."""
     try:
-        timeouts = sum(LOCKSTEP_TIMEOUT_LINE in line for line in sim_log.read_text(errors='replace').splitlines())
+        timeouts = _count_lines(logs_dir / f'{sim}.log', LOCKSTEP_TIMEOUT_LINE)
     except OSError:
         timeouts = -1                                   # no log: unknown
+    odometry_late = sum(_count_lines(log, ODOMETRY_LATE_LINE) for log in sorted(logs_dir.glob('*.log')))
     diagnostics = [m for _, _, m in bag.read_messages(bag_path, [PLANNER_DIAGNOSTICS])]
     return {'lockstep_timeouts': timeouts, 'planner_steps': len(diagnostics),
             'planner_over_budget': sum(bool(m.over_budget) for m in diagnostics),
-            'planner_inputs_late': sum(bool(m.inputs_late) for m in diagnostics)}
+            'planner_inputs_late': sum(bool(m.inputs_late) for m in diagnostics),
+            'estimator_odometry_late': odometry_late}
+
+
+def _count_lines(log: Path, text: str) -> int:
+    return sum(text in line for line in log.read_text(errors='replace').splitlines())
 
 
 def finish_bag(bag_path: Path, recorder_stop: str | None, code: int,

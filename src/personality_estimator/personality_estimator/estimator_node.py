@@ -25,7 +25,7 @@ from std_msgs.msg import Header
 from . import conversions
 from .errors import ConfigError, EstimatorError
 from .estimator import EstimatorConfig, PersonalityEstimator, crowd_level_rule, scored_proportions
-from .pairing import OdometryPairing
+from .pairing import ODOMETRY_LATE_LINE, OdometryPairing
 from .scenarios import open_world
 
 # Lock-step simulation sends one message per step and waits; a live tracker's backlog beyond
@@ -77,6 +77,7 @@ class EstimatorNode(Node):
         self.pairing: OdometryPairing[TrackedAgentArray, Odometry] = OdometryPairing()
         self.last_tracks_wall = time.monotonic()
         self.dropped_agents = 0
+        self.odometry_late = 0      # tracks messages released by the odometry wait
         # Subscribe first: the simulator starts once this node's output has a publisher.
         self.create_subscription(Odometry, topics.ODOMETRY, self.on_odometry, INPUT_QOS)
         self.create_subscription(TrackedAgentArray, topics.TRACKS, self.on_tracks, INPUT_QOS)
@@ -132,6 +133,12 @@ class EstimatorNode(Node):
     def on_pairing_timer(self) -> None:
         if self.pairing.num_pending and time.monotonic() - self.last_tracks_wall > self.settings.odometry_wait_s:
             for tracks, odometry in self.pairing.drain():
+                self.odometry_late += 1
+                # unthrottled: a lock-step run counts these lines, a live one gets here only when the
+                # tracks pause as well
+                self.get_logger().warning(
+                    f"tracked_agents at {conversions.stamp_to_seconds(tracks.header.stamp):.3f} s: no robot/odom "
+                    f"of its stamp within {self.settings.odometry_wait_s:.2f} s; {ODOMETRY_LATE_LINE}")
                 self.process(tracks, odometry)
 
     def process(self, msg: TrackedAgentArray, odometry: Odometry | None) -> None:

@@ -12,6 +12,9 @@ from __future__ import annotations
 from collections import OrderedDict, deque
 from typing import Generic, TypeVar
 
+# the node's log line for each tracks message released by its odometry wait (a lock-step run counts them)
+ODOMETRY_LATE_LINE = "paired with the latest earlier odometry"
+
 T = TypeVar("T")  # the tracks message type
 D = TypeVar("D")  # the odometry message type
 V = TypeVar("V")  # a stored value
