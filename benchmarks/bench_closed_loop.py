@@ -2,7 +2,7 @@
 
     python benchmarks/bench_closed_loop.py [--steps 1000] [--seeds 5] [--humans learned,orca]
         [--scenarios room,ring] [--sizes 1,5,10,30] [--jobs 2] [--set rollout.information=plugin]
-        [--set estimator.goal_hypotheses=12]
+        [--set estimator.goal_hypotheses=12] [--first-seed 10 --extend closed_loop_learned]
 
 Each cell (scenario, N, humans) runs the same seeds in both modes: the same crowd, the same
 personalities, the same noise, so the difference active - inactive of a seed is a paired
@@ -15,6 +15,10 @@ collisions = robot-human contact onsets, evaded = steps on which the planner's e
 explored / sought = steps on which the seeking layer sent the carrot to the coverage map's best
 cell / to a tracked person (the active robot's; 0 for the inactive one).
 Rows: one per run, one per cell (mean paired difference with its 95 % t-interval, reductions as in RESULTS.md), and the mean over cells.
+`--extend NAME` adds this invocation's seeds (from `--first-seed`) to the runs of a results file
+measured with the same steps, overrides and model, and writes the cells over all of them: a
+cell's interval narrows with more pairs without rerunning the first ones (the loops are
+deterministic, so a rerun of an old seed gives its old row). The file's meta keeps each part's commit.
 The robot-distance bands follow the humans as in the experiments (`distance_bands_for`: off for
 learned-model humans, on for ORCA) unless `--set` names them.
 Results do not depend on compute speed (no deadline: the planner always finishes).
@@ -25,6 +29,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import itertools
+import json
 import math
 import multiprocessing
 import time
@@ -32,7 +37,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from _common import print_table, write_result
+from _common import RESULTS_DIR, print_table, provenance, write_result
 from active_planner.coverage import CoverageConfig
 from active_planner.planner_io import CostConfig, PlannerConfig
 from active_planner.rollout import RolloutConfig
@@ -143,8 +148,9 @@ def cell_rows(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 row["itr_active"], row["itr_inactive"] = float(active.mean()), float(inactive.mean())
         row["collisions"] = sum(by_mode[m][s]["collisions"] for m in by_mode for s in seeds)
         row["evaded"] = sum(by_mode[m][s]["evaded"] for m in by_mode for s in seeds)
-        for count in ("explored", "sought"):
-            row[f"{count}_active"] = float(np.mean([by_mode["active"][s][count] for s in seeds]))
+        for count in ("explored", "sought"):   # runs measured before these were counted lack them
+            counted = [by_mode["active"][s][count] for s in seeds if count in by_mode["active"][s]]
+            row[f"{count}_active"] = float(np.mean(counted)) if counted else math.nan
         row["planner_p50_ms_active"] = float(np.median([by_mode["active"][s]["planner_p50_ms"] for s in seeds]))
         rows.append(row)
     return rows
@@ -172,6 +178,29 @@ def summary_rows(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return rows
 
 
+def earlier_runs(name: str, steps: int, overrides: dict[str, dict[str, Any]], model: str,
+                 seeds: range) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """The run rows of results file `name` and its parts' provenance, for `--extend`: refused when it was
+    measured with other steps, overrides or model, or already holds one of `seeds`."""
+    path = RESULTS_DIR / f"{name}.json"
+    try:
+        record = json.loads(path.read_text())
+        meta, rows = record["meta"], record["rows"]
+    except (OSError, ValueError, KeyError) as err:
+        raise SystemExit(f"--extend {name}: cannot read {path}: {err}") from err
+    mine = dict(steps=steps, overrides=overrides, model=model)
+    if {k: meta.get(k) for k in mine} != mine:
+        raise SystemExit(f"--extend {name}: measured with {({k: meta.get(k) for k in mine})}, not {mine}")
+    runs = [{k: v for k, v in r.items() if k != "section"} for r in rows if r.get("section") == "run"]
+    repeated = sorted({r["seed"] for r in runs} & set(seeds))
+    if repeated:
+        raise SystemExit(f"--extend {name}: it already holds seeds {repeated}; start at --first-seed "
+                         f"{max(r['seed'] for r in runs) + 1}")
+    parts = meta.get("parts") or [{"seeds": [0, meta.get("seeds")], "git_commit": record.get("git_commit"),
+                                   "git_dirty": record.get("git_dirty"), "date_utc": record.get("date_utc")}]
+    return runs, parts
+
+
 def _upper(interval: str) -> float:
     high = float(interval.strip("[]").split(",")[1])
     return high if math.isfinite(high) else math.inf
@@ -180,7 +209,10 @@ def _upper(interval: str) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--steps", type=int, default=1000)
-    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--seeds", type=int, default=5, help="how many seeds, from --first-seed")
+    parser.add_argument("--first-seed", type=int, default=0)
+    parser.add_argument("--extend", default=None, metavar="NAME",
+                        help="add these seeds to the runs of benchmarks/results/NAME.json and write the cells over all")
     parser.add_argument("--humans", default="learned", help="learned (the paper's, heading noise pi/6), orca, or both")
     parser.add_argument("--scenarios", default="room,ring")
     parser.add_argument("--sizes", default="1,5,10,30")
@@ -191,14 +223,17 @@ def main() -> None:
     parser.add_argument("--name", default="closed_loop", help="results file name under benchmarks/results/")
     args = parser.parse_args()
     overrides = parse_overrides(args.set)
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    earlier, parts = (earlier_runs(args.extend, args.steps, overrides, args.model or "shipped", seeds)
+                      if args.extend else ([], []))
     jobs = [(scenario, int(n), humans, seed, mode, args.steps, overrides, args.model)
             for scenario, n, humans in itertools.product(args.scenarios.split(","), args.sizes.split(","),
                                                          args.humans.split(","))
-            for seed in range(args.seeds) for mode in ("active", "inactive")]
+            for seed in seeds for mode in ("active", "inactive")]
     jobs.sort(key=lambda job: -job[1])     # the big crowds first, so the last minutes are not one long run
     started = time.perf_counter()
     with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
-        runs = list(tqdm(pool.imap_unordered(run_one, jobs), total=len(jobs), desc="closed loops"))
+        runs = list(tqdm(pool.imap_unordered(run_one, jobs), total=len(jobs), desc="closed loops")) + earlier
     runs.sort(key=lambda r: (r["humans"], r["scenario"], r["N"], r["seed"], r["mode"]))
     cells = cell_rows(runs)
     summary = summary_rows(cells)
@@ -210,7 +245,10 @@ def main() -> None:
             + [{"section": "summary", **s} for s in summary])
     bands = {humans: {section: values["robot_distance_bands"] for section, values in band_overrides(humans, overrides).items()}
              for humans in args.humans.split(",")}
-    meta = dict(steps=args.steps, seeds=args.seeds, overrides=overrides, model=args.model or "shipped",
+    here = provenance()
+    parts = parts + [{"seeds": [seeds.start, seeds.stop], **{k: here[k] for k in ("git_commit", "git_dirty", "date_utc")}}]
+    meta = dict(steps=args.steps, seeds=sum(b - a for a, b in (p["seeds"] for p in parts)), overrides=overrides,
+                model=args.model or "shipped", parts=parts,   # [first, stop) seeds per invocation and its code
                 robot_distance_bands=bands,   # per humans and section: what the runs used (rollout= below is --set's only)
                 jobs=args.jobs, duration_s=time.perf_counter() - started,
                 planner=PlannerConfig(**overrides["planner"]).__dict__, costs=CostConfig(**overrides["costs"]).__dict__,
