@@ -54,6 +54,7 @@ class LiveRobot:
         self.last_odometry_s = self.last_tracks_s = time.time()
         self.latencies: list[tuple[float, float]] = []      # (arrival wall s, latency s)
         self.odometries = 0
+        self.commands = 0                                    # every command, warm-up included
         self.node.create_timer(1.0 / odometry_hz, self.publish_odometry)
         self.node.create_timer(1.0 / tracks_hz, self.publish_tracks)
         self.executor = SingleThreadedExecutor()
@@ -79,6 +80,7 @@ class LiveRobot:
         return Time(sec=int(now), nanosec=int((now % 1.0) * 1e9))
 
     def on_command(self, msg) -> None:
+        self.commands += 1
         now = time.time()
         self.latencies.append((now, now - (msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)))
         self.command = [msg.twist.linear.x, msg.twist.linear.y, msg.twist.angular.z]

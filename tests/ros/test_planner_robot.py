@@ -206,6 +206,7 @@ def test_odometry_without_fresh_tracks_is_answered_with_a_stop(robot_graph) -> N
 
 LIVE_S = 25.0
 WINDOW_S = 10.0
+UNANSWERED_AT_STOP = 12   # odometries still in the subscription's queue (depth 10) or in flight at the stop
 
 
 @pytest.mark.slow
@@ -229,11 +230,13 @@ def test_live_rate_inputs_keep_the_command_latency_bounded(ros, model_file) -> N
     summary = latency_summary(live.latencies, WINDOW_S)
     print(summary, "dropped", planner.inputs.dropped_odometries, "of", live.odometries)
     # The host's speed is not asserted (bench_live_latency.py measures the latency); what a user
-    # depends on is that nothing queues: old odometries are dropped and the latency does not grow.
-    # A queue would add seconds by the last window (20 Hz in, a few plans a second out); the median
-    # is compared, as a busy host's spikes move a p95 of a few dozen commands.
+    # depends on is that nothing queues: each odometry is planned or dropped, and the latency does
+    # not grow. A queue would add seconds by the last window (20 Hz in, fewer plans a second out on
+    # a slow host); the median is compared, as a busy host's spikes move a p95 of a few dozen
+    # commands. A fast host plans every odometry and drops none.
     assert summary["p50_last_s"] <= summary["p95_first_s"] + 0.1, summary
-    assert planner.inputs.dropped_odometries > 0 and summary["commands"] > 0
+    unanswered = live.odometries - live.commands - planner.inputs.dropped_odometries
+    assert unanswered <= UNANSWERED_AT_STOP and summary["commands"] > 0, (unanswered, summary)
 
 
 def test_the_example_robot_parameters_file_loads(model_file) -> None:
