@@ -276,20 +276,15 @@ def run_faults(bag_path: Path, logs_dir: Path, sim: str) -> dict[str, int]:
     the command or the estimate, from its log), the planner's steps cut by its time budget and
     its lock-step steps planned without their stamp's tracks or beliefs, and the tracks the
     estimator paired with an earlier odometry once its wait ran out (from every node's log)."""
-    try:
-        timeouts = _count_lines(logs_dir / f'{sim}.log', LOCKSTEP_TIMEOUT_LINE)
-    except OSError:
-        timeouts = -1                                   # no log: unknown
-    odometry_late = sum(_count_lines(log, ODOMETRY_LATE_LINE) for log in sorted(logs_dir.glob('*.log')))
+    logs = {log.stem: log.read_text(errors='replace').splitlines() for log in sorted(logs_dir.glob('*.log'))}
+    # no simulator log: unknown
+    timeouts = sum(LOCKSTEP_TIMEOUT_LINE in line for line in logs[sim]) if sim in logs else -1
+    odometry_late = sum(ODOMETRY_LATE_LINE in line for lines in logs.values() for line in lines)
     diagnostics = [m for _, _, m in bag.read_messages(bag_path, [PLANNER_DIAGNOSTICS])]
     return {'lockstep_timeouts': timeouts, 'planner_steps': len(diagnostics),
             'planner_over_budget': sum(bool(m.over_budget) for m in diagnostics),
             'planner_inputs_late': sum(bool(m.inputs_late) for m in diagnostics),
             'estimator_odometry_late': odometry_late}
-
-
-def _count_lines(log: Path, text: str) -> int:
-    return sum(text in line for line in log.read_text(errors='replace').splitlines())
 
 
 def finish_bag(bag_path: Path, recorder_stop: str | None, code: int,
