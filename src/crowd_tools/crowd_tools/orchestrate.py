@@ -276,7 +276,12 @@ def run_faults(bag_path: Path, logs_dir: Path, sim: str) -> dict[str, int]:
     the command or the estimate, from its log), the planner's steps cut by its time budget and
     its lock-step steps planned without their stamp's tracks or beliefs, and the tracks the
     estimator paired with an earlier odometry once its wait ran out (from every node's log)."""
-    logs = {log.stem: log.read_text(errors='replace').splitlines() for log in sorted(logs_dir.glob('*.log'))}
+    logs = {}
+    for log in sorted(logs_dir.glob('*.log')):
+        try:
+            logs[log.stem] = log.read_text(errors='replace').splitlines()
+        except OSError:
+            pass                                        # unreadable: as if missing
     # no simulator log: unknown
     timeouts = sum(LOCKSTEP_TIMEOUT_LINE in line for line in logs[sim]) if sim in logs else -1
     odometry_late = sum(ODOMETRY_LATE_LINE in line for lines in logs.values() for line in lines)
