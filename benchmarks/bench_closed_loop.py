@@ -185,17 +185,17 @@ def earlier_runs(name: str, steps: int, overrides: dict[str, dict[str, Any]], mo
     path = RESULTS_DIR / f"{name}.json"
     try:
         record = json.loads(path.read_text())
-        meta, rows = record["meta"], record["rows"]
-    except (OSError, ValueError, KeyError) as err:
-        raise SystemExit(f"--extend {name}: cannot read {path}: {err}") from err
+        meta = record["meta"]
+        runs = [{k: v for k, v in r.items() if k != "section"} for r in record["rows"] if r.get("section") == "run"]
+        held = {int(r["seed"]) for r in runs}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as err:
+        raise SystemExit(f"--extend {name}: cannot read {path}: {type(err).__name__}: {err}") from err
     mine = dict(steps=steps, overrides=overrides, model=model)
     if {k: meta.get(k) for k in mine} != mine:
         raise SystemExit(f"--extend {name}: measured with {({k: meta.get(k) for k in mine})}, not {mine}")
-    runs = [{k: v for k, v in r.items() if k != "section"} for r in rows if r.get("section") == "run"]
-    repeated = sorted({r["seed"] for r in runs} & set(seeds))
+    repeated = sorted(held & set(seeds))
     if repeated:
-        raise SystemExit(f"--extend {name}: it already holds seeds {repeated}; start at --first-seed "
-                         f"{max(r['seed'] for r in runs) + 1}")
+        raise SystemExit(f"--extend {name}: it already holds seeds {repeated}; start at --first-seed {max(held) + 1}")
     parts = meta.get("parts") or [{"seeds": [0, meta.get("seeds")], "git_commit": record.get("git_commit"),
                                    "git_dirty": record.get("git_dirty"), "date_utc": record.get("date_utc")}]
     return runs, parts
