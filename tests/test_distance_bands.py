@@ -26,20 +26,31 @@ def test_a_band_widens_the_speed_scales_and_softens_the_heading_but_keeps_the_we
     assert BANDS.scales(SCALES, 2) == SCALES
 
 
-def test_each_row_is_scored_under_its_own_band_and_no_distances_means_one_scale():
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("name", ["robust", "speed_heading", "gaussian", "cosine"])
+def test_each_row_is_scored_under_its_own_band_and_no_distances_means_one_scale(name, dtype):
+    # one pass with per-row scales gives exactly the numbers of scoring each band's rows alone
+    scales = {**SCALES, "sigma_speed_mps": 0.8, "sigma_mps": 0.3}
     generator = torch.Generator().manual_seed(0)
-    observed = torch.randn(5, 2, generator=generator, dtype=torch.float64)
-    predicted = torch.randn(5, 4, 2, generator=generator, dtype=torch.float64)
-    distance = np.array([0.5, 2.0, 9.0, np.nan, 1.0])
-    banded = banded_log_likelihood("robust", observed, predicted, SCALES, BANDS, distance)
-    for row, band in enumerate(BANDS.band(distance).tolist()):
-        alone = named_log_likelihood("robust", observed[row:row + 1], predicted[row:row + 1], BANDS.scales(SCALES, band))
-        torch.testing.assert_close(banded[row], alone[0])
-    torch.testing.assert_close(banded_log_likelihood("robust", observed, predicted, SCALES, None, distance),
-                               named_log_likelihood("robust", observed, predicted, SCALES))
-    divergence = banded_pairwise_divergence("robust", predicted, SCALES, BANDS, distance)
-    torch.testing.assert_close(divergence[2:4], pairwise_divergence("robust", predicted[2:4], SCALES))
-    assert bool((divergence[0] <= pairwise_divergence("robust", predicted[:1], SCALES)[0] + 1e-12).all())
+    observed = torch.randn(40, 2, generator=generator, dtype=dtype)
+    observed[:3] *= 0.01   # slower than a heading shows
+    predicted = torch.randn(40, 4, 2, generator=generator, dtype=dtype)
+    distance = np.linspace(0.0, 8.0, 40)
+    distance[[5, 9]] = np.nan
+    band = BANDS.band(distance)
+    banded = banded_log_likelihood(name, observed, predicted, scales, BANDS, distance)
+    divergence = banded_pairwise_divergence(name, predicted, scales, BANDS, distance)
+    assert banded.dtype == divergence.dtype == dtype
+    for b in range(3):
+        rows = band == b
+        assert torch.equal(banded[rows], named_log_likelihood(name, observed[rows], predicted[rows], BANDS.scales(scales, b)))
+        assert torch.equal(divergence[rows], pairwise_divergence(name, predicted[rows], BANDS.scales(scales, b)))
+    assert torch.equal(banded_log_likelihood(name, observed, predicted, scales, None, distance),
+                       named_log_likelihood(name, observed, predicted, scales))
+    if name != "gaussian":   # a band softens the heading and widens the speed: never more divergent
+        assert bool((divergence[band == 0] <= pairwise_divergence(name, predicted[band == 0], scales) + 1e-6).all())
+    with pytest.raises(EstimatorError, match="one entry per row"):
+        banded_log_likelihood(name, observed, predicted, scales, BANDS, distance[:-1])
 
 
 @pytest.mark.parametrize("entry,match", [

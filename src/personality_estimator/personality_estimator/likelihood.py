@@ -2,13 +2,15 @@
 
 Observed and predicted velocities must be in the same frame (ego or map: both scores are
 rotation invariant). Shapes: N observed people, M personalities. numpy inputs are accepted
-and converted; results are torch tensors.
+and converted; results are torch tensors. A scale is a float, or a float64 tensor with one
+value per row (N,): the robot distance bands give each person the scales of their distance.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 import torch
@@ -18,11 +20,27 @@ from .features import MIN_FACING_SPEED_MPS
 
 MIN_PREDICTED_SPEED_MPS = 1e-6   # below this a predicted direction is undefined: cos = 0
 
+Scale = float | torch.Tensor
+
+
+def _require_positive(name: str, value: Scale) -> None:
+    if not (bool((value > 0).all()) if isinstance(value, torch.Tensor) else value > 0):
+        raise EstimatorError(f"{name} must be > 0, got {value!r}")
+
+
+def _by_row(value: Scale, like: torch.Tensor, trailing: int) -> float | torch.Tensor:
+    """`value` ready to combine with `like`: a float as it is; a per-row tensor cast to like's
+    dtype (a constant derived from a scale is computed in float64 first, as Python computes a
+    float's) and shaped to broadcast over `trailing` dimensions, so both give the same numbers."""
+    if isinstance(value, torch.Tensor):
+        return value.to(like.dtype).reshape(-1, *(1,) * trailing)
+    return value
+
 
 def cosine_log_likelihood(
     observed: torch.Tensor | np.ndarray,
     predicted: torch.Tensor | np.ndarray,
-    alpha: float,
+    alpha: Scale,
     min_speed_mps: float = MIN_FACING_SPEED_MPS,
 ) -> torch.Tensor:
     """The paper's score, -alpha * (1 - cos(observed, predicted_j)), shape (N, M).
@@ -36,15 +54,14 @@ def cosine_log_likelihood(
             MIN_PREDICTED_SPEED_MPS has no direction either and scores cos = 0.
     """
     observed_t, predicted_t = _check(observed, predicted)
-    if not alpha > 0:
-        raise EstimatorError(f"alpha must be > 0, got {alpha!r}")
+    _require_positive("alpha", alpha)
     # Tensor.norm carries no return type: the annotations keep the scores typed as tensors.
     observed_speed: torch.Tensor = observed_t.norm(dim=-1)                         # (N,)
     predicted_speed: torch.Tensor = predicted_t.norm(dim=-1)                       # (N, M)
     dot = (predicted_t * observed_t.unsqueeze(1)).sum(dim=-1)
     cosine = dot / (observed_speed.unsqueeze(1) * predicted_speed).clamp(min=1e-12)
     cosine = torch.where(predicted_speed < MIN_PREDICTED_SPEED_MPS, torch.zeros_like(cosine), cosine)
-    log_likelihood = -alpha * (1.0 - cosine.clamp(-1.0, 1.0))
+    log_likelihood = -_by_row(alpha, cosine, 1) * (1.0 - cosine.clamp(-1.0, 1.0))
     standing = (observed_speed < min_speed_mps).unsqueeze(1)
     return torch.where(standing, torch.zeros_like(log_likelihood), log_likelihood)
 
@@ -52,24 +69,23 @@ def cosine_log_likelihood(
 def gaussian_log_likelihood(
     observed: torch.Tensor | np.ndarray,
     predicted: torch.Tensor | np.ndarray,
-    sigma_mps: float,
+    sigma_mps: Scale,
 ) -> torch.Tensor:
     """Isotropic Gaussian score -|observed - predicted_j|^2 / (2 sigma^2), shape (N, M).
 
     Unlike the cosine it also scores speed, and a standing person is informative.
     """
     observed_t, predicted_t = _check(observed, predicted)
-    if not sigma_mps > 0:
-        raise EstimatorError(f"sigma_mps must be > 0, got {sigma_mps!r}")
+    _require_positive("sigma_mps", sigma_mps)
     squared = (predicted_t - observed_t.unsqueeze(1)).square().sum(dim=-1)
-    return -squared / (2.0 * sigma_mps**2)
+    return -squared / _by_row(2.0 * sigma_mps**2, squared, 1)
 
 
 def speed_heading_log_likelihood(
     observed: torch.Tensor | np.ndarray,
     predicted: torch.Tensor | np.ndarray,
-    sigma_speed_mps: float,
-    alpha: float,
+    sigma_speed_mps: Scale,
+    alpha: Scale,
 ) -> torch.Tensor:
     """Speed and heading scored apart: -(|obs| - |pred_j|)^2 / (2 sigma^2) - alpha (1 - cos), (N, M).
 
@@ -78,17 +94,17 @@ def speed_heading_log_likelihood(
     personalities; the speed term here is blind to heading, the heading term is the paper's.
     """
     observed_t, predicted_t = _check(observed, predicted)
-    if not sigma_speed_mps > 0:
-        raise EstimatorError(f"sigma_speed_mps must be > 0, got {sigma_speed_mps!r}")
+    _require_positive("sigma_speed_mps", sigma_speed_mps)
     speed_error: torch.Tensor = predicted_t.norm(dim=-1) - observed_t.norm(dim=-1).unsqueeze(1)
-    return -speed_error.square() / (2.0 * sigma_speed_mps**2) + cosine_log_likelihood(observed_t, predicted_t, alpha)
+    return (-speed_error.square() / _by_row(2.0 * sigma_speed_mps**2, speed_error, 1)
+            + cosine_log_likelihood(observed_t, predicted_t, alpha))
 
 
 def robust_log_likelihood(
     observed: torch.Tensor | np.ndarray,
     predicted: torch.Tensor | np.ndarray,
-    speed_scale_mps: float,
-    alpha: float,
+    speed_scale_mps: Scale,
+    alpha: Scale,
     weight: float = 1.0,
 ) -> torch.Tensor:
     """Heavy-tailed speed term plus the paper's heading term, shape (N, M):
@@ -103,12 +119,11 @@ def robust_log_likelihood(
     Cauchy term lets a large error cost only logarithmically, so the typical steps decide.
     """
     observed_t, predicted_t = _check(observed, predicted)
-    if not speed_scale_mps > 0:
-        raise EstimatorError(f"speed_scale_mps must be > 0, got {speed_scale_mps!r}")
+    _require_positive("speed_scale_mps", speed_scale_mps)
     if not weight > 0:
         raise EstimatorError(f"weight must be > 0, got {weight!r}")
     speed_error: torch.Tensor = predicted_t.norm(dim=-1) - observed_t.norm(dim=-1).unsqueeze(1)
-    speed_term = -weight * torch.log1p((speed_error / speed_scale_mps).square())
+    speed_term = -weight * torch.log1p((speed_error / _by_row(speed_scale_mps, speed_error, 1)).square())
     return speed_term + cosine_log_likelihood(observed_t, predicted_t, alpha)
 
 
@@ -123,7 +138,7 @@ LIKELIHOOD_SCALES: dict[str, tuple[str, ...]] = {
 
 
 def named_log_likelihood(name: str, observed: torch.Tensor | np.ndarray, predicted: torch.Tensor | np.ndarray,
-                   scales: dict[str, float]) -> torch.Tensor:
+                         scales: Mapping[str, Scale]) -> torch.Tensor:
     """The likelihood called `name` (robust, speed_heading, gaussian, cosine), shape (N, M), with the
     scales `estimator.likelihood_scales` gives it."""
     if name == "gaussian":
@@ -132,13 +147,13 @@ def named_log_likelihood(name: str, observed: torch.Tensor | np.ndarray, predict
         return cosine_log_likelihood(observed, predicted, scales["alpha"])
     if name == "robust":
         return robust_log_likelihood(observed, predicted, scales["robust_speed_scale_mps"], scales["alpha"],
-                                     scales["weight"])
+                                     float(scales["weight"]))
     if name == "speed_heading":
         return speed_heading_log_likelihood(observed, predicted, scales["sigma_speed_mps"], scales["alpha"])
     raise EstimatorError(f"unknown likelihood {name!r}")
 
 
-def pairwise_divergence(name: str, predicted: torch.Tensor, scales: dict[str, float]) -> torch.Tensor:
+def pairwise_divergence(name: str, predicted: torch.Tensor, scales: Mapping[str, Scale]) -> torch.Tensor:
     """D (..., M, M): D[..., i, j] = -log p(predicted_i | phi^j), the likelihood called `name` scoring
     hypothesis i's noise-free action under hypothesis j (0 on the diagonal).
 
@@ -153,17 +168,19 @@ def pairwise_divergence(name: str, predicted: torch.Tensor, scales: dict[str, fl
     speed_i, speed_j = speed.unsqueeze(-1), speed.unsqueeze(-2)
     if name == "gaussian":
         squared = (speed_i.square() + speed_j.square() - 2.0 * predicted @ predicted.transpose(-1, -2)).clamp(min=0.0)
-        return squared / (2.0 * scales["sigma_mps"] ** 2)
+        return squared / _by_row(2.0 * scales["sigma_mps"] ** 2, squared, 2)
     unit = predicted / speed.clamp(min=1e-12).unsqueeze(-1)
     unit = torch.where((speed >= MIN_PREDICTED_SPEED_MPS).unsqueeze(-1), unit, torch.zeros_like(unit))
     cosine = (unit @ unit.transpose(-1, -2)).clamp(-1.0, 1.0)
-    heading = (scales["alpha"] * (speed_i >= MIN_FACING_SPEED_MPS)) * (1.0 - cosine)
+    facing = (speed_i >= MIN_FACING_SPEED_MPS).to(cosine.dtype)
+    heading = (_by_row(scales["alpha"], cosine, 2) * facing) * (1.0 - cosine)
     if name == "cosine":
         return heading
     if name == "speed_heading":
-        return (speed_i - speed_j).square() / (2.0 * scales["sigma_speed_mps"] ** 2) + heading
+        return (speed_i - speed_j).square() / _by_row(2.0 * scales["sigma_speed_mps"] ** 2, cosine, 2) + heading
     if name == "robust":
-        return scales["weight"] * torch.log1p(((speed_i - speed_j) / scales["robust_speed_scale_mps"]).square()) + heading
+        scale = _by_row(scales["robust_speed_scale_mps"], cosine, 2)
+        return float(scales["weight"]) * torch.log1p(((speed_i - speed_j) / scale).square()) + heading
     raise EstimatorError(f"unknown likelihood {name!r}")
 
 
@@ -238,8 +255,7 @@ def banded_log_likelihood(name: str, observed: torch.Tensor | np.ndarray, predic
     """`named_log_likelihood` with each row's scales widened by its person's band of `distance_m` (N,)
     to the robot; without bands or distances, the scales as given."""
     observed_t, predicted_t = _check(observed, predicted)
-    return _by_band(lambda rows, s: named_log_likelihood(name, observed_t[rows], predicted_t[rows], s),
-                    (len(observed_t), predicted_t.shape[1]), predicted_t.dtype, scales, bands, distance_m)
+    return named_log_likelihood(name, observed_t, predicted_t, _row_scales(scales, bands, distance_m, len(observed_t)))
 
 
 def banded_pairwise_divergence(name: str, predicted: torch.Tensor, scales: dict[str, float],
@@ -247,24 +263,21 @@ def banded_pairwise_divergence(name: str, predicted: torch.Tensor, scales: dict[
                                distance_m: torch.Tensor | np.ndarray | None) -> torch.Tensor:
     """`pairwise_divergence` (S, M, M) for predicted (S, M, 2), each row under its band's scales."""
     predicted = torch.as_tensor(predicted)
-    return _by_band(lambda rows, s: pairwise_divergence(name, predicted[rows], s), tuple(predicted.shape[:-1]) +
-                    (predicted.shape[-2],), predicted.dtype, scales, bands, distance_m)
+    return pairwise_divergence(name, predicted, _row_scales(scales, bands, distance_m, len(predicted)))
 
 
-def _by_band(score: Callable[[Any, dict[str, float]], torch.Tensor], shape: tuple[int, ...], dtype: torch.dtype,
-             scales: dict[str, float], bands: RobotDistanceBands | None,
-             distance_m: torch.Tensor | np.ndarray | None) -> torch.Tensor:
-    everyone = slice(None)
+def _row_scales(scales: dict[str, float], bands: RobotDistanceBands | None,
+                distance_m: torch.Tensor | np.ndarray | None, rows: int) -> Mapping[str, Scale]:
+    """`scales` with each one a band widens given per row (float64, as `RobotDistanceBands.scales`
+    computes it), in one pass over the rows instead of one per band."""
     if bands is None or distance_m is None:
-        return score(everyone, scales)
+        return scales
     band = bands.band(distance_m)
-    if len(band) != shape[0]:
-        raise EstimatorError(f"distance_m must have one entry per row ({shape[0]}), got {len(band)}")
-    out = torch.empty(shape, dtype=dtype)
-    for b in torch.unique(band).tolist():
-        rows = band == b
-        out[rows] = score(rows, bands.scales(scales, int(b))).to(dtype)
-    return out
+    if len(band) != rows:
+        raise EstimatorError(f"distance_m must have one entry per row ({rows}), got {len(band)}")
+    per_band = [bands.scales(scales, b) for b in range(len(bands.edges_m) + 1)]
+    return {name: torch.tensor([widened[name] for widened in per_band], dtype=torch.float64)[band]
+            if name in SPEED_SCALES or name == "alpha" else value for name, value in scales.items()}
 
 
 def cauchy_scale(errors: np.ndarray, iterations: int = 60) -> float:
