@@ -95,7 +95,7 @@ train-walkers: setup
 	  python -m crowd_tools.calibrate --model $(WALKERS_MODEL) --data $(DATA_DIR)/walkers_heldout.npz
 
 # The paper's simulation experiments through the orchestrator, evaluated from the bags into
-# RESULTS.md and results/$(PRESET)/; complete runs under bags/experiments/ or recorded in results/$(PRESET)/runs/ are skipped (resume).
+# RESULTS.md (full) or results/$(PRESET)/RESULTS.md (others) with the plots in results/$(PRESET)/; complete runs under bags/experiments/ or recorded in results/$(PRESET)/runs/ are skipped (resume).
 # Each run is a Dask task: a local cluster of --jobs workers, or the cluster of --scheduler.
 PRESET ?= quick
 experiments: setup

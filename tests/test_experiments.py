@@ -46,6 +46,12 @@ def test_every_grid_cell_has_the_same_seeds_in_both_modes(name: str) -> None:
     assert {s.mode for s in specs if s.experiment == 'ring3x'} == {'active', 'inactive'}
 
 
+def test_the_full_report_is_the_front_page_and_a_quick_run_never_overwrites_it() -> None:
+    assert experiments.default_report('full') == Path('RESULTS.md')
+    assert experiments.default_report('quick') == Path('results') / 'quick' / 'RESULTS.md'
+    assert len({experiments.default_report(name) for name in experiment_plan.PRESETS}) == len(experiment_plan.PRESETS)
+
+
 def test_full_preset_covers_the_paper_grid() -> None:
     full = experiment_plan.PRESETS['full']
     assert full.grid_humans == (1, 5, 10, 30, 100)

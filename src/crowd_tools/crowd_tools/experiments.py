@@ -2,7 +2,10 @@
 write RESULTS.md and its plots.
 
     python -m crowd_tools.experiments --preset quick|full [--jobs 2 | --scheduler tcp://HOST:8786]
-        [--controller auto] [--out bags/experiments] [--results RESULTS.md] [--plots results] [--set NODE.PARAM=VALUE]...
+        [--controller auto] [--out bags/experiments] [--results FILE] [--plots results] [--set NODE.PARAM=VALUE]...
+
+The report goes to RESULTS.md for the full preset (the paper's grid: the workspace's front
+page of results) and to results/<preset>/RESULTS.md for any other, beside its plots.
 
 Experiments (each run: sim_node + estimator_node + one controller + recorder, its own
 ROS_DOMAIN_ID through the orchestrator):
@@ -55,6 +58,12 @@ from .experiment_tables import recorded as recorded_run
 from .run_record import RunRecord
 
 
+def default_report(preset: str) -> Path:
+    """Where a preset's report goes unless --results names it: the full preset's is the top-level
+    RESULTS.md, every other preset's stays beside its plots, so a quick run never overwrites it."""
+    return Path('RESULTS.md') if preset == 'full' else Path('results') / preset / 'RESULTS.md'
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='python -m crowd_tools.experiments', description=__doc__.splitlines()[0])
     parser.add_argument('--preset', choices=sorted(PRESETS), default='quick')
@@ -65,7 +74,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         'else a local cluster of --jobs workers)')
     parser.add_argument('--controller', default='auto', help='auto, planner or patrol (default auto)')
     parser.add_argument('--out', type=Path, default=Path('bags') / 'experiments', help='runs and evaluations')
-    parser.add_argument('--results', type=Path, default=Path('RESULTS.md'), help='the report to write')
+    parser.add_argument('--results', type=Path, default=None,
+                        help='the report to write (default RESULTS.md for full, results/<preset>/RESULTS.md otherwise)')
     parser.add_argument('--plots', type=Path, default=None, help='plot folder (default results/<preset>)')
     parser.add_argument('--records', type=Path, default=None,
                         help="the runs' records, read to resume and written after evaluation (default <plots>/runs)")
@@ -107,6 +117,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         configs = {s.name: run_config(s, controller, preset, args.sets) for s in specs}
         space = Workspace(args.out.resolve(), preset)  # absolute: workers on other hosts share it
         plots_dir = args.plots or Path('results') / preset.name
+        results_md = args.results or default_report(preset.name)
         records_dir = args.records or plots_dir / 'runs'
         recorded = {s.name: r for s in specs if run_status(space.run_dir(s), configs[s.name])[0] is not Status.COMPLETE
                     and (r := recorded_run(s, configs[s.name], records_dir)) is not None}
@@ -140,9 +151,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         preset_wall_s = None
     context = Context(preset, controller, args.jobs, command.strip(), elapsed_s, outcomes,
                       measure_throughput(specs, evaluations), preset_wall_s)
-    write_results(context, specs, evaluations, args.results, plots_dir)
+    write_results(context, specs, evaluations, results_md, plots_dir)
     failed = sum(o.status is not Status.COMPLETE for o in outcomes)
-    print(f'experiments: wrote {args.results}; {len(outcomes) - failed} of {len(outcomes)} runs complete')
+    print(f'experiments: wrote {results_md}; {len(outcomes) - failed} of {len(outcomes)} runs complete')
     return 1 if failed else 0
 
 
