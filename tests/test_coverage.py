@@ -186,6 +186,25 @@ def test_exploration_looks_where_nobody_has_looked_by_a_way_clear_of_walls() -> 
     assert np.linalg.norm(target - robot) > 12.0
 
 
+def test_the_exploration_cell_is_kept_until_another_is_worth_the_switch_ratio_more_or_it_is_reached() -> None:
+    room = make_scenario("room")
+    person = (np.array([0]), np.array([[1.0, 0.0]]), np.zeros((1, 2)))
+    chosen = {}
+    for ratio in (1.0, 1.25):
+        coverage = CoverageMap(room, CoverageConfig())
+        coverage.update(0.0, np.zeros(2), *person)
+        first, _ = coverage.exploration(np.zeros(2), STRANGER_NATS, 1.5, 10.0, ratio)
+        away = -np.sign(first)                        # one step back from it: another cell is now a little better
+        coverage.update(0.25, away, *person)
+        chosen[ratio], _ = coverage.exploration(away, STRANGER_NATS, 1.5, 10.0, ratio)
+        for k in range(40):                           # walk to the first cell: its disc is then in range
+            coverage.update(0.5 + 0.25 * k, first * k / 39, *person)
+        reached, _ = coverage.exploration(first, STRANGER_NATS, 1.5, 10.0, ratio)
+        assert np.linalg.norm(reached - first) > 12.0  # looked at, it gives way
+    assert not np.array_equal(chosen[1.0], first)     # chosen afresh, the best flips
+    np.testing.assert_array_equal(chosen[1.25], first)  # with the switch ratio it stays
+
+
 def test_planner_weighs_coverage_only_when_active() -> None:
     room = make_scenario("room")
     observation = PlannerObservation(0.0, np.array([-10.0, 0.0]), np.zeros(2), 0.0, np.array([0]),

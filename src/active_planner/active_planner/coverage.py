@@ -36,6 +36,12 @@ S extension samples.
 `exploration` is the same quantity for the seeking layer (seek.py): the cell whose sensing disc
 holds the most unseen information per second of getting there and looking, reachable in a
 straight line, so that finding people competes with probing the ones in view in one unit (nats/s).
+The cell chosen is kept until another's rate exceeds it by the seeking layer's switch ratio:
+chosen afresh each step, the best cell flipped between two about equal ones on opposite sides
+(room, 100 people: between (7, 7) and (-7, -7) m on most steps), the robot walking toward each
+looked at its side, which made the other the best, so it stayed within 4 m of the centre for
+1,000 steps and never looked into the corners, having met 82 people against the passive
+robot's 100 by step 300. Reached, a cell's disc is in range and its worth falls away by itself.
 """
 
 from __future__ import annotations
@@ -104,6 +110,7 @@ class CoverageMap:
         self._fitted_rps, self._flow_share = 0.0, 0.0     # running means of the rotation fit and its explained share
         self.unmet_people, self.lost_nats = 0.0, 0.0
         self.stamp_s: float | None = None
+        self.target_cell: int | None = None   # the exploration cell last chosen (kept with hysteresis)
         # track id -> (when it was last in view, nats left to learn about it then), within density_memory_s
         self._met: dict[int, tuple[float, float]] = {}
         # track id -> (position (2,) in the crowd frame, speed in that frame m/s) when last in view
@@ -187,12 +194,15 @@ class CoverageMap:
         return worth
 
     def exploration(self, robot_position: np.ndarray, stranger_nats: float, speed_mps: float,
-                    look_time_s: float) -> tuple[np.ndarray, float] | None:
+                    look_time_s: float, switch_ratio: float = 1.0) -> tuple[np.ndarray, float] | None:
         """Where to look for people not in view: the cell (world position (2,)) whose sensing disc holds the
         most unseen information per second (travel at `speed_mps` plus `look_time_s`), and that rate (nats/s);
-        None when nothing is worth it or no such cell is reachable in a straight line."""
+        None when nothing is worth it or no such cell is reachable in a straight line. The cell chosen last
+        stays chosen while it is reachable and worth something, unless the best one's rate exceeds its rate
+        `switch_ratio` (>= 1) times."""
         disc_worth = self._disc @ self.unseen_information(stranger_nats)
         if not disc_worth.any():
+            self.target_cell = None
             return None
         robot = np.asarray(robot_position, dtype=float)
         cells = self.cells_now()
@@ -204,14 +214,24 @@ class CoverageMap:
         receding = np.sum(cell_velocity * offset, axis=1) / np.maximum(distance, 1e-9)
         closing = np.maximum(speed_mps - receding, MIN_CLOSING_SHARE * speed_mps)
         rate = disc_worth / (distance / closing + look_time_s)
+        kept = self.target_cell
+        if (kept is not None and rate[kept] > 0 and rate.max() < switch_ratio * rate[kept]
+                and self._reachable(robot, cells[kept], distance[kept])):
+            return cells[kept], float(rate[kept])
+        self.target_cell = None
         for cell in np.argsort(-rate)[:REACH_TRIES]:
             if rate[cell] <= 0:
                 break
-            samples = max(int(math.ceil(distance[cell] / REACH_STEP_M)), 1)
-            way = robot + np.linspace(0.0, 1.0, samples + 1)[:, None] * (cells[cell] - robot)
-            if bool(self.scenario.contains(way[1:], BODY_RADIUS_M).all()):
+            if self._reachable(robot, cells[cell], distance[cell]):
+                self.target_cell = int(cell)
                 return cells[cell], float(rate[cell])
         return None
+
+    def _reachable(self, robot: np.ndarray, cell: np.ndarray, distance_m: float) -> bool:
+        """Whether the straight way from the robot to `cell` stays in the free space."""
+        samples = max(int(math.ceil(distance_m / REACH_STEP_M)), 1)
+        way = robot + np.linspace(0.0, 1.0, samples + 1)[:, None] * (cell - robot)
+        return bool(self.scenario.contains(way[1:], BODY_RADIUS_M).all())
 
     def value(self, robot_paths: torch.Tensor, stranger_nats: float) -> torch.Tensor:
         """(K,) nats: the unseen information within sensing range along each candidate's coarse extension."""

@@ -333,7 +333,8 @@ class ActivePlanner:
         positions, velocities = np.asarray(obs.positions, dtype=float), np.asarray(obs.velocities, dtype=float)
         log_beliefs = np.asarray(obs.log_beliefs, dtype=float)   # (N, M), checked
         look = (self.coverage.exploration(position, self.seeker.stranger_nats(log_beliefs.shape[1]), self.config.max_speed_mps,
-                                          self.seeker.config.seek_probe_time_s) if self._explores() else None)
+                                          self.seeker.config.seek_probe_time_s, self.seeker.config.seek_switch_ratio)
+                if self._explores() else None)
         row = self.seeker.choose(obs.stamp_s, ids, positions, log_beliefs, position, look[1] if look else 0.0)
         if self.seeker.exploring and look is not None:
             return bounded(position, look[0], self.config.carrot_lookahead_m), -1

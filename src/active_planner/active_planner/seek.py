@@ -45,7 +45,7 @@ class SeekConfig:
     seek_find_known_entropy_nats: float = param(1.0, "what finding people not in view is worth (the coverage map: strangers and people lost from view) counts belief entropy above this (nats)")
     seek_probe_time_s: float = param(10.0, "the time to probe a person, added to the travel time in the information rate (s)")
     seek_standoff_m: float = param(1.5, "the carrot lies this far ahead of the sought person along their walking direction (m)")
-    seek_switch_ratio: float = param(1.25, "another person is sought only when their rate exceeds the sought one's this many times (no dithering)")
+    seek_switch_ratio: float = param(1.25, "another person, or another cell to look for people in, is sought only when its rate exceeds the sought one's this many times (no dithering)")
     seek_radius_m: float = param(12.0, "only people within this distance of the robot are sought (m)")
     seek_give_up_s: float = param(30.0, "a person sought this long without becoming known is left alone for as long again (s)")
     seek_explore: bool = param(True, "active mode: also weigh looking for people not in view (the coverage map's best cell, in nats/s like a person) against seeking one in view")
