@@ -13,7 +13,9 @@ belief) and their means over every 10th step (PE_mean, BE_mean: how fast the bel
 converge, the paper's curves), #Itr = pair-steps closer than 0.3 d_H among the robot and the humans it tracks,
 collisions = robot-human contact onsets, evaded = steps on which the planner's evasive step fired,
 explored / sought = steps on which the seeking layer sent the carrot to the coverage map's best
-cell / to a tracked person (the active robot's; 0 for the inactive one).
+cell / to a tracked person (the active robot's; 0 for the inactive one), updates_p10 / updates_median =
+the 10th percentile and the median over the crowd of each human's informative belief updates (how evenly
+the robot spread its attention; never scored: 0), robot_speed_mps = the robot's mean speed.
 Rows: one per run, one per cell (mean paired difference with its 95 % t-interval, reductions as in RESULTS.md), and the mean over cells.
 `--extend NAME` adds this invocation's seeds (from `--first-seed`) to the runs of a results file
 measured with the same steps, overrides and model, and writes the cells over all of them: a
@@ -85,6 +87,13 @@ def crowd_metrics(loop: Loop, n: int) -> tuple[float, float, float]:
             float(seen.mean()))
 
 
+def updates_per_person(loop: Loop, n: int) -> np.ndarray:
+    """(n,) the belief updates that carried information, per human of the crowd (0 for the never scored)."""
+    snapshot = loop.estimator.tracks.snapshot()
+    rows = {int(i): k for k, i in enumerate(snapshot.ids)}
+    return np.array([snapshot.num_updates[rows[h]] if h in rows else 0 for h in range(n)], dtype=float)
+
+
 def band_overrides(humans: str, overrides: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
     """The estimator's and the rollout's overrides with robot_distance_bands as the experiments set it for
     `humans` (`distance_bands_for`); a `--set` of it wins."""
@@ -102,7 +111,7 @@ def run_one(job: tuple[str, int, str, int, str, int, dict[str, dict[str, Any]], 
                 seed=seed, learned_humans=humans == "learned", costs=CostConfig(**overrides["costs"]),
                 coverage=CoverageConfig(**overrides["coverage"]), seek=SeekConfig(**overrides["seek"]),
                 estimator=banded["estimator"])
-    interactions, evaded, explored, sought, contacts, walls, curve = 0, 0, 0, 0, [], [], []
+    interactions, evaded, explored, sought, contacts, walls, curve, speeds = 0, 0, 0, 0, [], [], [], []
     started = time.perf_counter()
     for step in range(steps):
         result, wall, _ = loop.step()
@@ -115,13 +124,16 @@ def run_one(job: tuple[str, int, str, int, str, int, dict[str, dict[str, Any]], 
         visible[sim.visible_humans()] = True
         interactions += observed_interactions(sim.robot_position, sim.positions[:n], visible)
         contacts.append(in_contact(sim.robot_position, sim.positions[:n]))
+        speeds.append(float(np.linalg.norm(sim.velocities[-1])))
         if (step + 1) % CURVE_EVERY_STEPS == 0:
             curve.append(crowd_metrics(loop, n))
     pe, be, seen = crowd_metrics(loop, n)
+    updates = updates_per_person(loop, n)
     return dict(scenario=scenario, N=n, humans=humans, seed=seed, mode=mode, steps=steps,
                 PE=pe, BE=be, PE_mean=float(np.mean([c[0] for c in curve])), BE_mean=float(np.mean([c[1] for c in curve])),
                 itr=interactions, collisions=int(onsets(np.array(contacts)).sum()), evaded=evaded,
-                explored=explored, sought=sought, seen=seen,
+                explored=explored, sought=sought, seen=seen, robot_speed_mps=float(np.mean(speeds)),
+                updates_p10=float(np.percentile(updates, 10)), updates_median=float(np.median(updates)),
                 planner_p50_ms=float(np.median(walls) * 1e3), wall_s=time.perf_counter() - started)
 
 
@@ -151,6 +163,10 @@ def cell_rows(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
         for count in ("explored", "sought"):   # runs measured before these were counted lack them
             counted = [by_mode["active"][s][count] for s in seeds if count in by_mode["active"][s]]
             row[f"{count}_active"] = float(np.mean(counted)) if counted else math.nan
+        for spread in ("updates_p10", "updates_median", "robot_speed_mps"):   # likewise
+            for mode in by_mode:
+                counted = [by_mode[mode][s][spread] for s in seeds if spread in by_mode[mode][s]]
+                row[f"{spread}_{mode}"] = float(np.mean(counted)) if counted else math.nan
         row["planner_p50_ms_active"] = float(np.median([by_mode["active"][s]["planner_p50_ms"] for s in seeds]))
         rows.append(row)
     return rows
