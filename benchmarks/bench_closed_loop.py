@@ -70,28 +70,21 @@ def parse_overrides(pairs: list[str]) -> dict[str, dict[str, Any]]:
     return overrides
 
 
-def crowd_metrics(loop: Loop, n: int) -> tuple[float, float, float]:
-    """PE and BE over every human of the crowd (never scored: the uniform belief), and the share scored."""
+def crowd_metrics(loop: Loop, n: int) -> tuple[float, float, float, np.ndarray]:
+    """PE and BE over every human of the crowd (never scored: the uniform belief), the share scored, and
+    each human's belief updates that carried information (n,) (0 for the never scored)."""
     snapshot = loop.estimator.tracks.snapshot()
     grid = loop.estimator.grid
     log_b = belief.uniform(n, len(grid)).numpy()
     rows = {int(i): k for k, i in enumerate(snapshot.ids)}
-    seen = np.zeros(n, dtype=bool)
-    for human in range(n):
-        if human in rows and snapshot.num_updates[rows[human]] > 0:
-            log_b[human], seen[human] = snapshot.log_beliefs[rows[human]], True
+    updates = np.array([snapshot.num_updates[rows[h]] if h in rows else 0 for h in range(n)], dtype=float)
+    seen = updates > 0
+    log_b[seen] = snapshot.log_beliefs[[rows[h] for h in np.flatnonzero(seen)]]
     log_b_t = torch.as_tensor(log_b)
     expected = belief.expected_personality(log_b_t, grid).numpy()
     truth = np.array([h.expression.pen_expressed for h in loop.sim.humans])
     return (float(prediction_error(expected, truth).mean()), float(belief.entropy(log_b_t).mean()),
-            float(seen.mean()))
-
-
-def updates_per_person(loop: Loop, n: int) -> np.ndarray:
-    """(n,) the belief updates that carried information, per human of the crowd (0 for the never scored)."""
-    snapshot = loop.estimator.tracks.snapshot()
-    rows = {int(i): k for k, i in enumerate(snapshot.ids)}
-    return np.array([snapshot.num_updates[rows[h]] if h in rows else 0 for h in range(n)], dtype=float)
+            float(seen.mean()), updates)
 
 
 def band_overrides(humans: str, overrides: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
@@ -127,8 +120,7 @@ def run_one(job: tuple[str, int, str, int, str, int, dict[str, dict[str, Any]], 
         speeds.append(float(np.linalg.norm(sim.velocities[-1])))
         if (step + 1) % CURVE_EVERY_STEPS == 0:
             curve.append(crowd_metrics(loop, n))
-    pe, be, seen = crowd_metrics(loop, n)
-    updates = updates_per_person(loop, n)
+    pe, be, seen, updates = crowd_metrics(loop, n)
     return dict(scenario=scenario, N=n, humans=humans, seed=seed, mode=mode, steps=steps,
                 PE=pe, BE=be, PE_mean=float(np.mean([c[0] for c in curve])), BE_mean=float(np.mean([c[1] for c in curve])),
                 itr=interactions, collisions=int(onsets(np.array(contacts)).sum()), evaded=evaded,

@@ -39,9 +39,9 @@ straight line, so that finding people competes with probing the ones in view in 
 The cell chosen is kept until another's rate exceeds it by the seeking layer's switch ratio:
 chosen afresh each step, the best cell flipped between two about equal ones on opposite sides
 (room, 100 people: between (7, 7) and (-7, -7) m on most steps), the robot walking toward each
-looked at its side, which made the other the best, so it stayed within 4 m of the centre for
-1,000 steps and never looked into the corners, having met 82 people against the passive
-robot's 100 by step 300. Reached, a cell's disc is in range and its worth falls away by itself.
+looked at its side, which made the other the best, so after its first 100 steps it stayed within
+3.5 m of the centre and never looked into the corners, having met 82 people at step 1,000 against
+the passive robot's 100 by step 300. Reached, a cell's disc is in range and its worth falls away by itself.
 """
 
 from __future__ import annotations
