@@ -205,6 +205,30 @@ def test_the_exploration_cell_is_kept_until_another_is_worth_the_switch_ratio_mo
     np.testing.assert_array_equal(chosen[1.25], first)  # with the switch ratio it stays
 
 
+def test_the_exploration_tour_visits_every_viewpoint_once_a_round() -> None:
+    room = make_scenario("room")
+    coverage = CoverageMap(room, CoverageConfig(explore_tour=True))
+    views = coverage.centres[coverage.viewpoints]
+    in_range = np.linalg.norm(coverage.centres[:, None] - views[None], axis=-1) <= 12.0
+    assert in_range.any(axis=1).all()                  # from the viewpoints the robot has every cell in range
+    nobody = (np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)))
+    robot, stamp, visits = np.zeros(2), 0.0, []
+    for _ in range(2 * len(views)):                    # two rounds: walk to each target in 0.25 s steps
+        coverage.update(stamp, robot, *nobody)
+        target, rate = coverage.exploration(robot, STRANGER_NATS, 1.5, 10.0)
+        assert rate > 0.0
+        visits.append(int(np.argmin(np.linalg.norm(views - target, axis=1))))
+        steps = max(int(np.linalg.norm(target - robot) / 0.375), 1)
+        for k in range(1, steps + 1):
+            stamp += 0.25
+            coverage.update(stamp, robot + (target - robot) * k / steps, *nobody)
+        robot = target
+    first, second = visits[:len(views)], visits[len(views):]
+    assert sorted(first) == list(range(len(views)))    # no viewpoint again before all were visited
+    assert sorted(second) == list(range(len(views)))   # then the next round
+    assert second[0] != first[-1]                      # the one just reached does not open the next
+
+
 def test_planner_weighs_coverage_only_when_active() -> None:
     room = make_scenario("room")
     observation = PlannerObservation(0.0, np.array([-10.0, 0.0]), np.zeros(2), 0.0, np.array([0]),

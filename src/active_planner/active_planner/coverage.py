@@ -42,6 +42,14 @@ chosen afresh each step, the best cell flipped between two about equal ones on o
 looked at its side, which made the other the best, so after its first 100 steps it stayed within
 3.5 m of the centre and never looked into the corners, having met 82 people at step 1,000 against
 the passive robot's 100 by step 300. Reached, a cell's disc is in range and its worth falls away by itself.
+
+With the switch ratio the robot still turned 4-7 m short of its cells and stayed within 5.6 m of the
+room's centre (the passive loop runs 10.8 m out): walking toward a cell brought most of its disc into
+range, so a cell behind the robot, stale again, soon beat it, and the corners (whose discs are mostly
+wall) never did. `explore_tour` goes by rounds instead: `viewpoints` are cells whose sensing discs
+together cover the map (greedy set cover: 7 in the room, 8 in the ring), and the next target is the
+best by rate of those not visited this round, kept until the robot is within a cell of it. A
+round ends when none of the rest is worth anything; the viewpoint just reached does not open the next.
 """
 
 from __future__ import annotations
@@ -77,6 +85,7 @@ class CoverageConfig:
     flow_frame: bool = param(True, "keep the map in the crowd's rotating frame about the map centre (rate fitted from the tracks)")
     expected_people: float = param(1.0, "people the robot expects in the map at least: until it has met this many (within density_memory_s), the ground not looked at holds the rest, so a map where nobody has been seen yet is still searched; 0 = off")
     locate_lost: bool = param(True, "put what is left to learn about a person lost from view around where they were last seen (in the crowd's frame, spreading at their speed in it); off: over every cell not looked at lately")
+    explore_tour: bool = param(False, "explore by rounds over viewpoints whose sensing discs cover the map: the best by rate among those not visited this round, kept until reached; off: the best cell by rate, kept until another's rate exceeds it by the switch ratio")
 
     def validate(self) -> None:
         for name in ("w_coverage", "expected_people"):
@@ -101,6 +110,7 @@ class CoverageMap:
         self.cell_area_m2 = config.cell_m ** 2
         # which cells share a sensing disc; distances in the crowd frame do not change as it turns
         self._disc = (np.linalg.norm(self.centres[:, None] - self.centres[None], axis=-1) <= sensing_range_m).astype(float)
+        self.viewpoints = cover_viewpoints(self._disc)
         self.reset()
 
     def reset(self) -> None:
@@ -111,6 +121,7 @@ class CoverageMap:
         self.unmet_people, self.lost_nats = 0.0, 0.0
         self.stamp_s: float | None = None
         self.target_cell: int | None = None   # the exploration cell last chosen (kept with hysteresis)
+        self.visited: set[int] = set()         # the viewpoints reached this round (explore_tour)
         # track id -> (when it was last in view, nats left to learn about it then), within density_memory_s
         self._met: dict[int, tuple[float, float]] = {}
         # track id -> (position (2,) in the crowd frame, speed in that frame m/s) when last in view
@@ -214,10 +225,17 @@ class CoverageMap:
         receding = np.sum(cell_velocity * offset, axis=1) / np.maximum(distance, 1e-9)
         closing = np.maximum(speed_mps - receding, MIN_CLOSING_SHARE * speed_mps)
         rate = disc_worth / (distance / closing + look_time_s)
+        if self.config.explore_tour:
+            return self._next_viewpoint(robot, cells, distance, rate)
         kept = self.target_cell
         if (kept is not None and rate[kept] > 0 and rate.max() < switch_ratio * rate[kept]
                 and self._reachable(robot, cells[kept], distance[kept])):
             return cells[kept], float(rate[kept])
+        return self._best_reachable(robot, cells, distance, rate)
+
+    def _best_reachable(self, robot: np.ndarray, cells: np.ndarray, distance: np.ndarray,
+                        rate: np.ndarray) -> tuple[np.ndarray, float] | None:
+        """The best cell by `rate` (0: not a candidate) with a free straight way, kept as the target; or None."""
         self.target_cell = None
         for cell in np.argsort(-rate)[:REACH_TRIES]:
             if rate[cell] <= 0:
@@ -226,6 +244,26 @@ class CoverageMap:
                 self.target_cell = int(cell)
                 return cells[cell], float(rate[cell])
         return None
+
+    def _next_viewpoint(self, robot: np.ndarray, cells: np.ndarray, distance: np.ndarray,
+                        rate: np.ndarray) -> tuple[np.ndarray, float] | None:
+        """`explore_tour`: the viewpoint kept until reached (or worth nothing, or cut off), then the best by
+        rate of those not visited this round; a new round once none of those is worth anything."""
+        kept = self.target_cell
+        if kept is not None:
+            if distance[kept] <= self.config.cell_m or rate[kept] <= 0:
+                self.visited.add(kept)
+            elif self._reachable(robot, cells[kept], distance[kept]):
+                return cells[kept], float(rate[kept])
+        open_rate = np.zeros_like(rate)
+        open_rate[self.viewpoints] = rate[self.viewpoints]
+        open_rate[list(self.visited)] = 0.0
+        if not open_rate.any() and self.visited:   # a new round, not opened by the viewpoint just reached
+            self.visited = set()
+            open_rate[self.viewpoints] = rate[self.viewpoints]
+            if kept is not None:
+                open_rate[kept] = 0.0
+        return self._best_reachable(robot, cells, distance, open_rate)
 
     def _reachable(self, robot: np.ndarray, cell: np.ndarray, distance_m: float) -> bool:
         """Whether the straight way from the robot to `cell` stays in the free space."""
@@ -253,3 +291,15 @@ class CoverageMap:
             cells = self.cells_now(ahead_s)
             covered |= np.linalg.norm(cells[None] - position[:, None], axis=-1) <= self.sensing_range_m
         return torch.as_tensor(covered.astype(float) @ worth, dtype=torch.float64)
+
+
+def cover_viewpoints(disc: np.ndarray) -> np.ndarray:
+    """Cells (indices) whose sensing discs together cover every cell (`disc` (C, C): 1 where a cell is in
+    range of another), by greedy set cover: each next one covers the most cells not covered yet."""
+    uncovered = np.ones(len(disc), dtype=bool)
+    chosen: list[int] = []
+    while uncovered.any():
+        best = int(np.argmax(disc @ uncovered))
+        chosen.append(best)
+        uncovered &= disc[best] == 0
+    return np.array(chosen, dtype=np.int64)
