@@ -110,7 +110,7 @@ class CoverageMap:
         self.cell_area_m2 = config.cell_m ** 2
         # which cells share a sensing disc; distances in the crowd frame do not change as it turns
         self._disc = (np.linalg.norm(self.centres[:, None] - self.centres[None], axis=-1) <= sensing_range_m).astype(float)
-        self.viewpoints = cover_viewpoints(self._disc)
+        self.viewpoints = cover_viewpoints(self._disc) if config.explore_tour else np.zeros(0, dtype=np.int64)
         self.reset()
 
     def reset(self) -> None:
@@ -255,12 +255,12 @@ class CoverageMap:
                 self.visited.add(kept)
             elif self._reachable(robot, cells[kept], distance[kept]):
                 return cells[kept], float(rate[kept])
-        open_rate = np.zeros_like(rate)
-        open_rate[self.viewpoints] = rate[self.viewpoints]
+        viewpoint_rate = np.zeros_like(rate)
+        viewpoint_rate[self.viewpoints] = rate[self.viewpoints]
+        open_rate = viewpoint_rate.copy()
         open_rate[list(self.visited)] = 0.0
         if not open_rate.any() and self.visited:   # a new round, not opened by the viewpoint just reached
-            self.visited = set()
-            open_rate[self.viewpoints] = rate[self.viewpoints]
+            self.visited, open_rate = set(), viewpoint_rate
             if kept is not None:
                 open_rate[kept] = 0.0
         return self._best_reachable(robot, cells, distance, open_rate)
