@@ -34,8 +34,11 @@ mean velocity held for `lookahead_s`, stopping at the walls), each cell counted 
 S extension samples.
 
 `exploration` is the same quantity for the seeking layer (seek.py): the cell whose sensing disc
-holds the most unseen information per second of getting there and looking, reachable in a
-straight line, so that finding people competes with probing the ones in view in one unit (nats/s).
+holds the most unseen information per second of getting there (the walking distance, routes.py) and
+looking, so that finding people competes with probing the ones in view in one unit (nats/s).
+Reachable only in a straight line, as first built, the ring's cells across the core never were: in
+ring N = 5, seed 4, the robot met 2 of the 5 people, because from step 340 to 900 every cell worth
+exploring lay behind the core, exploration found none, and the robot walked the loop with the flow.
 The cell chosen is kept until another's rate exceeds it by the seeking layer's switch ratio:
 chosen afresh each step, the best cell flipped between two about equal ones on opposite sides
 (room, 100 people: between (7, 7) and (-7, -7) m on most steps), the robot walking toward each
@@ -61,14 +64,13 @@ import numpy as np
 import torch
 from crowd_wiring.config import param
 from personality_estimator.scenarios import Scenario
-from personality_estimator.units import BODY_RADIUS_M, D_R_M, DT_S
+from personality_estimator.units import D_R_M, DT_S
 
 from .errors import PlannerError, require_positive
+from .routes import Routes
 
 FLOW_SMOOTHING = 0.1     # weight of a step's rotation-rate fit in its running mean
 MIN_FLOW_SHARE = 0.5     # the map turns only while a rigid rotation explains this share of the tracks' motion
-REACH_STEP_M = 0.5       # spacing of the free-space checks along the straight way to an exploration cell
-REACH_TRIES = 8          # the best cells by rate tried for a free straight way, best first
 MIN_CLOSING_SHARE = 0.1  # a cell receding as fast as the robot walks is still reached, slowly
 
 
@@ -111,6 +113,7 @@ class CoverageMap:
         # which cells share a sensing disc; distances in the crowd frame do not change as it turns
         self._disc = (np.linalg.norm(self.centres[:, None] - self.centres[None], axis=-1) <= sensing_range_m).astype(float)
         self.viewpoints = cover_viewpoints(self._disc) if config.explore_tour else np.zeros(0, dtype=np.int64)
+        self.routes = Routes(scenario, config.cell_m)     # cells behind a wall are reached by the way round
         self.reset()
 
     def reset(self) -> None:
@@ -208,7 +211,7 @@ class CoverageMap:
                     look_time_s: float, switch_ratio: float = 1.0) -> tuple[np.ndarray, float] | None:
         """Where to look for people not in view: the cell (world position (2,)) whose sensing disc holds the
         most unseen information per second (travel at `speed_mps` plus `look_time_s`), and that rate (nats/s);
-        None when nothing is worth it or no such cell is reachable in a straight line. The cell chosen last
+        None when nothing is worth it or no such cell can be walked to. The cell chosen last
         stays chosen while it is reachable and worth something, unless the best one's rate exceeds its rate
         `switch_ratio` (>= 1) times."""
         disc_worth = self._disc @ self.unseen_information(stranger_nats)
@@ -218,42 +221,35 @@ class CoverageMap:
         robot = np.asarray(robot_position, dtype=float)
         cells = self.cells_now()
         offset = cells - robot
-        distance = np.linalg.norm(offset, axis=1)
+        straight = np.linalg.norm(offset, axis=1)
+        distance = self.routes.distances(robot, cells)    # walked; inf where there is no way
         # the cells turn with the crowd: one that moves away is reached slowly (chasing it along a ring
         # that the crowd circulates never gains on it), one that comes toward the robot quickly
         cell_velocity = self.rate_rps * np.stack([-cells[:, 1], cells[:, 0]], axis=1)
-        receding = np.sum(cell_velocity * offset, axis=1) / np.maximum(distance, 1e-9)
+        receding = np.sum(cell_velocity * offset, axis=1) / np.maximum(straight, 1e-9)
         closing = np.maximum(speed_mps - receding, MIN_CLOSING_SHARE * speed_mps)
-        rate = disc_worth / (distance / closing + look_time_s)
+        rate = disc_worth / (distance / closing + look_time_s)      # 0 where there is no way
         if self.config.explore_tour:
-            return self._next_viewpoint(robot, cells, distance, rate)
+            return self._next_viewpoint(cells, distance, rate)
         kept = self.target_cell
-        if (kept is not None and rate[kept] > 0 and rate.max() < switch_ratio * rate[kept]
-                and self._reachable(robot, cells[kept], distance[kept])):
+        if kept is not None and rate[kept] > 0 and rate.max() < switch_ratio * rate[kept]:
             return cells[kept], float(rate[kept])
-        return self._best_reachable(robot, cells, distance, rate)
+        return self._best(cells, rate)
 
-    def _best_reachable(self, robot: np.ndarray, cells: np.ndarray, distance: np.ndarray,
-                        rate: np.ndarray) -> tuple[np.ndarray, float] | None:
-        """The best cell by `rate` (0: not a candidate) with a free straight way, kept as the target; or None."""
-        self.target_cell = None
-        for cell in np.argsort(-rate)[:REACH_TRIES]:
-            if rate[cell] <= 0:
-                break
-            if self._reachable(robot, cells[cell], distance[cell]):
-                self.target_cell = int(cell)
-                return cells[cell], float(rate[cell])
-        return None
+    def _best(self, cells: np.ndarray, rate: np.ndarray) -> tuple[np.ndarray, float] | None:
+        """The best cell by `rate` (0: not a candidate), kept as the target; or None."""
+        best = int(np.argmax(rate))
+        self.target_cell = best if rate[best] > 0 else None
+        return (cells[best], float(rate[best])) if self.target_cell is not None else None
 
-    def _next_viewpoint(self, robot: np.ndarray, cells: np.ndarray, distance: np.ndarray,
-                        rate: np.ndarray) -> tuple[np.ndarray, float] | None:
+    def _next_viewpoint(self, cells: np.ndarray, distance: np.ndarray, rate: np.ndarray) -> tuple[np.ndarray, float] | None:
         """`explore_tour`: the viewpoint kept until reached (or worth nothing, or cut off), then the best by
         rate of those not visited this round; a new round once none of those is worth anything."""
         kept = self.target_cell
         if kept is not None:
             if distance[kept] <= self.config.cell_m or rate[kept] <= 0:
                 self.visited.add(kept)
-            elif self._reachable(robot, cells[kept], distance[kept]):
+            else:
                 return cells[kept], float(rate[kept])
         viewpoint_rate = np.zeros_like(rate)
         viewpoint_rate[self.viewpoints] = rate[self.viewpoints]
@@ -263,13 +259,7 @@ class CoverageMap:
             self.visited, open_rate = set(), viewpoint_rate
             if kept is not None:
                 open_rate[kept] = 0.0
-        return self._best_reachable(robot, cells, distance, open_rate)
-
-    def _reachable(self, robot: np.ndarray, cell: np.ndarray, distance_m: float) -> bool:
-        """Whether the straight way from the robot to `cell` stays in the free space."""
-        samples = max(int(math.ceil(distance_m / REACH_STEP_M)), 1)
-        way = robot + np.linspace(0.0, 1.0, samples + 1)[:, None] * (cell - robot)
-        return bool(self.scenario.contains(way[1:], BODY_RADIUS_M).all())
+        return self._best(cells, open_rate)
 
     def value(self, robot_paths: torch.Tensor, stranger_nats: float) -> torch.Tensor:
         """(K,) nats: the unseen information within sensing range along each candidate's coarse extension."""

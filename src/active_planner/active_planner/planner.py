@@ -337,13 +337,17 @@ class ActivePlanner:
                 if self._explores() else None)
         row = self.seeker.choose(obs.stamp_s, ids, positions, log_beliefs, position, look[1] if look else 0.0)
         if self.seeker.exploring and look is not None:
-            return bounded(position, look[0], self.config.carrot_lookahead_m), -1
+            return self._carrot_toward(position, look[0]), -1
         if row is None:
             return goal, -1
         target = self.seeker.target(positions[row], velocities[row], position)
         if not bool(self.scenario.contains(target[None], BODY_RADIUS_M)[0]):   # ahead of them is a wall
             target = self.seeker.target(positions[row], np.zeros(2), position)
-        return bounded(position, target, self.config.carrot_lookahead_m), int(ids[row])
+        return self._carrot_toward(position, target), int(ids[row])
+
+    def _carrot_toward(self, position: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """The carrot for a seeking target: along the walking way to it (round the walls), within the look-ahead."""
+        return bounded(position, self.coverage.routes.waypoint(position, target), self.config.carrot_lookahead_m)
 
     def _explores(self) -> bool:
         return self.config.mode == "active" and self.seeker.config.seek and self.seeker.config.seek_explore
