@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from active_planner.coverage import CoverageConfig, CoverageMap
 from active_planner.routes import Routes
-from personality_estimator.scenarios import make_scenario
+from personality_estimator.maps import OccupancyMap
+from personality_estimator.scenarios import make_scenario, map_world
 
 STRANGER_NATS = math.log(27) - 1.0
 
@@ -51,3 +52,17 @@ def test_exploration_reaches_the_cells_behind_the_ring_core() -> None:
     assert not coverage.routes.straight_free(robot, target[None])[0]
     leg = coverage.routes.waypoint(robot, target)
     assert coverage.routes.straight_free(robot, leg[None])[0]
+
+
+def test_on_a_robot_map_the_way_goes_through_the_door() -> None:
+    occupied = np.zeros((200, 200), dtype=bool)      # 20 m x 20 m at 0.1 m, origin at its corner
+    occupied[[0, -1], :] = occupied[:, [0, -1]] = True
+    occupied[:160, 99:101] = True                    # a wall at x = 10 m with a door above y = 16 m
+    routes = Routes(map_world(OccupancyMap(occupied, 0.1, (0.0, 0.0, 0.0))), 2.0)
+    start, beyond = np.array([5.0, 8.0]), np.array([15.0, 8.0])
+    assert not routes.straight_free(start, beyond[None])[0]
+    walked = float(routes.distances(start, beyond[None])[0])
+    door = np.array([10.0, 17.0])
+    assert np.linalg.norm(door - start) + np.linalg.norm(beyond - door) - 1.0 <= walked <= 26.0
+    leg = routes.waypoint(start, beyond)
+    assert routes.straight_free(start, leg[None])[0] and leg[1] > start[1] + 2.0   # up toward the door

@@ -6,7 +6,7 @@
   <maintainer email="dev@crowd-personality.org">Crowd Personality Team</maintainer>
   <license>Apache-2.0</license>
 
-  <!-- Python libraries (numpy, torch, ...) come from the workspace's requirements.txt. -->
+  <!-- Python libraries (numpy, torch, scipy, ...) come from the workspace's requirements.txt. -->
   <exec_depend>crowd_wiring</exec_depend>
   <exec_depend>personality_estimator</exec_depend>
   <exec_depend>crowd_msgs</exec_depend>
