@@ -402,3 +402,9 @@ def test_the_experiments_own_outputs_do_not_make_the_code_dirty(tmp_path: Path) 
     assert not provenance.git_commit(tmp_path / 'results').endswith('+dirty')
     (tmp_path / 'code.py').write_text('v2')
     assert provenance.git_commit(tmp_path / 'results').endswith('+dirty')
+
+
+def test_a_run_records_the_commit_of_the_code_that_ran_it_wherever_its_outputs_lie(tmp_path) -> None:
+    here = provenance.git_commit(Path(__file__).resolve().parent)   # the tests are in the code's checkout
+    assert provenance.code_commit() == here != 'unknown'
+    assert provenance.git_commit(tmp_path) == 'unknown'              # an output folder outside any checkout

@@ -74,7 +74,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "name": f"{{scenario}}-n{{humans}}-seed{{seed}}-{stamp}-{mode}"}, [*args.sets, f"{CONTROLLER}.mode={mode}"])
             config = orchestrate_config.parse_config(raw)
             print(f"== {mode}")
-            info = {"config_file": str(config_path), "config": raw, "git_commit": provenance.git_commit(config_path.parent),
+            info = {"config_file": str(config_path), "config": raw, "git_commit": provenance.code_commit(),
                     "command": ["main_job", *(argv or sys.argv[1:])]}
             run_dir = args.out_dir / orchestrate_config.run_name(config, datetime.datetime.now(datetime.timezone.utc))
             code = orchestrate.run(config, args.out_dir, info)

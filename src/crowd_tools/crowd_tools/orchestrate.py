@@ -362,7 +362,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             'scenario': args.scenario, 'humans': args.humans}, args.sets)
         config = parse_config(raw)
         record_info = {'config_file': str(config_path), 'config': raw,
-                       'git_commit': provenance.git_commit(config_path.resolve().parent),
+                       'git_commit': provenance.code_commit(),
                        'command': sys.argv if argv is None else ['crowd_run', *argv]}
         code = run(config, args.out_dir, record_info)
     except OrchestrationError as err:

@@ -47,3 +47,9 @@ def git_commit(where: Path, excluded: Sequence[str] = EXPERIMENT_OUTPUTS) -> str
     if not commit:
         return "unknown"
     return commit + ("+dirty" if tree_changed(where, excluded) else "")
+
+
+def code_commit() -> str:
+    """`git_commit` of the checkout this package runs from: the code that ran a run, wherever its
+    config and outputs lie (a run written outside the checkout once recorded 'unknown')."""
+    return git_commit(Path(__file__).resolve().parent)
