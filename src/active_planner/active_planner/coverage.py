@@ -87,6 +87,7 @@ class CoverageConfig:
     flow_frame: bool = param(True, "keep the map in the crowd's rotating frame about the map centre (rate fitted from the tracks)")
     expected_people: float = param(1.0, "people the robot expects in the map at least: until it has met this many (within density_memory_s), the ground not looked at holds the rest, so a map where nobody has been seen yet is still searched; 0 = off")
     locate_lost: bool = param(True, "put what is left to learn about a person lost from view around where they were last seen (in the crowd's frame, spreading at their speed in it); off: over every cell not looked at lately")
+    look_per_person: bool = param(False, "exploration's look time is the probe time per person expected in the cell's disc (at least one): ten people found there take ten probes to learn, so a crowd's lost people are not worth ten of them at once; off: one probe time whatever the disc holds")
     explore_tour: bool = param(False, "explore by rounds over viewpoints whose sensing discs cover the map: the best by rate among those not visited this round, kept until reached; off: the best cell by rate, kept until another's rate exceeds it by the switch ratio")
 
     def validate(self) -> None:
@@ -176,25 +177,30 @@ class CoverageMap:
         in_view = set(ids.tolist())
         self.lost_nats = sum(nats for p, (_, nats) in self._met.items() if p not in in_view)
 
-    def unseen_information(self, stranger_nats: float) -> np.ndarray:
+    def unseen_information(self, stranger_nats: float, people: bool = False) -> np.ndarray:
         """(C,) nats expected from the people in each cell whom the robot is not tracking now: the people not
-        met at `stranger_nats` each and the lost ones at what was left, over the cells by staleness."""
+        met at `stranger_nats` each and the lost ones at what was left, over the cells by staleness. With
+        `people`: how many of them (each lost person with something left to learn counted once)."""
         if self.stamp_s is None:
             return np.zeros(len(self.centres))
         stale = 1.0 - np.exp(-(self.stamp_s - self.last_seen_s) / self.config.forget_s)   # 1 for never seen
         total = float(stale.sum())
         if total <= 0.0:
             return np.zeros(len(self.centres))
+        unmet = self.unmet_people * (1.0 if people else stranger_nats)
         if not self.config.locate_lost:
-            spread: np.ndarray = (self.unmet_people * stranger_nats + self.lost_nats) * stale / total
+            lost = (sum(1 for last_s, nats in self._met.values() if last_s < self.stamp_s and nats > 0) if people
+                    else self.lost_nats)
+            spread: np.ndarray = (unmet + lost) * stale / total
             return spread
-        located: np.ndarray = self.unmet_people * stranger_nats * stale / total + self._lost_worth(self.stamp_s, stale, total)
+        located: np.ndarray = unmet * stale / total + self._lost_worth(self.stamp_s, stale, total, people)
         return located
 
-    def _lost_worth(self, stamp_s: float, stale: np.ndarray, total: float) -> np.ndarray:
-        """(C,) nats of the people lost from view, each around their last place in the crowd frame: a Gaussian
-        of width one cell plus their speed in that frame times the time since, over the cells out of range
-        now (were they in range, they would be tracked); all stale cells alike if none of those is near."""
+    def _lost_worth(self, stamp_s: float, stale: np.ndarray, total: float, people: bool = False) -> np.ndarray:
+        """(C,) nats of the people lost from view (with `people`: 1 each), each around their last place in the
+        crowd frame: a Gaussian of width one cell plus their speed in that frame times the time since, over the
+        cells out of range now (were they in range, they would be tracked); all stale cells alike if none of
+        those is near."""
         worth = np.zeros(len(self.centres))
         out_of_range = self.last_seen_s < stamp_s
         for person, (last_s, nats) in self._met.items():
@@ -204,7 +210,7 @@ class CoverageMap:
             width = self.config.cell_m + speed * (stamp_s - last_s)
             near = np.exp(-np.square(self.centres - place).sum(axis=1) / (2.0 * width ** 2)) * out_of_range
             weight = float(near.sum())
-            worth += nats * (near / weight if weight > 1e-12 else stale / total)
+            worth += (1.0 if people else nats) * (near / weight if weight > 1e-12 else stale / total)
         return worth
 
     def exploration(self, robot_position: np.ndarray, stranger_nats: float, speed_mps: float,
@@ -228,6 +234,8 @@ class CoverageMap:
         cell_velocity = self.rate_rps * np.stack([-cells[:, 1], cells[:, 0]], axis=1)
         receding = np.sum(cell_velocity * offset, axis=1) / np.maximum(straight, 1e-9)
         closing = np.maximum(speed_mps - receding, MIN_CLOSING_SHARE * speed_mps)
+        if self.config.look_per_person:   # each person found there is one more probe to learn them
+            look_time_s = look_time_s * np.maximum(self._disc @ self.unseen_information(stranger_nats, people=True), 1.0)
         rate = disc_worth / (distance / closing + look_time_s)      # 0 where there is no way
         if self.config.explore_tour:
             return self._next_viewpoint(cells, distance, rate)
