@@ -250,3 +250,22 @@ def test_bad_coverage_parameters_are_refused() -> None:
         CoverageMap(make_scenario("room"), CoverageConfig(forget_s=0.0))
     with pytest.raises(PlannerError, match="expected_people"):
         CoverageMap(make_scenario("room"), CoverageConfig(expected_people=math.nan))
+
+
+def test_with_look_per_person_a_disc_of_lost_people_is_worth_one_probe_time_each() -> None:
+    room = make_scenario("room")
+    people = np.array([[12.0 + 0.5 * k, -2.0 + 0.4 * k] for k in range(10)])
+    rates = {}
+    for per_person in (False, True):
+        coverage = CoverageMap(room, CoverageConfig(look_per_person=per_person, expected_people=0.0))
+        for stamp, corner in enumerate(([9.0, 9.0], [-9.0, 9.0], [-9.0, -9.0], [9.0, -9.0])):   # the room is empty
+            coverage.update(float(stamp), np.array(corner), np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)))
+        # but for ten people met in the east, each with 1 nat left; then the robot walked west and lost them
+        coverage.update(4.0, np.array([10.0, 0.0]), np.arange(10), people, np.zeros((10, 2)), np.ones(10))
+        coverage.update(30.0, np.array([-14.0, 0.0]), np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)))
+        look = coverage.exploration(np.array([-14.0, 0.0]), STRANGER_NATS, 1.5, 10.0)
+        assert look is not None and look[0][0] > 0.0          # back east, where they were lost
+        rates[per_person] = look[1]
+    assert rates[False] > 10.0 / (20.0 / 1.5 + 10.0) * 0.5    # all ten against one probe time
+    assert rates[True] <= 10.0 / (10 * 10.0) + 1e-9           # at most 1 nat per person per probe time
+    assert rates[True] < 0.5 * rates[False]
