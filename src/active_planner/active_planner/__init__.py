@@ -8,5 +8,5 @@ loads none of them.
 __all__ = [
     "bezier", "comfort", "conversions", "costs", "coverage", "crowd_features", "drive",
     "errors", "goals", "input_pairing", "model_ops", "patrol", "patrol_node", "planner", "planner_io",
-    "planner_node", "planner_node_config", "rollout", "seek"
+    "planner_node", "planner_node_config", "rollout", "routes", "seek"
 ]
