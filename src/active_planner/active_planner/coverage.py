@@ -87,7 +87,7 @@ class CoverageConfig:
     flow_frame: bool = param(True, "keep the map in the crowd's rotating frame about the map centre (rate fitted from the tracks)")
     expected_people: float = param(1.0, "people the robot expects in the map at least: until it has met this many (within density_memory_s), the ground not looked at holds the rest, so a map where nobody has been seen yet is still searched; 0 = off")
     locate_lost: bool = param(True, "put what is left to learn about a person lost from view around where they were last seen (in the crowd's frame, spreading at their speed in it); off: over every cell not looked at lately")
-    look_per_person: bool = param(False, "exploration's look time is the probe time per person expected in the cell's disc (at least one): ten people found there take ten probes to learn, so a crowd's lost people are not worth ten of them at once; off: one probe time whatever the disc holds")
+    look_per_person: bool = param(True, "exploration's look time is the probe time per person expected in the cell's disc (at least one): ten people found there take ten probes to learn, so a crowd's lost people are not worth ten of them at once; off: one probe time whatever the disc holds")
     explore_tour: bool = param(False, "explore by rounds over viewpoints whose sensing discs cover the map: the best by rate among those not visited this round, kept until reached; off: the best cell by rate, kept until another's rate exceeds it by the switch ratio")
 
     def validate(self) -> None:
