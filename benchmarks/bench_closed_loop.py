@@ -3,6 +3,7 @@
     python benchmarks/bench_closed_loop.py [--steps 1000] [--seeds 5] [--humans learned,orca]
         [--scenarios room,ring] [--sizes 1,5,10,30] [--jobs 2] [--set rollout.information=plugin]
         [--set estimator.goal_hypotheses=12] [--first-seed 10 --extend closed_loop_learned]
+        [--inactive-from closed_loop_learned]
 
 Each cell (scenario, N, humans) runs the same seeds in both modes: the same crowd, the same
 personalities, the same noise, so the difference active - inactive of a seed is a paired
@@ -21,6 +22,10 @@ Rows: one per run, one per cell (mean paired difference with its 95 % t-interval
 measured with the same steps, overrides and model, and writes the cells over all of them: a
 cell's interval narrows with more pairs without rerunning the first ones (the loops are
 deterministic, so a rerun of an old seed gives its old row). The file's meta keeps each part's commit.
+`--inactive-from NAME` takes the inactive runs from a results file instead of running them again: the
+inactive robot (w_active = 0, no seeking) never reads the coverage or seek parameters, so a file measured
+with the same steps, model and other overrides holds the same runs. Each cell's first seed is rerun and
+must match that file to the last digit (else the code under it changed, and the reuse is refused).
 The robot-distance bands follow the humans as in the experiments (`distance_bands_for`: off for
 learned-model humans, on for ORCA) unless `--set` names them.
 Results do not depend on compute speed (no deadline: the planner always finishes).
@@ -209,6 +214,48 @@ def earlier_runs(name: str, steps: int, overrides: dict[str, dict[str, Any]], mo
     return runs, parts
 
 
+INACTIVE_BLIND = ("coverage", "seek")    # sections the inactive robot never reads
+CHECKED_METRICS = ("PE", "BE", "PE_mean", "BE_mean", "itr", "seen", "updates_median")
+
+
+def _read_by_inactive(overrides: dict[str, Any] | None) -> dict[str, Any]:
+    return {section: values for section, values in (overrides or {}).items() if section not in INACTIVE_BLIND}
+
+
+def reused_inactive(name: str, steps: int, overrides: dict[str, dict[str, Any]], model: str,
+                    cells: list[tuple[str, int, str]], seeds: range) -> dict[tuple[str, int, str, int], dict[str, Any]]:
+    """The inactive run rows of results file `name` for `cells` x `seeds`, keyed (scenario, N, humans, seed), for
+    `--inactive-from`: refused when it was measured with other steps, model or overrides (but for the sections
+    the inactive robot never reads) or lacks one of the runs."""
+    path = RESULTS_DIR / f"{name}.json"
+    try:
+        record = json.loads(path.read_text())
+        meta = record["meta"]
+        held = {(r["scenario"], int(r["N"]), r["humans"], int(r["seed"])): {k: v for k, v in r.items() if k != "section"}
+                for r in record["rows"] if r.get("section") == "run" and r.get("mode") == "inactive"}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as err:
+        raise SystemExit(f"--inactive-from {name}: cannot read {path}: {type(err).__name__}: {err}") from err
+    mine = dict(steps=steps, model=model, overrides=_read_by_inactive(overrides))
+    theirs = dict(steps=meta.get("steps"), model=meta.get("model"), overrides=_read_by_inactive(meta.get("overrides")))
+    if mine != theirs:
+        raise SystemExit(f"--inactive-from {name}: measured with {theirs}, not {mine}")
+    wanted = [(*cell, seed) for cell in cells for seed in seeds]
+    missing = [key for key in wanted if key not in held]
+    if missing:
+        raise SystemExit(f"--inactive-from {name}: it has no inactive run for {missing[:4]}{' …' if len(missing) > 4 else ''}")
+    return {key: held[key] for key in wanted}
+
+
+def check_reused(rerun: list[dict[str, Any]], reused: dict[tuple[str, int, str, int], dict[str, Any]], name: str) -> None:
+    """Refuse the reuse when a rerun inactive run differs from the file's in any metric."""
+    for row in rerun:
+        old = reused[(row["scenario"], row["N"], row["humans"], row["seed"])]
+        differing = [m for m in CHECKED_METRICS if old[m] != row[m]]
+        if differing:
+            raise SystemExit(f"--inactive-from {name}: {row['scenario']} N={row['N']} {row['humans']} seed {row['seed']} "
+                             f"rerun differs in {differing} (the code changed since): run without it")
+
+
 def _upper(interval: str) -> float:
     high = float(interval.strip("[]").split(",")[1])
     return high if math.isfinite(high) else math.inf
@@ -229,19 +276,31 @@ def main() -> None:
     parser.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                         help="override a planner / costs / rollout / coverage / seek / estimator parameter in both modes")
     parser.add_argument("--name", default="closed_loop", help="results file name under benchmarks/results/")
+    parser.add_argument("--inactive-from", default=None, metavar="NAME",
+                        help="take the inactive runs from benchmarks/results/NAME.json (each cell's first seed rerun as a check)")
     args = parser.parse_args()
     overrides = parse_overrides(args.set)
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     earlier, parts = (earlier_runs(args.extend, args.steps, overrides, args.model or "shipped", seeds)
                       if args.extend else ([], []))
-    jobs = [(scenario, int(n), humans, seed, mode, args.steps, overrides, args.model)
-            for scenario, n, humans in itertools.product(args.scenarios.split(","), args.sizes.split(","),
-                                                         args.humans.split(","))
-            for seed in seeds for mode in ("active", "inactive")]
+    cells = [(scenario, int(n), humans) for scenario, n, humans in
+             itertools.product(args.scenarios.split(","), args.sizes.split(","), args.humans.split(","))]
+    reused = (reused_inactive(args.inactive_from, args.steps, overrides, args.model or "shipped", cells, seeds)
+              if args.inactive_from else {})
+    jobs = [(scenario, n, humans, seed, mode, args.steps, overrides, args.model)
+            for scenario, n, humans in cells for seed in seeds for mode in ("active", "inactive")]
+    checks = [job for job in jobs if reused and job[4] == "inactive" and job[3] == seeds.start]
+    jobs = [job for job in jobs if not reused or job[4] == "active"]
     jobs.sort(key=lambda job: -job[1])     # the big crowds first, so the last minutes are not one long run
     started = time.perf_counter()
     with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
-        runs = list(tqdm(pool.imap_unordered(run_one, jobs), total=len(jobs), desc="closed loops")) + earlier
+        runs = []
+        if checks:     # before the long part: a changed code refuses the reuse at once
+            runs = list(tqdm(pool.imap_unordered(run_one, checks), total=len(checks), desc="inactive reruns"))
+            check_reused(runs, reused, args.inactive_from)
+            runs += [row for (*_, seed), row in reused.items() if seed != seeds.start]
+        runs += list(tqdm(pool.imap_unordered(run_one, jobs), total=len(jobs), desc="closed loops"))
+    runs += earlier
     runs.sort(key=lambda r: (r["humans"], r["scenario"], r["N"], r["seed"], r["mode"]))
     cells = cell_rows(runs)
     summary = summary_rows(cells)
@@ -259,6 +318,7 @@ def main() -> None:
                 model=args.model or "shipped", parts=parts,   # [first, stop) seeds per invocation and its code
                 robot_distance_bands=bands,   # per humans and section: what the runs used (rollout= below is --set's only)
                 jobs=args.jobs, duration_s=time.perf_counter() - started,
+                inactive_from=args.inactive_from,   # None: every inactive run ran here
                 planner=PlannerConfig(**overrides["planner"]).__dict__, costs=CostConfig(**overrides["costs"]).__dict__,
                 rollout=RolloutConfig(**overrides["rollout"]).__dict__,
                 coverage=CoverageConfig(**overrides["coverage"]).__dict__, seek=SeekConfig(**overrides["seek"]).__dict__)

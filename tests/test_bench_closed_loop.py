@@ -1,0 +1,55 @@
+"""The closed-loop benchmark's reuse of inactive runs: taken only from a file measured the same way
+but for what the inactive robot never reads, and refused when a rerun shows the code changed."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import bench_closed_loop  # noqa: E402
+
+CELL = ("ring", 5, "learned")
+OVERRIDES = {"planner": {}, "costs": {}, "rollout": {}, "coverage": {}, "seek": {}, "estimator": {"goal_hypotheses": 12}}
+
+
+def _run(seed: int, mode: str, be: float = 0.5) -> dict:
+    return dict(scenario=CELL[0], N=CELL[1], humans=CELL[2], seed=seed, mode=mode, PE=0.1, BE=be, PE_mean=0.2,
+                BE_mean=0.6, itr=40, seen=1.0, updates_median=120.0)
+
+
+@pytest.fixture()
+def earlier(tmp_path, monkeypatch) -> str:
+    monkeypatch.setattr(bench_closed_loop, "RESULTS_DIR", tmp_path)
+    rows = [{"section": "run", **_run(seed, mode)} for seed in range(3) for mode in ("active", "inactive")]
+    (tmp_path / "earlier.json").write_text(json.dumps({"meta": {"steps": 1000, "model": "shipped",
+                                                                 "overrides": OVERRIDES}, "rows": rows}))
+    return "earlier"
+
+
+def test_the_inactive_runs_are_reused_whatever_the_coverage_and_seek_parameters(earlier) -> None:
+    changed = {**OVERRIDES, "coverage": {"look_per_person": True}, "seek": {"seek_probe_time_s": 20.0}}
+    reused = bench_closed_loop.reused_inactive(earlier, 1000, changed, "shipped", [CELL], range(3))
+    assert sorted(reused) == [(*CELL, seed) for seed in range(3)]
+    assert {row["mode"] for row in reused.values()} == {"inactive"}
+
+
+@pytest.mark.parametrize("steps,overrides,seeds,refusal", [
+    (400, OVERRIDES, range(3), "measured with"),
+    (1000, {**OVERRIDES, "estimator": {}}, range(3), "measured with"),        # the inactive robot's beliefs differ
+    (1000, {**OVERRIDES, "planner": {"horizon_steps": 10}}, range(3), "measured with"),   # so does its path
+    (1000, OVERRIDES, range(4), "no inactive run"),
+])
+def test_a_file_measured_otherwise_or_short_of_seeds_is_refused(earlier, steps, overrides, seeds, refusal) -> None:
+    with pytest.raises(SystemExit, match=refusal):
+        bench_closed_loop.reused_inactive(earlier, steps, overrides, "shipped", [CELL], seeds)
+
+
+def test_a_rerun_that_differs_from_the_file_refuses_the_reuse(earlier) -> None:
+    reused = bench_closed_loop.reused_inactive(earlier, 1000, OVERRIDES, "shipped", [CELL], range(3))
+    bench_closed_loop.check_reused([_run(0, "inactive")], reused, earlier)     # the same to the last digit
+    with pytest.raises(SystemExit, match=r"seed 0 rerun differs in \['BE'\]"):
+        bench_closed_loop.check_reused([_run(0, "inactive", be=0.5000001)], reused, earlier)
