@@ -21,7 +21,8 @@ Rows: one per run, one per cell (mean paired difference with its 95 % t-interval
 `--extend NAME` adds this invocation's seeds (from `--first-seed`) to the runs of a results file
 measured with the same steps, overrides and model, and writes the cells over all of them: a
 cell's interval narrows with more pairs without rerunning the first ones (the loops are
-deterministic, so a rerun of an old seed gives its old row). The file's meta keeps each part's commit.
+deterministic, so a rerun of an old seed gives its old row). The file's meta keeps each part's commit
+and where its inactive runs came from; `--seeds 0 --extend NAME --name NAME` rescores a file's runs.
 `--inactive-from NAME` takes the inactive runs from a results file instead of running them again: the
 inactive robot (w_active = 0, no seeking) never reads the coverage or seek parameters, so a file measured
 with the same steps, model and other overrides holds the same runs. Each cell's first seed is rerun and
@@ -134,6 +135,12 @@ def run_one(job: tuple[str, int, str, int, str, int, dict[str, dict[str, Any]], 
                 planner_p50_ms=float(np.median(walls) * 1e3), wall_s=time.perf_counter() - started)
 
 
+def interval(low: float, high: float) -> str:
+    """A 95 % interval to 3 significant digits: a PE difference of -0.0002 must not read as -0.000, whose
+    sign the cell counts below would lose."""
+    return f"[{low:.3g}, {high:.3g}]"
+
+
 def cell_rows(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Per cell: mean paired difference active - inactive (95 % t-interval) and the reductions."""
     rows = []
@@ -148,7 +155,7 @@ def cell_rows(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
             inactive = np.array([by_mode["inactive"][s][metric] for s in seeds], dtype=float)
             mean, low, high, _ = mean_ci(active - inactive)
             row[f"d{metric}"] = mean
-            row[f"d{metric}_ci"] = f"[{low:.3f}, {high:.3f}]"
+            row[f"d{metric}_ci"] = interval(low, high)
             if metric in ("PE", "BE", "PE_mean", "BE_mean"):
                 reduction, r_low, r_high, _ = paired_reduction(active, inactive)
                 row[f"{metric}_reduction_pct"] = 100 * reduction
@@ -179,7 +186,7 @@ def summary_rows(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:
                     "BE_mean_reduction_pct", "ditr", "dseen"):
             mean, low, high, _ = mean_ci(np.array([c[key] for c in mine]))
             row[key] = mean
-            row[f"{key}_ci"] = f"[{low:.3f}, {high:.3f}]"
+            row[f"{key}_ci"] = interval(low, high)
         row["cells_PE_lower_excl0"] = sum(1 for c in mine if _upper(c["dPE_ci"]) < 0)
         row["cells_BE_lower_excl0"] = sum(1 for c in mine if _upper(c["dBE_ci"]) < 0)
         row["cells_PE_mean_lower_excl0"] = sum(1 for c in mine if _upper(c["dPE_mean_ci"]) < 0)
@@ -211,7 +218,7 @@ def earlier_runs(name: str, steps: int, overrides: dict[str, dict[str, Any]], mo
         raise SystemExit(f"--extend {name}: it already holds seeds {repeated}; start at --first-seed {max(held) + 1}")
     parts = meta.get("parts") or [{"seeds": [0, meta.get("seeds")], "git_commit": record.get("git_commit"),
                                    "git_dirty": record.get("git_dirty"), "date_utc": record.get("date_utc")}]
-    return runs, parts
+    return runs, [{**part, "inactive_from": part.get("inactive_from", meta.get("inactive_from"))} for part in parts]
 
 
 INACTIVE_BLIND = ("coverage", "seek")    # sections the inactive robot never reads
@@ -313,12 +320,12 @@ def main() -> None:
     bands = {humans: {section: values["robot_distance_bands"] for section, values in band_overrides(humans, overrides).items()}
              for humans in args.humans.split(",")}
     here = provenance()
-    parts = parts + [{"seeds": [seeds.start, seeds.stop], **{k: here[k] for k in ("git_commit", "git_dirty", "date_utc")}}]
+    parts = parts + [{"seeds": [seeds.start, seeds.stop], **{k: here[k] for k in ("git_commit", "git_dirty", "date_utc")},
+                      "inactive_from": args.inactive_from}]     # None: every inactive run ran here
     meta = dict(steps=args.steps, seeds=sum(b - a for a, b in (p["seeds"] for p in parts)), overrides=overrides,
                 model=args.model or "shipped", parts=parts,   # [first, stop) seeds per invocation and its code
                 robot_distance_bands=bands,   # per humans and section: what the runs used (rollout= below is --set's only)
                 jobs=args.jobs, duration_s=time.perf_counter() - started,
-                inactive_from=args.inactive_from,   # None: every inactive run ran here
                 planner=PlannerConfig(**overrides["planner"]).__dict__, costs=CostConfig(**overrides["costs"]).__dict__,
                 rollout=RolloutConfig(**overrides["rollout"]).__dict__,
                 coverage=CoverageConfig(**overrides["coverage"]).__dict__, seek=SeekConfig(**overrides["seek"]).__dict__)

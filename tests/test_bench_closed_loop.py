@@ -53,3 +53,14 @@ def test_a_rerun_that_differs_from_the_file_refuses_the_reuse(earlier) -> None:
     bench_closed_loop.check_reused([_run(0, "inactive")], reused, earlier)     # the same to the last digit
     with pytest.raises(SystemExit, match=r"seed 0 rerun differs in \['BE'\]"):
         bench_closed_loop.check_reused([_run(0, "inactive", be=0.5000001)], reused, earlier)
+
+
+def test_a_cell_whose_pe_interval_ends_just_below_zero_counts_as_excluding_it() -> None:
+    runs = []
+    for seed, drop in enumerate((0.00018, 0.00020, 0.00022)):    # the active robot's PE 2e-4 lower, seed by seed
+        counts = dict(collisions=0, evaded=0, planner_p50_ms=20.0)
+        runs.append({**_run(seed, "inactive"), **counts})
+        runs.append({**_run(seed, "active"), **counts, "PE": 0.1 - drop})
+    cells = bench_closed_loop.cell_rows(runs)
+    assert cells[0]["dPE_ci"].startswith("[-0.000") and not cells[0]["dPE_ci"].endswith(", -0]")
+    assert bench_closed_loop.summary_rows(cells)[0]["cells_PE_lower_excl0"] == 1
