@@ -198,18 +198,27 @@ def summary_rows(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return rows
 
 
+def _results_runs(name: str, option: str) -> tuple[dict[str, Any], dict[str, Any], list[dict[str, Any]]]:
+    """Results file `name`: the record, its meta and its run rows (without their section key); `option`
+    names the flag in the error when it cannot be read."""
+    path = RESULTS_DIR / f"{name}.json"
+    try:
+        record = json.loads(path.read_text())
+        runs = [{k: v for k, v in r.items() if k != "section"} for r in record["rows"] if r.get("section") == "run"]
+        return record, record["meta"], runs
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as err:
+        raise SystemExit(f"{option} {name}: cannot read {path}: {type(err).__name__}: {err}") from err
+
+
 def earlier_runs(name: str, steps: int, overrides: dict[str, dict[str, Any]], model: str,
                  seeds: range) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """The run rows of results file `name` and its parts' provenance, for `--extend`: refused when it was
     measured with other steps, overrides or model, or already holds one of `seeds`."""
-    path = RESULTS_DIR / f"{name}.json"
+    record, meta, runs = _results_runs(name, "--extend")
     try:
-        record = json.loads(path.read_text())
-        meta = record["meta"]
-        runs = [{k: v for k, v in r.items() if k != "section"} for r in record["rows"] if r.get("section") == "run"]
         held = {int(r["seed"]) for r in runs}
-    except (OSError, ValueError, KeyError, TypeError, AttributeError) as err:
-        raise SystemExit(f"--extend {name}: cannot read {path}: {type(err).__name__}: {err}") from err
+    except (KeyError, TypeError, ValueError) as err:
+        raise SystemExit(f"--extend {name}: a run row without a seed: {type(err).__name__}: {err}") from err
     mine = dict(steps=steps, overrides=overrides, model=model)
     if {k: meta.get(k) for k in mine} != mine:
         raise SystemExit(f"--extend {name}: measured with {({k: meta.get(k) for k in mine})}, not {mine}")
@@ -234,14 +243,11 @@ def reused_inactive(name: str, steps: int, overrides: dict[str, dict[str, Any]],
     """The inactive run rows of results file `name` for `cells` x `seeds`, keyed (scenario, N, humans, seed), for
     `--inactive-from`: refused when it was measured with other steps, model or overrides (but for the sections
     the inactive robot never reads) or lacks one of the runs."""
-    path = RESULTS_DIR / f"{name}.json"
+    _, meta, runs = _results_runs(name, "--inactive-from")
     try:
-        record = json.loads(path.read_text())
-        meta = record["meta"]
-        held = {(r["scenario"], int(r["N"]), r["humans"], int(r["seed"])): {k: v for k, v in r.items() if k != "section"}
-                for r in record["rows"] if r.get("section") == "run" and r.get("mode") == "inactive"}
-    except (OSError, ValueError, KeyError, TypeError, AttributeError) as err:
-        raise SystemExit(f"--inactive-from {name}: cannot read {path}: {type(err).__name__}: {err}") from err
+        held = {(r["scenario"], int(r["N"]), r["humans"], int(r["seed"])): r for r in runs if r.get("mode") == "inactive"}
+    except (KeyError, TypeError, ValueError) as err:
+        raise SystemExit(f"--inactive-from {name}: a run row without its cell or seed: {type(err).__name__}: {err}") from err
     mine = dict(steps=steps, model=model, overrides=_read_by_inactive(overrides))
     theirs = dict(steps=meta.get("steps"), model=meta.get("model"), overrides=_read_by_inactive(meta.get("overrides")))
     if mine != theirs:
