@@ -21,7 +21,8 @@ Rows: one per run, one per cell (mean paired difference with its 95 % t-interval
 `--extend NAME` adds this invocation's seeds (from `--first-seed`) to the runs of a results file
 measured with the same steps, overrides and model, and writes the cells over all of them: a
 cell's interval narrows with more pairs without rerunning the first ones (the loops are
-deterministic, so a rerun of an old seed gives its old row). The file's meta keeps each part's commit
+deterministic, so a rerun of an old seed gives its old row). `--scenarios` / `--sizes` may name some
+cells only; each part of the file's meta lists the cells it ran. The file's meta keeps each part's commit
 and where its inactive runs came from; `--seeds 0 --extend NAME --name NAME` rescores a file's runs.
 `--inactive-from NAME` takes the inactive runs from a results file instead of running them again: the
 inactive robot (w_active = 0, no seeking) never reads the coverage or seek parameters, so a file measured
@@ -300,6 +301,7 @@ def main() -> None:
              itertools.product(args.scenarios.split(","), args.sizes.split(","), args.humans.split(","))]
     reused = (reused_inactive(args.inactive_from, args.steps, overrides, args.model or "shipped", cells, seeds)
               if args.inactive_from else {})
+    ran = [f"{scenario} N={n} {humans}" for scenario, n, humans in cells]   # an --extend may cover some cells only
     jobs = [(scenario, n, humans, seed, mode, args.steps, overrides, args.model)
             for scenario, n, humans in cells for seed in seeds for mode in ("active", "inactive")]
     checks = [job for job in jobs if reused and job[4] == "inactive" and job[3] == seeds.start]
@@ -327,7 +329,8 @@ def main() -> None:
              for humans in args.humans.split(",")}
     here = provenance()
     parts = parts + [{"seeds": [seeds.start, seeds.stop], **{k: here[k] for k in ("git_commit", "git_dirty", "date_utc")},
-                      "inactive_from": args.inactive_from}]     # None: every inactive run ran here
+                      "inactive_from": args.inactive_from,     # None: every inactive run ran here
+                      "cells": ran}]
     meta = dict(steps=args.steps, seeds=sum(b - a for a, b in (p["seeds"] for p in parts)), overrides=overrides,
                 model=args.model or "shipped", parts=parts,   # [first, stop) seeds per invocation and its code
                 robot_distance_bands=bands,   # per humans and section: what the runs used (rollout= below is --set's only)
