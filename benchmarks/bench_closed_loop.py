@@ -101,16 +101,22 @@ def band_overrides(humans: str, overrides: dict[str, dict[str, Any]]) -> dict[st
     return {section: {**bands, **overrides[section]} for section in ("estimator", "rollout")}
 
 
-def run_one(job: tuple[str, int, str, int, str, int, dict[str, dict[str, Any]], str | None]) -> dict[str, Any]:
-    scenario, n, humans, seed, mode, steps, overrides, model_path = job
+def build_loop(scenario: str, n: int, humans: str, seed: int, mode: str, overrides: dict[str, dict[str, Any]],
+               model_path: str | None) -> Loop:
+    """One in-process loop (simulator, estimator, planner) on one torch thread, as a paired run builds it."""
     torch.set_num_threads(1)
     model, metadata, _ = shipped(model_path)
     planner_config = PlannerConfig(mode=mode, seed=seed, **overrides["planner"])
     banded = band_overrides(humans, overrides)
-    loop = Loop(scenario, n, model, metadata, planner_config, RolloutConfig(**banded["rollout"]),
+    return Loop(scenario, n, model, metadata, planner_config, RolloutConfig(**banded["rollout"]),
                 seed=seed, learned_humans=humans == "learned", costs=CostConfig(**overrides["costs"]),
                 coverage=CoverageConfig(**overrides["coverage"]), seek=SeekConfig(**overrides["seek"]),
                 estimator=banded["estimator"])
+
+
+def run_one(job: tuple[str, int, str, int, str, int, dict[str, dict[str, Any]], str | None]) -> dict[str, Any]:
+    scenario, n, humans, seed, mode, steps, overrides, model_path = job
+    loop = build_loop(scenario, n, humans, seed, mode, overrides, model_path)
     interactions, evaded, explored, sought, contacts, walls, curve, speeds = 0, 0, 0, 0, [], [], [], []
     started = time.perf_counter()
     for step in range(steps):
