@@ -22,8 +22,9 @@ Rows: one per run, one per cell (mean paired difference with its 95 % t-interval
 measured with the same steps, overrides and model, and writes the cells over all of them: a
 cell's interval narrows with more pairs without rerunning the first ones (the loops are
 deterministic, so a rerun of an old seed gives its old row). `--scenarios` / `--sizes` may name some
-cells only; each part of the file's meta lists the cells it ran. The file's meta keeps each part's commit
-and where its inactive runs came from; `--seeds 0 --extend NAME --name NAME` rescores a file's runs.
+cells only; each part of the file's meta lists the cells it ran, and `seeds_by_cell` the pairs each cell holds.
+The file's meta keeps each part's commit, duration and where its inactive runs came from;
+`--seeds 0 --extend NAME --name NAME` rescores a file's runs.
 `--inactive-from NAME` takes the inactive runs from a results file instead of running them again: the
 inactive robot (w_active = 0, no seeking) never reads the coverage or seek parameters, so a file measured
 with the same steps, model and other overrides holds the same runs. Each cell's first seed is rerun and
@@ -218,22 +219,24 @@ def _results_runs(name: str, option: str) -> tuple[dict[str, Any], dict[str, Any
 
 
 def earlier_runs(name: str, steps: int, overrides: dict[str, dict[str, Any]], model: str,
-                 seeds: range) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+                 cells: list[tuple[str, int, str]], seeds: range) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """The run rows of results file `name` and its parts' provenance, for `--extend`: refused when it was
-    measured with other steps, overrides or model, or already holds one of `seeds`."""
+    measured with other steps, overrides or model, or already holds one of `seeds` in one of `cells`."""
     record, meta, runs = _results_runs(name, "--extend")
     try:
-        held = {int(r["seed"]) for r in runs}
+        held = {(r["scenario"], int(r["N"]), r["humans"], int(r["seed"])) for r in runs}
     except (KeyError, TypeError, ValueError) as err:
-        raise SystemExit(f"--extend {name}: a run row without a seed: {type(err).__name__}: {err}") from err
+        raise SystemExit(f"--extend {name}: a run row without its cell or seed: {type(err).__name__}: {err}") from err
     mine = dict(steps=steps, overrides=overrides, model=model)
     if {k: meta.get(k) for k in mine} != mine:
         raise SystemExit(f"--extend {name}: measured with {({k: meta.get(k) for k in mine})}, not {mine}")
-    repeated = sorted(held & set(seeds))
+    repeated = sorted({seed for (*cell, seed) in held if tuple(cell) in cells and seed in seeds})
     if repeated:
-        raise SystemExit(f"--extend {name}: it already holds seeds {repeated}; start at --first-seed {max(held) + 1}")
-    parts = meta.get("parts") or [{"seeds": [0, meta.get("seeds")], "git_commit": record.get("git_commit"),
-                                   "git_dirty": record.get("git_dirty"), "date_utc": record.get("date_utc")}]
+        last = max(seed for (*cell, seed) in held if tuple(cell) in cells)
+        raise SystemExit(f"--extend {name}: its cells already hold seeds {repeated}; start at --first-seed {last + 1}")
+    legacy = {"seeds": [0, meta.get("seeds")], **{k: record.get(k) for k in ("git_commit", "git_dirty", "date_utc")}}
+    parts = [dict(part) for part in meta.get("parts") or [legacy]]
+    parts[-1].setdefault("duration_s", meta.get("duration_s"))    # the meta's time is its last invocation's
     return runs, [{**part, "inactive_from": part.get("inactive_from", meta.get("inactive_from"))} for part in parts]
 
 
@@ -266,14 +269,32 @@ def reused_inactive(name: str, steps: int, overrides: dict[str, dict[str, Any]],
     return {key: held[key] for key in wanted}
 
 
+def _same_value(old: Any, new: Any) -> bool:
+    """Equal to the last digit; a NaN (a metric with nothing to score) equals a NaN."""
+    both_nan = isinstance(old, float) and isinstance(new, float) and math.isnan(old) and math.isnan(new)
+    return bool(old == new) or both_nan
+
+
 def check_reused(rerun: list[dict[str, Any]], reused: dict[tuple[str, int, str, int], dict[str, Any]], name: str) -> None:
     """Refuse the reuse when a rerun inactive run differs from the file's in any metric."""
     for row in rerun:
         old = reused[(row["scenario"], row["N"], row["humans"], row["seed"])]
-        differing = [m for m in CHECKED_METRICS if old[m] != row[m]]
+        differing = [m for m in CHECKED_METRICS if not _same_value(old[m], row[m])]
         if differing:
             raise SystemExit(f"--inactive-from {name}: {row['scenario']} N={row['N']} {row['humans']} seed {row['seed']} "
                              f"rerun differs in {differing} (the code changed since): run without it")
+
+
+def pairs_by_cell(runs: list[dict[str, Any]]) -> dict[str, int]:
+    """How many seeds each cell holds in both modes (an --extend may have added seeds to some cells only)."""
+    modes: dict[tuple[str, int, str, int], set[str]] = {}
+    for run in runs:
+        modes.setdefault((run["scenario"], int(run["N"]), run["humans"], int(run["seed"])), set()).add(run["mode"])
+    counts: dict[str, int] = {}
+    for (scenario, n, humans, _), held in sorted(modes.items()):
+        key = f"{scenario} N={n} {humans}"
+        counts[key] = counts.get(key, 0) + int(held == {"active", "inactive"})
+    return counts
 
 
 def _upper(interval: str) -> float:
@@ -301,10 +322,10 @@ def main() -> None:
     args = parser.parse_args()
     overrides = parse_overrides(args.set)
     seeds = range(args.first_seed, args.first_seed + args.seeds)
-    earlier, parts = (earlier_runs(args.extend, args.steps, overrides, args.model or "shipped", seeds)
-                      if args.extend else ([], []))
     cells = [(scenario, int(n), humans) for scenario, n, humans in
              itertools.product(args.scenarios.split(","), args.sizes.split(","), args.humans.split(","))]
+    earlier, parts = (earlier_runs(args.extend, args.steps, overrides, args.model or "shipped", cells, seeds)
+                      if args.extend else ([], []))
     reused = (reused_inactive(args.inactive_from, args.steps, overrides, args.model or "shipped", cells, seeds)
               if args.inactive_from else {})
     ran = [f"{scenario} N={n} {humans}" for scenario, n, humans in cells]   # an --extend may cover some cells only
@@ -334,13 +355,15 @@ def main() -> None:
     bands = {humans: {section: values["robot_distance_bands"] for section, values in band_overrides(humans, overrides).items()}
              for humans in args.humans.split(",")}
     here = provenance()
+    duration_s = time.perf_counter() - started
     parts = parts + [{"seeds": [seeds.start, seeds.stop], **{k: here[k] for k in ("git_commit", "git_dirty", "date_utc")},
                       "inactive_from": args.inactive_from,     # None: every inactive run ran here
-                      "cells": ran}]
-    meta = dict(steps=args.steps, seeds=sum(b - a for a, b in (p["seeds"] for p in parts)), overrides=overrides,
-                model=args.model or "shipped", parts=parts,   # [first, stop) seeds per invocation and its code
+                      "cells": ran, "duration_s": duration_s}]
+    meta = dict(steps=args.steps, seeds_by_cell=pairs_by_cell(runs), overrides=overrides,
+                model=args.model or "shipped", parts=parts,   # [first, stop) seeds per invocation, its code and time
                 robot_distance_bands=bands,   # per humans and section: what the runs used (rollout= below is --set's only)
-                jobs=args.jobs, duration_s=time.perf_counter() - started,
+                jobs=args.jobs, duration_s=duration_s,        # this invocation's; the parts keep the earlier ones
+
                 planner=PlannerConfig(**overrides["planner"]).__dict__, costs=CostConfig(**overrides["costs"]).__dict__,
                 rollout=RolloutConfig(**overrides["rollout"]).__dict__,
                 coverage=CoverageConfig(**overrides["coverage"]).__dict__, seek=SeekConfig(**overrides["seek"]).__dict__)

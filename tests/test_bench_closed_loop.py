@@ -64,3 +64,33 @@ def test_a_cell_whose_pe_interval_ends_just_below_zero_counts_as_excluding_it() 
     cells = bench_closed_loop.cell_rows(runs)
     assert cells[0]["dPE_ci"].startswith("[-0.000") and not cells[0]["dPE_ci"].endswith(", -0]")
     assert bench_closed_loop.summary_rows(cells)[0]["cells_PE_lower_excl0"] == 1
+
+
+def test_a_metric_with_nothing_to_score_matches_its_rerun(earlier) -> None:
+    reused = bench_closed_loop.reused_inactive(earlier, 1000, OVERRIDES, "shipped", [CELL], range(3))
+    reused[(*CELL, 0)]["updates_median"] = float("nan")
+    bench_closed_loop.check_reused([{**_run(0, "inactive"), "updates_median": float("nan")}], reused, earlier)
+    with pytest.raises(SystemExit, match=r"differs in \['updates_median'\]"):
+        bench_closed_loop.check_reused([_run(0, "inactive")], reused, earlier)
+
+
+def test_an_extension_refuses_a_held_seed_of_its_own_cells_only(earlier) -> None:
+    other = ("room", 1, "learned")
+    runs, parts = bench_closed_loop.earlier_runs(earlier, 1000, OVERRIDES, "shipped", [other], range(0, 3))
+    assert len(runs) == 6 and len(parts) == 1
+    with pytest.raises(SystemExit, match=r"already hold seeds \[2\]; start at --first-seed 3"):
+        bench_closed_loop.earlier_runs(earlier, 1000, OVERRIDES, "shipped", [CELL, other], range(2, 5))
+
+
+def test_an_extension_keeps_the_time_of_the_invocation_before_it(earlier, tmp_path) -> None:
+    record = json.loads((tmp_path / "earlier.json").read_text())
+    record["meta"].update(duration_s=2154.0, parts=[{"seeds": [0, 3], "git_commit": "abc1234", "git_dirty": False}])
+    (tmp_path / "earlier.json").write_text(json.dumps(record))
+    _, parts = bench_closed_loop.earlier_runs(earlier, 1000, OVERRIDES, "shipped", [CELL], range(3, 5))
+    assert parts[0]["duration_s"] == 2154.0
+
+
+def test_the_pairs_are_counted_by_cell() -> None:
+    runs = [_run(seed, mode) for seed in range(3) for mode in ("active", "inactive")] + [_run(3, "active")]
+    runs += [{**_run(seed, mode), "N": 1} for seed in range(5) for mode in ("active", "inactive")]
+    assert bench_closed_loop.pairs_by_cell(runs) == {"ring N=1 learned": 5, "ring N=5 learned": 3}
