@@ -13,12 +13,16 @@ belief certain of the right grid point would score). Rows:
   whose belief is confident (entropy below 0.1 nats) and the share confident at a grid point other
   than the one nearest their truth, the PE of the uncertain (entropy 0.5 nats or more), the median
   updates, and the people held confidently at the same wrong grid point in both modes.
+- `evidence`: per humans, mode and robot-person distance band at the update (0-1.5, 1.5-3, 3-6, >= 6 m):
+  the informative updates and the log-likelihood they gave the grid point nearest the truth above the
+  grid's mean (nats; > 0: the evidence points at the truth, < 0: away from it, as a biased model does).
 """
 
 from __future__ import annotations
 
 import argparse
 import itertools
+import math
 import multiprocessing
 from typing import Any
 
@@ -35,6 +39,7 @@ CHECK_EVERY_STEPS = 100
 CONFIDENT_NATS = 0.1
 UNCERTAIN_NATS = 0.5
 UPDATE_BINS = (1, 50, 100, 200, 400, 800, 10**9)
+EVIDENCE_BANDS_M = (0.0, 1.5, 3.0, 6.0, math.inf)
 
 
 def person_states(loop: Loop, n: int) -> dict[str, np.ndarray]:
@@ -52,15 +57,61 @@ def person_states(loop: Loop, n: int) -> dict[str, np.ndarray]:
                 floor=prediction_error(grid[nearest], truth[ids]), map=log_b.argmax(-1).numpy(), nearest=nearest)
 
 
+class TruthEvidence:
+    """Per informative update, the log-likelihood of the grid point nearest the person's truth above the grid's
+    mean (the change of log b(nearest) - mean log b: the normaliser cancels, so it does not depend on the belief
+    before), summed by the robot-person distance at the update: > 0 where the evidence points at the truth."""
+
+    def __init__(self, loop: Loop, n: int) -> None:
+        grid = np.asarray(loop.estimator.grid, dtype=float)
+        truth = np.array([h.expression.pen_expressed for h in loop.sim.humans[:n]], dtype=float)
+        self.nearest = np.argmin(((grid[None] - truth[:, None]) ** 2).sum(-1), axis=1)
+        self.n, self.num_personalities = n, len(grid)
+        self.held: dict[int, tuple[int, float]] = {}            # id -> (updates, log b(nearest) - mean log b)
+        self.nats = np.zeros(len(EVIDENCE_BANDS_M) - 1)
+        self.updates = np.zeros(len(EVIDENCE_BANDS_M) - 1, dtype=int)
+
+    def after_step(self, loop: Loop, distances_m: np.ndarray) -> None:
+        snapshot = loop.estimator.tracks.snapshot()
+        log_b = np.asarray(snapshot.log_beliefs).reshape(len(snapshot.ids), self.num_personalities)
+        for row, person in enumerate(int(i) for i in snapshot.ids):
+            if not 0 <= person < self.n:
+                continue
+            updates, margin = int(snapshot.num_updates[row]), float(log_b[row, self.nearest[person]] - log_b[row].mean())
+            before = self.held.get(person, (0, 0.0))     # a new track starts from the uniform prior: margin 0
+            if updates > before[0]:
+                band = int(np.searchsorted(EVIDENCE_BANDS_M, distances_m[person], side="right")) - 1
+                self.nats[band] += margin - before[1]
+                self.updates[band] += updates - before[0]
+            self.held[person] = (updates, margin)
+
+
 def run_traced(job: tuple[str, int, str, int, str, int, dict[str, dict[str, Any]]]) -> dict[str, Any]:
     scenario, n, humans, seed, mode, steps, overrides = job
     loop = build_loop(scenario, n, humans, seed, mode, overrides, None)
+    evidence = TruthEvidence(loop, n)
     checks = []
     for step in range(steps):
+        distances_m = np.linalg.norm(loop.sim.positions[:n] - loop.sim.robot_position, axis=1)   # as the estimator sees them
         loop.step()
+        evidence.after_step(loop, distances_m)
         if (step + 1) % CHECK_EVERY_STEPS == 0 or step + 1 == steps:
             checks.append(person_states(loop, n))
-    return dict(humans=humans, seed=seed, mode=mode, checks=checks)
+    return dict(humans=humans, seed=seed, mode=mode, checks=checks, evidence_nats=evidence.nats,
+                evidence_updates=evidence.updates)
+
+
+def evidence_rows(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    rows = []
+    for humans, mode in sorted({(r["humans"], r["mode"]) for r in runs}):
+        mine = [r for r in runs if (r["humans"], r["mode"]) == (humans, mode)]
+        nats, updates = sum(r["evidence_nats"] for r in mine), sum(r["evidence_updates"] for r in mine)
+        for band, (low, high) in enumerate(zip(EVIDENCE_BANDS_M, EVIDENCE_BANDS_M[1:])):
+            rows.append(dict(section="evidence", humans=humans, mode=mode,
+                             robot_distance_m=f"{low}-{high}" if math.isfinite(high) else f">={low}",
+                             updates=int(updates[band]), truth_nats=float(nats[band]),
+                             truth_nats_per_update=float(nats[band] / updates[band]) if updates[band] else float("nan")))
+    return rows
 
 
 def by_updates_rows(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -130,13 +181,15 @@ def main() -> None:
     with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
         runs = list(tqdm(pool.imap_unordered(run_traced, jobs), total=len(jobs), desc="traced loops"))
     runs.sort(key=lambda r: (r["humans"], r["seed"], r["mode"]))
-    updates, ends = by_updates_rows(runs), end_rows(runs)
+    updates, ends, evidence = by_updates_rows(runs), end_rows(runs), evidence_rows(runs)
     print("\n== PE by a person's informative updates (every 100 steps)")
     print_table(updates)
     print("\n== at the last step")
     print_table(ends)
+    print("\n== evidence for the grid point nearest the truth, by the robot's distance at the update")
+    print_table(evidence)
     bands = {humans: band_overrides(humans, overrides)["estimator"]["robot_distance_bands"] for humans in args.humans.split(",")}
-    path = write_result(args.name, updates + ends,
+    path = write_result(args.name, updates + ends + evidence,
                         dict(scenario=args.scenario, N=args.size, seeds=args.seeds, steps=args.steps, overrides=overrides,
                              robot_distance_bands=bands, confident_nats=CONFIDENT_NATS, uncertain_nats=UNCERTAIN_NATS))
     print(f"\nwrote {path}")

@@ -6,6 +6,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from types import SimpleNamespace
+
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
@@ -41,3 +43,24 @@ def test_people_are_binned_by_their_updates() -> None:
     rows = {(r["mode"], r["updates"]): r for r in bench_pe_floor.by_updates_rows(_runs())}
     assert rows[("active", "400-799")]["samples"] == 1 and np.isclose(rows[("active", "400-799")]["PE"], 0.10)
     assert rows[("inactive", "100-199")]["samples"] == 1 and ("inactive", "400-799") not in rows
+
+
+def _loop(log_beliefs, updates):
+    grid = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    snapshot = SimpleNamespace(ids=np.array([0, 7]), log_beliefs=np.array(log_beliefs), num_updates=np.array(updates))
+    humans = [SimpleNamespace(expression=SimpleNamespace(pen_expressed=(0.9, 0.1, 0.0)))]     # nearest: grid point 1
+    return SimpleNamespace(estimator=SimpleNamespace(grid=grid, tracks=SimpleNamespace(snapshot=lambda: snapshot)),
+                           sim=SimpleNamespace(humans=humans))
+
+
+def test_the_evidence_for_the_truth_does_not_depend_on_the_belief_before() -> None:
+    uniform = np.log(np.full(4, 0.25))
+    loop = _loop([uniform, uniform], [0, 1])
+    evidence = bench_pe_floor.TruthEvidence(loop, 1)
+    evidence.after_step(loop, np.array([2.0]))     # person 0's track, not yet updated
+    # one update that favours the truth's grid point by 1 nat, normalised as the filter does; an id outside the crowd
+    updated = uniform + np.array([0.0, 1.0, 0.0, 0.0])
+    updated -= np.log(np.exp(updated).sum())
+    evidence.after_step(_loop([updated, uniform], [1, 5]), np.array([2.0]))
+    evidence.after_step(_loop([updated, uniform], [1, 6]), np.array([0.5]))     # no update of person 0: nothing
+    assert evidence.updates.tolist() == [0, 1, 0, 0] and np.allclose(evidence.nats, [0.0, 0.75, 0.0, 0.0])
