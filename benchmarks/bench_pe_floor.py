@@ -15,7 +15,9 @@ belief certain of the right grid point would score). Rows:
   updates, and the people held confidently at the same wrong grid point in both modes.
 - `evidence`: per humans, mode and robot-person distance band at the update (0-1.5, 1.5-3, 3-6, >= 6 m):
   the informative updates and the log-likelihood they gave the grid point nearest the truth above the
-  grid's mean (nats; > 0: the evidence points at the truth, < 0: away from it, as a biased model does).
+  grid's mean (nats; > 0: the evidence points at the truth, < 0: away from it, as a biased model does),
+  over all updates and over those of beliefs still uncertain before them (the belief's floor makes a
+  concentrated belief's updates count less, so the bands compare like with like only there).
 """
 
 from __future__ import annotations
@@ -60,30 +62,38 @@ def person_states(loop: Loop, n: int) -> dict[str, np.ndarray]:
 class TruthEvidence:
     """Per informative update, the log-likelihood of the grid point nearest the person's truth above the grid's
     mean (the change of log b(nearest) - mean log b: the normaliser cancels, so it does not depend on the belief
-    before), summed by the robot-person distance at the update: > 0 where the evidence points at the truth."""
+    before), summed by the robot-person distance at the update: > 0 where the evidence points at the truth.
+    The belief's floor (`min_log_prob`) stops a point's fall, so a concentrated belief's updates count less: the
+    updates of beliefs still uncertain before them (entropy of at least UNCERTAIN_NATS) are also kept apart."""
 
     def __init__(self, loop: Loop, n: int) -> None:
         grid = np.asarray(loop.estimator.grid, dtype=float)
         truth = np.array([h.expression.pen_expressed for h in loop.sim.humans[:n]], dtype=float)
         self.nearest = np.argmin(((grid[None] - truth[:, None]) ** 2).sum(-1), axis=1)
         self.n, self.num_personalities = n, len(grid)
-        self.held: dict[int, tuple[int, float]] = {}            # id -> (updates, log b(nearest) - mean log b)
-        self.nats = np.zeros(len(EVIDENCE_BANDS_M) - 1)
-        self.updates = np.zeros(len(EVIDENCE_BANDS_M) - 1, dtype=int)
+        self.held: dict[int, tuple[int, float, float]] = {}     # id -> (updates, log b(nearest) - mean log b, entropy)
+        bands = len(EVIDENCE_BANDS_M) - 1
+        self.nats, self.updates = np.zeros(bands), np.zeros(bands, dtype=int)
+        self.uncertain_nats, self.uncertain_updates = np.zeros(bands), np.zeros(bands, dtype=int)
 
     def after_step(self, loop: Loop, distances_m: np.ndarray) -> None:
         snapshot = loop.estimator.tracks.snapshot()
         log_b = np.asarray(snapshot.log_beliefs).reshape(len(snapshot.ids), self.num_personalities)
+        entropies = belief.entropy(torch.as_tensor(log_b)).numpy()
         for row, person in enumerate(int(i) for i in snapshot.ids):
             if not 0 <= person < self.n:
                 continue
             updates, margin = int(snapshot.num_updates[row]), float(log_b[row, self.nearest[person]] - log_b[row].mean())
-            before = self.held.get(person, (0, 0.0))     # a new track starts from the uniform prior: margin 0
+            # a new track starts from the uniform prior: margin 0, entropy log M
+            before = self.held.get(person, (0, 0.0, float(np.log(self.num_personalities))))
             if updates > before[0]:
                 band = int(np.searchsorted(EVIDENCE_BANDS_M, distances_m[person], side="right")) - 1
                 self.nats[band] += margin - before[1]
                 self.updates[band] += updates - before[0]
-            self.held[person] = (updates, margin)
+                if before[2] >= UNCERTAIN_NATS:
+                    self.uncertain_nats[band] += margin - before[1]
+                    self.uncertain_updates[band] += updates - before[0]
+            self.held[person] = (updates, margin, float(entropies[row]))
 
 
 def run_traced(job: tuple[str, int, str, int, str, int, dict[str, dict[str, Any]]]) -> dict[str, Any]:
@@ -98,7 +108,8 @@ def run_traced(job: tuple[str, int, str, int, str, int, dict[str, dict[str, Any]
         if (step + 1) % CHECK_EVERY_STEPS == 0 or step + 1 == steps:
             checks.append(person_states(loop, n))
     return dict(humans=humans, seed=seed, mode=mode, checks=checks, evidence_nats=evidence.nats,
-                evidence_updates=evidence.updates)
+                evidence_updates=evidence.updates, uncertain_nats=evidence.uncertain_nats,
+                uncertain_updates=evidence.uncertain_updates)
 
 
 def evidence_rows(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -106,12 +117,19 @@ def evidence_rows(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
     for humans, mode in sorted({(r["humans"], r["mode"]) for r in runs}):
         mine = [r for r in runs if (r["humans"], r["mode"]) == (humans, mode)]
         nats, updates = sum(r["evidence_nats"] for r in mine), sum(r["evidence_updates"] for r in mine)
+        open_nats, open_updates = sum(r["uncertain_nats"] for r in mine), sum(r["uncertain_updates"] for r in mine)
         for band, (low, high) in enumerate(zip(EVIDENCE_BANDS_M, EVIDENCE_BANDS_M[1:])):
             rows.append(dict(section="evidence", humans=humans, mode=mode,
                              robot_distance_m=f"{low}-{high}" if math.isfinite(high) else f">={low}",
                              updates=int(updates[band]), truth_nats=float(nats[band]),
-                             truth_nats_per_update=float(nats[band] / updates[band]) if updates[band] else float("nan")))
+                             truth_nats_per_update=_per_update(nats[band], updates[band]),
+                             uncertain_updates=int(open_updates[band]),
+                             uncertain_truth_nats_per_update=_per_update(open_nats[band], open_updates[band])))
     return rows
+
+
+def _per_update(nats: float, updates: int) -> float:
+    return float(nats / updates) if updates else float("nan")
 
 
 def by_updates_rows(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:

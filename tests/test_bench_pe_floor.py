@@ -64,3 +64,15 @@ def test_the_evidence_for_the_truth_does_not_depend_on_the_belief_before() -> No
     evidence.after_step(_loop([updated, uniform], [1, 5]), np.array([2.0]))
     evidence.after_step(_loop([updated, uniform], [1, 6]), np.array([0.5]))     # no update of person 0: nothing
     assert evidence.updates.tolist() == [0, 1, 0, 0] and np.allclose(evidence.nats, [0.0, 0.75, 0.0, 0.0])
+    assert evidence.uncertain_updates.tolist() == [0, 1, 0, 0]     # the uniform prior is uncertain
+
+
+def test_the_updates_of_a_concentrated_belief_are_kept_apart() -> None:
+    sure = np.log(np.array([1e-6, 1.0 - 3e-6, 1e-6, 1e-6]))      # entropy well under 0.5 nats
+    evidence = bench_pe_floor.TruthEvidence(_loop([sure, sure], [3, 1]), 1)
+    evidence.held[0] = (3, float(sure[1] - sure.mean()), 0.0001)
+    more = sure + np.array([0.0, 1.0, 0.0, 0.0])
+    more -= np.log(np.exp(more).sum())
+    evidence.after_step(_loop([more, sure], [4, 1]), np.array([7.0]))
+    assert evidence.updates.tolist() == [0, 0, 0, 1] and np.isclose(evidence.nats[3], 0.75)
+    assert evidence.uncertain_updates.tolist() == [0, 0, 0, 0]
