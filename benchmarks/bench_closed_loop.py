@@ -230,10 +230,10 @@ def earlier_runs(name: str, steps: int, overrides: dict[str, dict[str, Any]], mo
     mine = dict(steps=steps, overrides=overrides, model=model)
     if {k: meta.get(k) for k in mine} != mine:
         raise SystemExit(f"--extend {name}: measured with {({k: meta.get(k) for k in mine})}, not {mine}")
-    repeated = sorted({seed for (*cell, seed) in held if tuple(cell) in cells and seed in seeds})
+    in_cells = {seed for (*cell, seed) in held if tuple(cell) in cells}
+    repeated = sorted(in_cells & set(seeds))
     if repeated:
-        last = max(seed for (*cell, seed) in held if tuple(cell) in cells)
-        raise SystemExit(f"--extend {name}: its cells already hold seeds {repeated}; start at --first-seed {last + 1}")
+        raise SystemExit(f"--extend {name}: its cells already hold seeds {repeated}; start at --first-seed {max(in_cells) + 1}")
     legacy = {"seeds": [0, meta.get("seeds")], **{k: record.get(k) for k in ("git_commit", "git_dirty", "date_utc")}}
     parts = [dict(part) for part in meta.get("parts") or [legacy]]
     parts[-1].setdefault("duration_s", meta.get("duration_s"))    # the meta's time is its last invocation's
@@ -363,7 +363,6 @@ def main() -> None:
                 model=args.model or "shipped", parts=parts,   # [first, stop) seeds per invocation, its code and time
                 robot_distance_bands=bands,   # per humans and section: what the runs used (rollout= below is --set's only)
                 jobs=args.jobs, duration_s=duration_s,        # this invocation's; the parts keep the earlier ones
-
                 planner=PlannerConfig(**overrides["planner"]).__dict__, costs=CostConfig(**overrides["costs"]).__dict__,
                 rollout=RolloutConfig(**overrides["rollout"]).__dict__,
                 coverage=CoverageConfig(**overrides["coverage"]).__dict__, seek=SeekConfig(**overrides["seek"]).__dict__)

@@ -44,16 +44,26 @@ UPDATE_BINS = (1, 50, 100, 200, 400, 800, 10**9)
 EVIDENCE_BANDS_M = (0.0, 1.5, 3.0, 6.0, math.inf)
 
 
+def grid_and_truth(loop: Loop, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The estimator's grid (M, 3) and the first `n` humans' expressed PEN (n, 3)."""
+    grid = np.asarray(loop.estimator.grid, dtype=float)
+    return grid, np.array([h.expression.pen_expressed for h in loop.sim.humans[:n]], dtype=float)
+
+
+def nearest_grid_points(grid: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """Index of the grid point nearest each truth row."""
+    return np.argmin(((grid[None] - truth[:, None]) ** 2).sum(-1), axis=1)
+
+
 def person_states(loop: Loop, n: int) -> dict[str, np.ndarray]:
     """Per scored human (seen at least once): id, updates, entropy, PE, grid floor, MAP and nearest grid index."""
     snapshot = loop.estimator.tracks.snapshot()
-    grid = np.asarray(loop.estimator.grid, dtype=float)
-    truth = np.array([h.expression.pen_expressed for h in loop.sim.humans], dtype=float)
+    grid, truth = grid_and_truth(loop, n)
     rows = {int(i): k for k, i in enumerate(snapshot.ids) if 0 <= int(i) < n and snapshot.num_updates[k] > 0}
     ids = np.array(sorted(rows), dtype=int)
     log_b = torch.as_tensor(np.asarray(snapshot.log_beliefs)[[rows[h] for h in ids]].reshape(len(ids), len(grid)))
     expected = belief.expected_personality(log_b, grid).numpy()
-    nearest = np.argmin(((grid[None] - truth[ids, None]) ** 2).sum(-1), axis=1)
+    nearest = nearest_grid_points(grid, truth[ids])
     return dict(id=ids, updates=np.array([snapshot.num_updates[rows[h]] for h in ids], dtype=float),
                 entropy=belief.entropy(log_b).numpy(), pe=prediction_error(expected, truth[ids]),
                 floor=prediction_error(grid[nearest], truth[ids]), map=log_b.argmax(-1).numpy(), nearest=nearest)
@@ -67,10 +77,9 @@ class TruthEvidence:
     updates of beliefs still uncertain before them (entropy of at least UNCERTAIN_NATS) are also kept apart."""
 
     def __init__(self, loop: Loop, n: int) -> None:
-        grid = np.asarray(loop.estimator.grid, dtype=float)
-        truth = np.array([h.expression.pen_expressed for h in loop.sim.humans[:n]], dtype=float)
-        self.nearest = np.argmin(((grid[None] - truth[:, None]) ** 2).sum(-1), axis=1)
-        self.n, self.num_personalities = n, len(grid)
+        grid, truth = grid_and_truth(loop, n)
+        self.nearest = nearest_grid_points(grid, truth)
+        self.num_personalities = len(grid)
         self.held: dict[int, tuple[int, float, float]] = {}     # id -> (updates, log b(nearest) - mean log b, entropy)
         bands = len(EVIDENCE_BANDS_M) - 1
         self.nats, self.updates = np.zeros(bands), np.zeros(bands, dtype=int)
@@ -81,18 +90,19 @@ class TruthEvidence:
         log_b = np.asarray(snapshot.log_beliefs).reshape(len(snapshot.ids), self.num_personalities)
         entropies = belief.entropy(torch.as_tensor(log_b)).numpy()
         for row, person in enumerate(int(i) for i in snapshot.ids):
-            if not 0 <= person < self.n:
+            if not 0 <= person < len(self.nearest):
                 continue
             updates, margin = int(snapshot.num_updates[row]), float(log_b[row, self.nearest[person]] - log_b[row].mean())
             # a new track starts from the uniform prior: margin 0, entropy log M
             before = self.held.get(person, (0, 0.0, float(np.log(self.num_personalities))))
             if updates > before[0]:
                 band = int(np.searchsorted(EVIDENCE_BANDS_M, distances_m[person], side="right")) - 1
-                self.nats[band] += margin - before[1]
-                self.updates[band] += updates - before[0]
+                gained, counted = margin - before[1], updates - before[0]
+                self.nats[band] += gained
+                self.updates[band] += counted
                 if before[2] >= UNCERTAIN_NATS:
-                    self.uncertain_nats[band] += margin - before[1]
-                    self.uncertain_updates[band] += updates - before[0]
+                    self.uncertain_nats[band] += gained
+                    self.uncertain_updates[band] += counted
             self.held[person] = (updates, margin, float(entropies[row]))
 
 
